@@ -1,0 +1,440 @@
+"""Constraints (paper §3.2; DESIGN §5).
+
+Holonomic constraints (eq. 15) are position-level equations c(X) = 0 whose Jacobian
+Δ(X) = ∂c/∂X gives the velocity rows Δ(X) Ẋ = 0. Every ``c`` is written in units of
+length (e.g. the circle of eq. 20 as (|x − c|² − R²)/(2R)), so residual tolerances are
+distances and the rows of Δ are O(1).
+
+Velocity-level constraints (eq. 17) are Δ'(X, θ, Ẋ) = 0. Linear (Pfaffian) ones give
+rows A(X, θ) with A Ẋ = 0 (vehicle no-slip, towing, pursuit); nonlinear ones give a
+residual r(X, Ẋ) and its Jacobian ∂r/∂Ẋ (equal speeds, parallel headings). All of
+them are homogeneous in Ẋ, so scaling a velocity keeps them (DESIGN §4 step 6).
+
+Arrays: ``pos`` (B, N, 2), ``heading`` (B, N), ``vel`` (B, N, 2); X = pos.reshape(B, 2N).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from formation_env.errors import ShapeError
+from formation_env.law._checks import as_float_array
+
+__all__ = [
+    "CircleConstraint",
+    "DistanceConstraint",
+    "EqualSpeedConstraint",
+    "HolonomicConstraint",
+    "LineConstraint",
+    "NoSlipConstraint",
+    "ParallelHeadingConstraint",
+    "PinConstraint",
+    "PursuitConstraint",
+    "RelativePositionConstraint",
+    "RigidConstraint",
+    "TowingConstraint",
+    "VelocityConstraint",
+    "stack_holonomic",
+]
+
+
+def _robot(name: str, value: object) -> int:
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 0:
+        raise ShapeError(f"{name}: expected a non-negative robot index, got {value!r}")
+    return int(value)
+
+
+class HolonomicConstraint:
+    """c(X) = 0 with c (B, k) in units of length and Jacobian Δ (B, k, 2N)."""
+
+    robots: tuple[int, ...] = ()
+    num_rows: int = 0
+    kind: str = "holonomic"
+
+    def residual(self, pos: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+    def jacobian(self, pos: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+    def check(self, num_robots: int) -> None:
+        for r in self.robots:
+            if r >= num_robots:
+                raise ShapeError(
+                    f"{self.describe()}: robot index {r} out of range for {num_robots} robots"
+                )
+
+    def describe(self) -> str:
+        return f"{type(self).__name__}(robots={list(self.robots)})"
+
+
+def _sparse_rows(
+    b: int, n_rob: int, entries: list[tuple[int, int, np.ndarray]], k: int
+) -> np.ndarray:
+    """Build (B, k, 2N) from (row, robot, (B, 2) coefficients) triples."""
+    out = np.zeros((b, k, n_rob, 2))
+    for row, robot, coef in entries:
+        out[:, row, robot, :] += coef
+    return out.reshape(b, k, 2 * n_rob)
+
+
+@dataclass(frozen=True)
+class CircleConstraint(HolonomicConstraint):
+    """Robot ``robot`` on the circle |x − center| = radius (paper eq. 20)."""
+
+    robot: int
+    center: np.ndarray
+    radius: float
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "robot", _robot("CircleConstraint.robot", self.robot))
+        object.__setattr__(
+            self, "center", as_float_array("CircleConstraint.center", self.center, (2,))
+        )
+        if not np.isfinite(self.radius) or self.radius <= 0:
+            raise ShapeError(f"CircleConstraint.radius: must be positive, got {self.radius}")
+        object.__setattr__(self, "robots", (self.robot,))
+        object.__setattr__(self, "num_rows", 1)
+
+    def residual(self, pos: np.ndarray) -> np.ndarray:
+        e = pos[:, self.robot] - self.center
+        return ((np.sum(e * e, -1) - self.radius**2) / (2 * self.radius))[:, None]
+
+    def jacobian(self, pos: np.ndarray) -> np.ndarray:
+        e = pos[:, self.robot] - self.center
+        return _sparse_rows(pos.shape[0], pos.shape[1], [(0, self.robot, e / self.radius)], 1)
+
+
+@dataclass(frozen=True)
+class DistanceConstraint(HolonomicConstraint):
+    """Rigid bar |x_j − x_i| = length: c = (|x_j − x_i|² − L²)/(2L)."""
+
+    i: int
+    j: int
+    length: float
+
+    def __post_init__(self) -> None:
+        i = _robot("DistanceConstraint.i", self.i)
+        j = _robot("DistanceConstraint.j", self.j)
+        if i == j:
+            raise ShapeError(f"DistanceConstraint: i and j must differ, got {i}")
+        if not np.isfinite(self.length) or self.length <= 0:
+            raise ShapeError(f"DistanceConstraint.length: must be positive, got {self.length}")
+        object.__setattr__(self, "robots", (i, j))
+        object.__setattr__(self, "num_rows", 1)
+
+    def residual(self, pos: np.ndarray) -> np.ndarray:
+        e = pos[:, self.j] - pos[:, self.i]
+        return ((np.sum(e * e, -1) - self.length**2) / (2 * self.length))[:, None]
+
+    def jacobian(self, pos: np.ndarray) -> np.ndarray:
+        e = (pos[:, self.j] - pos[:, self.i]) / self.length
+        return _sparse_rows(pos.shape[0], pos.shape[1], [(0, self.j, e), (0, self.i, -e)], 1)
+
+
+@dataclass(frozen=True)
+class RigidConstraint(HolonomicConstraint):
+    """A rigid formation: every listed pair keeps its distance (rows may be redundant)."""
+
+    pairs: np.ndarray
+    lengths: np.ndarray
+
+    def __post_init__(self) -> None:
+        p = np.asarray(self.pairs)
+        if (
+            p.ndim != 2
+            or p.shape[1] != 2
+            or p.shape[0] == 0
+            or not np.issubdtype(p.dtype, np.integer)
+        ):
+            raise ShapeError(
+                f"RigidConstraint.pairs: expected integer pairs (E, 2), got shape {p.shape}"
+            )
+        if np.any(p < 0) or np.any(p[:, 0] == p[:, 1]):
+            raise ShapeError(f"RigidConstraint.pairs: invalid pair in {p.tolist()}")
+        lengths = as_float_array("RigidConstraint.lengths", self.lengths, (p.shape[0],))
+        if np.any(lengths <= 0):
+            raise ShapeError(f"RigidConstraint.lengths: must be positive, got {lengths.tolist()}")
+        object.__setattr__(self, "pairs", p.astype(np.intp))
+        object.__setattr__(self, "lengths", lengths)
+        object.__setattr__(self, "robots", tuple(sorted(set(p.ravel().tolist()))))
+        object.__setattr__(self, "num_rows", p.shape[0])
+
+    @staticmethod
+    def from_positions(
+        pos: np.ndarray, pairs: Sequence[tuple[int, int]] | None = None
+    ) -> RigidConstraint:
+        """Rigid set keeping the current distances of ``pos`` (N, 2); all pairs by default."""
+        pos = as_float_array("RigidConstraint.from_positions.pos", pos, (None, 2))
+        if pairs is None:
+            ii, jj = np.triu_indices(pos.shape[0], 1)
+            p = np.stack([ii, jj], 1)
+        else:
+            p = np.asarray(pairs, dtype=np.intp)
+        return RigidConstraint(p, np.linalg.norm(pos[p[:, 1]] - pos[p[:, 0]], axis=1))
+
+    def residual(self, pos: np.ndarray) -> np.ndarray:
+        e = pos[:, self.pairs[:, 1]] - pos[:, self.pairs[:, 0]]
+        return (np.sum(e * e, -1) - self.lengths**2) / (2 * self.lengths)
+
+    def jacobian(self, pos: np.ndarray) -> np.ndarray:
+        b, n_rob = pos.shape[:2]
+        k = self.num_rows
+        e = (pos[:, self.pairs[:, 1]] - pos[:, self.pairs[:, 0]]) / self.lengths[:, None]
+        out = np.zeros((b, k, n_rob, 2))
+        rows = np.arange(k)
+        out[:, rows, self.pairs[:, 1]] += e
+        out[:, rows, self.pairs[:, 0]] -= e
+        return out.reshape(b, k, 2 * n_rob)
+
+
+@dataclass(frozen=True)
+class RelativePositionConstraint(HolonomicConstraint):
+    """x_j − x_i = offset (two rows)."""
+
+    i: int
+    j: int
+    offset: np.ndarray
+
+    def __post_init__(self) -> None:
+        i = _robot("RelativePositionConstraint.i", self.i)
+        j = _robot("RelativePositionConstraint.j", self.j)
+        if i == j:
+            raise ShapeError(f"RelativePositionConstraint: i and j must differ, got {i}")
+        object.__setattr__(
+            self, "offset", as_float_array("RelativePositionConstraint.offset", self.offset, (2,))
+        )
+        object.__setattr__(self, "robots", (i, j))
+        object.__setattr__(self, "num_rows", 2)
+
+    def residual(self, pos: np.ndarray) -> np.ndarray:
+        return pos[:, self.j] - pos[:, self.i] - self.offset
+
+    def jacobian(self, pos: np.ndarray) -> np.ndarray:
+        b, n_rob = pos.shape[:2]
+        out = np.zeros((b, 2, n_rob, 2))
+        out[:, :, self.j, :] = np.eye(2)
+        out[:, :, self.i, :] = -np.eye(2)
+        return out.reshape(b, 2, 2 * n_rob)
+
+
+@dataclass(frozen=True)
+class PinConstraint(HolonomicConstraint):
+    """x_i = point (two rows)."""
+
+    robot: int
+    point: np.ndarray
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "robot", _robot("PinConstraint.robot", self.robot))
+        object.__setattr__(self, "point", as_float_array("PinConstraint.point", self.point, (2,)))
+        object.__setattr__(self, "robots", (self.robot,))
+        object.__setattr__(self, "num_rows", 2)
+
+    def residual(self, pos: np.ndarray) -> np.ndarray:
+        return pos[:, self.robot] - self.point
+
+    def jacobian(self, pos: np.ndarray) -> np.ndarray:
+        b, n_rob = pos.shape[:2]
+        out = np.zeros((b, 2, n_rob, 2))
+        out[:, :, self.robot, :] = np.eye(2)
+        return out.reshape(b, 2, 2 * n_rob)
+
+
+@dataclass(frozen=True)
+class LineConstraint(HolonomicConstraint):
+    """Robot on the line through ``point`` along ``direction``: n·(x_i − p) = 0."""
+
+    robot: int
+    point: np.ndarray
+    direction: np.ndarray
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "robot", _robot("LineConstraint.robot", self.robot))
+        object.__setattr__(self, "point", as_float_array("LineConstraint.point", self.point, (2,)))
+        d = as_float_array("LineConstraint.direction", self.direction, (2,))
+        norm = np.linalg.norm(d)
+        if norm == 0:
+            raise ShapeError("LineConstraint.direction: must be non-zero")
+        object.__setattr__(self, "direction", d / norm)
+        object.__setattr__(self, "robots", (self.robot,))
+        object.__setattr__(self, "num_rows", 1)
+
+    @property
+    def normal(self) -> np.ndarray:
+        return np.array([-self.direction[1], self.direction[0]])
+
+    def residual(self, pos: np.ndarray) -> np.ndarray:
+        return ((pos[:, self.robot] - self.point) @ self.normal)[:, None]
+
+    def jacobian(self, pos: np.ndarray) -> np.ndarray:
+        b, n_rob = pos.shape[:2]
+        coef = np.broadcast_to(self.normal, (b, 2))
+        return _sparse_rows(b, n_rob, [(0, self.robot, coef)], 1)
+
+
+def stack_holonomic(
+    constraints: Sequence[HolonomicConstraint], pos: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Stack every holonomic constraint: c (B, k) and Δ (B, k, 2N)."""
+    b, n_rob = pos.shape[:2]
+    if not constraints:
+        return np.zeros((b, 0)), np.zeros((b, 0, 2 * n_rob))
+    c = np.concatenate([con.residual(pos) for con in constraints], axis=1)
+    jac = np.concatenate([con.jacobian(pos) for con in constraints], axis=1)
+    return c, jac
+
+
+# ----------------------------------------------------------------------------- velocity level
+
+
+class VelocityConstraint:
+    """Δ'(X, θ, Ẋ) = 0. ``linear`` ones expose :meth:`rows` A(X, θ) (B, k, 2N) with A Ẋ = 0."""
+
+    robots: tuple[int, ...] = ()
+    num_rows: int = 0
+    linear: bool = True
+    #: True for the vehicle no-slip rows (they do not define the formation's motion)
+    vehicle: bool = False
+
+    def rows(self, pos: np.ndarray, heading: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+    def residual(self, pos: np.ndarray, heading: np.ndarray, vel: np.ndarray) -> np.ndarray:
+        """Residual (B, k); for linear constraints A Ẋ."""
+        b = pos.shape[0]
+        return np.einsum("bkn,bn->bk", self.rows(pos, heading), vel.reshape(b, -1))
+
+    def velocity_jacobian(
+        self, pos: np.ndarray, heading: np.ndarray, vel: np.ndarray
+    ) -> np.ndarray:
+        """∂residual/∂Ẋ (B, k, 2N)."""
+        return self.rows(pos, heading)
+
+    def check(self, num_robots: int) -> None:
+        for r in self.robots:
+            if r >= num_robots:
+                raise ShapeError(
+                    f"{self.describe()}: robot index {r} out of range for {num_robots} robots"
+                )
+
+    def describe(self) -> str:
+        return f"{type(self).__name__}(robots={list(self.robots)})"
+
+
+@dataclass(frozen=True)
+class NoSlipConstraint(VelocityConstraint):
+    """Non-holonomic vehicle: −sin θ_i ẋ_i + cos θ_i ẏ_i = 0 (no sideways slip)."""
+
+    robot: int
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "robot", _robot("NoSlipConstraint.robot", self.robot))
+        object.__setattr__(self, "robots", (self.robot,))
+        object.__setattr__(self, "num_rows", 1)
+        object.__setattr__(self, "vehicle", True)
+
+    def rows(self, pos: np.ndarray, heading: np.ndarray) -> np.ndarray:
+        th = heading[:, self.robot]
+        coef = np.stack([-np.sin(th), np.cos(th)], -1)
+        return _sparse_rows(pos.shape[0], pos.shape[1], [(0, self.robot, coef)], 1)
+
+
+@dataclass(frozen=True)
+class PursuitConstraint(VelocityConstraint):
+    """Robot ``follower`` moves along the line to ``target``: û^⊥ · ẋ_f = 0, û = (x_t − x_f)/|·|."""
+
+    follower: int
+    target: int
+
+    def __post_init__(self) -> None:
+        f = _robot(f"{type(self).__name__}.follower", self.follower)
+        t = _robot(f"{type(self).__name__}.target", self.target)
+        if f == t:
+            raise ShapeError(f"{type(self).__name__}: follower and target must differ, got {f}")
+        object.__setattr__(self, "robots", (f, t))
+        object.__setattr__(self, "num_rows", 1)
+
+    def rows(self, pos: np.ndarray, heading: np.ndarray) -> np.ndarray:
+        e = pos[:, self.target] - pos[:, self.follower]
+        norm = np.linalg.norm(e, axis=-1, keepdims=True)
+        u = e / np.where(norm > 0, norm, 1.0)
+        perp = np.stack([-u[:, 1], u[:, 0]], -1)
+        return _sparse_rows(pos.shape[0], pos.shape[1], [(0, self.follower, perp)], 1)
+
+
+@dataclass(frozen=True)
+class TowingConstraint(PursuitConstraint):
+    """Trailer ``follower`` towed by ``target`` (its leader): its velocity lies along the bar.
+
+    Pair it with a :class:`DistanceConstraint` for the bar length (the scenario loader does):
+    this is the paper's "non-holonomic formation constraint between holonomic robots".
+    """
+
+    @property
+    def leader(self) -> int:
+        return self.target
+
+
+@dataclass(frozen=True)
+class EqualSpeedConstraint(VelocityConstraint):
+    """|ẋ_i|² − |ẋ_j|² = 0 (nonlinear)."""
+
+    i: int
+    j: int
+
+    def __post_init__(self) -> None:
+        i, j = _robot("EqualSpeedConstraint.i", self.i), _robot("EqualSpeedConstraint.j", self.j)
+        if i == j:
+            raise ShapeError(f"EqualSpeedConstraint: i and j must differ, got {i}")
+        object.__setattr__(self, "robots", (i, j))
+        object.__setattr__(self, "num_rows", 1)
+        object.__setattr__(self, "linear", False)
+
+    def residual(self, pos: np.ndarray, heading: np.ndarray, vel: np.ndarray) -> np.ndarray:
+        vi, vj = vel[:, self.i], vel[:, self.j]
+        return (np.sum(vi * vi, -1) - np.sum(vj * vj, -1))[:, None]
+
+    def velocity_jacobian(
+        self, pos: np.ndarray, heading: np.ndarray, vel: np.ndarray
+    ) -> np.ndarray:
+        return _sparse_rows(
+            pos.shape[0],
+            pos.shape[1],
+            [(0, self.i, 2 * vel[:, self.i]), (0, self.j, -2 * vel[:, self.j])],
+            1,
+        )
+
+
+@dataclass(frozen=True)
+class ParallelHeadingConstraint(VelocityConstraint):
+    """ẋ_i × ẋ_j = 0: the two robots move along parallel lines (nonlinear)."""
+
+    i: int
+    j: int
+
+    def __post_init__(self) -> None:
+        i, j = (
+            _robot("ParallelHeadingConstraint.i", self.i),
+            _robot("ParallelHeadingConstraint.j", self.j),
+        )
+        if i == j:
+            raise ShapeError(f"ParallelHeadingConstraint: i and j must differ, got {i}")
+        object.__setattr__(self, "robots", (i, j))
+        object.__setattr__(self, "num_rows", 1)
+        object.__setattr__(self, "linear", False)
+
+    def residual(self, pos: np.ndarray, heading: np.ndarray, vel: np.ndarray) -> np.ndarray:
+        vi, vj = vel[:, self.i], vel[:, self.j]
+        return (vi[:, 0] * vj[:, 1] - vi[:, 1] * vj[:, 0])[:, None]
+
+    def velocity_jacobian(
+        self, pos: np.ndarray, heading: np.ndarray, vel: np.ndarray
+    ) -> np.ndarray:
+        vi, vj = vel[:, self.i], vel[:, self.j]
+        di = np.stack([vj[:, 1], -vj[:, 0]], -1)
+        dj = np.stack([-vi[:, 1], vi[:, 0]], -1)
+        return _sparse_rows(pos.shape[0], pos.shape[1], [(0, self.i, di), (0, self.j, dj)], 1)

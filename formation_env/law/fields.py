@@ -1,0 +1,654 @@
+"""Scalar field terms φ = φ_ext + φ_int (paper eq. 14; DESIGN §3).
+
+Every term maps a batch of team configurations ``pos`` (B, N, 2) to
+
+* ``value`` (B,)        φ(X, t)
+* ``grad``  (B, n)      ∂φ/∂X, with X = [x1, y1, …, xN, yN] and n = 2N
+* ``hess``  (B, n, n)   J(φ) = ∂²φ/∂X² (paper eq. 12), exact and symmetric
+* ``grad_t`` (B, n)     ∂g/∂t, for time-dependent fields (moving goals), else ``None``
+
+Terms add (:func:`evaluate_fields`); the law only ever sees the sum. Terms are frozen
+dataclasses holding their parameters; parameters may carry a leading batch axis
+(broadcast against B) so that per-env goals, slot offsets or stiffness multipliers
+(the ``shaping`` action mode) are plain data, rebuilt with :func:`dataclasses.replace`.
+No pymunk here: the obstacle term reads distances, normals and curvature radii from
+:class:`ObstacleGeometry`, which the world layer fills.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from formation_env.errors import ShapeError
+from formation_env.law._checks import as_float_array, check_indices, check_positive
+
+__all__ = [
+    "CentroidGoal",
+    "CirclePath",
+    "DisplacementFormation",
+    "DistanceFormation",
+    "FieldContext",
+    "FieldEval",
+    "FieldTerm",
+    "GoalAttraction",
+    "ObstacleGeometry",
+    "ObstacleRepulsion",
+    "PolylinePath",
+    "RobotRepulsion",
+    "StaticTarget",
+    "Trajectory",
+    "UniformField",
+    "evaluate_fields",
+    "firas",
+]
+
+
+# ----------------------------------------------------------------------------- containers
+
+
+@dataclass(frozen=True)
+class FieldEval:
+    """Value, gradient, Hessian (and time derivative of the gradient) of a field."""
+
+    value: np.ndarray  # (B,)
+    grad: np.ndarray  # (B, n)
+    hess: np.ndarray  # (B, n, n)
+    grad_t: np.ndarray | None = None  # (B, n)
+
+    def __add__(self, other: FieldEval) -> FieldEval:
+        if self.grad_t is None:
+            gt = other.grad_t
+        elif other.grad_t is None:
+            gt = self.grad_t
+        else:
+            gt = self.grad_t + other.grad_t
+        return FieldEval(
+            self.value + other.value, self.grad + other.grad, self.hess + other.hess, gt
+        )
+
+
+@dataclass(frozen=True)
+class ObstacleGeometry:
+    """Per-robot obstacle distance data, K candidate shapes per robot (padded with ``mask``).
+
+    * ``distance`` (B, N, K): distance from the robot *centre* to the shape surface
+      (negative inside), as pymunk's ``point_query`` reports it.
+    * ``normal`` (B, N, K, 2): unit gradient of that distance (points away from the shape).
+    * ``rho`` (B, N, K): distance from the robot centre to the centre of curvature of the
+      nearest boundary point; ``inf`` on a flat face. ∇²distance = (I − u uᵀ)/ρ.
+    * ``mask`` (B, N, K): which entries are real (False entries are ignored).
+    """
+
+    distance: np.ndarray
+    normal: np.ndarray
+    rho: np.ndarray
+    mask: np.ndarray
+
+    @staticmethod
+    def empty(batch: int, num_robots: int) -> ObstacleGeometry:
+        return ObstacleGeometry(
+            np.zeros((batch, num_robots, 0)),
+            np.zeros((batch, num_robots, 0, 2)),
+            np.zeros((batch, num_robots, 0)),
+            np.zeros((batch, num_robots, 0), dtype=bool),
+        )
+
+
+@dataclass(frozen=True)
+class FieldContext:
+    """What a field may depend on besides X: time ``t`` (B,) and obstacle geometry."""
+
+    t: np.ndarray
+    obstacles: ObstacleGeometry | None = None
+
+
+class FieldTerm:
+    """Base class of field terms. Subclasses implement :meth:`evaluate`."""
+
+    def evaluate(self, pos: np.ndarray, ctx: FieldContext) -> FieldEval:
+        raise NotImplementedError
+
+
+def evaluate_fields(terms: Sequence[FieldTerm], pos: np.ndarray, ctx: FieldContext) -> FieldEval:
+    """Sum of the terms (paper eq. 14): φ = φ_ext + φ_int, its gradient and Hessian J(φ)."""
+    b, n_rob = pos.shape[0], pos.shape[1]
+    n = 2 * n_rob
+    total = FieldEval(np.zeros(b), np.zeros((b, n)), np.zeros((b, n, n)), None)
+    for term in terms:
+        total = total + term.evaluate(pos, ctx)
+    return total
+
+
+# ----------------------------------------------------------------------------- helpers
+
+_I2 = np.eye(2)
+
+
+def _block_diag(blocks: np.ndarray) -> np.ndarray:
+    """(B, N, 2, 2) per-robot blocks -> (B, 2N, 2N) block-diagonal matrix."""
+    b, n_rob = blocks.shape[:2]
+    out = np.zeros((b, n_rob, 2, n_rob, 2))
+    ar = np.arange(n_rob)
+    out[:, ar, :, ar, :] = blocks.transpose(1, 0, 2, 3)
+    return out.reshape(b, 2 * n_rob, 2 * n_rob)
+
+
+def _pair_hessian(i: np.ndarray, j: np.ndarray, k: np.ndarray, n_rob: int) -> np.ndarray:
+    """Hessian of Σ_e ψ_e(x_j − x_i) given the per-edge 2×2 Hessians ``k`` (B, E, 2, 2)."""
+    b = k.shape[0]
+    h = np.zeros((b, n_rob * n_rob, 2, 2))
+    flat = np.concatenate([i * n_rob + i, j * n_rob + j, i * n_rob + j, j * n_rob + i])
+    vals = np.concatenate([k, k, -k, -k], axis=1)
+    np.add.at(h, (slice(None), flat), vals)
+    return (
+        h.reshape(b, n_rob, n_rob, 2, 2).transpose(0, 1, 3, 2, 4).reshape(b, 2 * n_rob, 2 * n_rob)
+    )
+
+
+def _pair_grad(i: np.ndarray, j: np.ndarray, ge: np.ndarray, n_rob: int) -> np.ndarray:
+    """Gradient of Σ_e ψ_e(x_j − x_i) given ∂ψ_e/∂e (B, E, 2): +ge on j, −ge on i."""
+    b = ge.shape[0]
+    g = np.zeros((b, n_rob, 2))
+    np.add.at(g, (slice(None), j), ge)
+    np.add.at(g, (slice(None), i), -ge)
+    return g.reshape(b, 2 * n_rob)
+
+
+def _edges(name: str, edges: object, n_rob: int | None = None) -> np.ndarray:
+    e = np.asarray(edges)
+    if e.size == 0:
+        return np.zeros((0, 2), dtype=np.intp)
+    if e.ndim != 2 or e.shape[1] != 2 or not np.issubdtype(e.dtype, np.integer):
+        raise ShapeError(
+            f"{name}: expected an integer array of robot pairs, shape (E, 2), got {e.shape}"
+        )
+    if np.any(e[:, 0] == e[:, 1]):
+        raise ShapeError(
+            f"{name}: an edge joins a robot to itself: {e[e[:, 0] == e[:, 1]][0].tolist()}"
+        )
+    if n_rob is not None:
+        check_indices(name, e, n_rob)
+    return e.astype(np.intp)
+
+
+def _per_edge(
+    name: str, value: object, num_edges: int, trailing: tuple[int, ...] = ()
+) -> np.ndarray:
+    """Edge parameter of shape (E, *trailing) or (B, E, *trailing); scalars broadcast."""
+    arr = as_float_array(name, value)
+    if arr.ndim == 0:
+        return np.broadcast_to(arr, (num_edges, *trailing))
+    if arr.shape == (num_edges, *trailing) or (
+        arr.ndim == 2 + len(trailing) and arr.shape[1:] == (num_edges, *trailing)
+    ):
+        return arr
+    raise ShapeError(
+        f"{name}: expected shape {(num_edges, *trailing)} or (B, {num_edges}"
+        f"{''.join(', ' + str(t) for t in trailing)}), got {arr.shape}"
+    )
+
+
+def _check_pos(pos: np.ndarray, n_rob: int | None, term: str) -> None:
+    if pos.ndim != 3 or pos.shape[2] != 2 or (n_rob is not None and pos.shape[1] != n_rob):
+        want = f"(B, {n_rob if n_rob is not None else 'N'}, 2)"
+        raise ShapeError(f"{term}: pos must have shape {want}, got {pos.shape}")
+
+
+def _rot(alpha: np.ndarray) -> np.ndarray:
+    c, s = np.cos(alpha), np.sin(alpha)
+    return np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)
+
+
+def firas(
+    d: np.ndarray, eta: float | np.ndarray, d0: float | np.ndarray, d_min: float | np.ndarray
+):
+    """FIRAS potential ½η(1/d − 1/d0)² on 0 < d < d0 (0 beyond d0) and its first two derivatives.
+
+    Below ``d_min`` (> 0) the potential continues as its second-order Taylor polynomial at
+    ``d_min``, so φ, φ', φ'' stay finite (and exact for that extension) even at contact.
+    Returns (φ, φ', φ'') with the shape of ``d``.
+    """
+    d = np.asarray(d, dtype=np.float64)
+    de = np.maximum(d, d_min)
+    inside = d < d0
+    q = 1.0 / de - 1.0 / d0
+    p0 = 0.5 * eta * q * q
+    p1 = -eta * q / de**2
+    p2 = eta * (1.0 / de**4 + 2.0 * q / de**3)
+    below = d < d_min
+    dd = np.where(below, d - d_min, 0.0)
+    phi = p0 + p1 * dd + 0.5 * p2 * dd * dd
+    dphi = p1 + p2 * dd
+    zero = np.zeros_like(d)
+    return (np.where(inside, phi, zero), np.where(inside, dphi, zero), np.where(inside, p2, zero))
+
+
+# ----------------------------------------------------------------------------- trajectories
+
+
+class Trajectory:
+    """A goal point moving in time: ``position(t)`` and ``velocity(t)``, (B,) -> (B, 2)."""
+
+    def position(self, t: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+    def velocity(self, t: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+    @property
+    def moving(self) -> bool:
+        return True
+
+
+@dataclass(frozen=True)
+class StaticTarget(Trajectory):
+    """A fixed point, shape (2,) or per env (B, 2)."""
+
+    point: np.ndarray
+
+    def __post_init__(self) -> None:
+        arr = as_float_array("StaticTarget.point", self.point)
+        if arr.shape[-1:] != (2,) or arr.ndim > 2:
+            raise ShapeError(f"StaticTarget.point: expected shape (2,) or (B, 2), got {arr.shape}")
+        object.__setattr__(self, "point", arr)
+
+    def position(self, t: np.ndarray) -> np.ndarray:
+        return np.broadcast_to(self.point, (t.shape[0], 2))
+
+    def velocity(self, t: np.ndarray) -> np.ndarray:
+        return np.zeros((t.shape[0], 2))
+
+    @property
+    def moving(self) -> bool:
+        return False
+
+
+@dataclass(frozen=True)
+class PolylinePath(Trajectory):
+    """Constant-speed motion along waypoints (W, 2); stops at the end or loops (``loop``)."""
+
+    waypoints: np.ndarray
+    speed: float
+    loop: bool = False
+    start_time: float = 0.0
+
+    def __post_init__(self) -> None:
+        w = as_float_array("PolylinePath.waypoints", self.waypoints, (None, 2))
+        if w.shape[0] < 2:
+            raise ShapeError(f"PolylinePath.waypoints: need at least 2 waypoints, got {w.shape[0]}")
+        if not self.speed > 0:
+            raise ShapeError(f"PolylinePath.speed: must be positive, got {self.speed}")
+        pts = np.vstack([w, w[:1]]) if self.loop else w
+        seg = np.diff(pts, axis=0)
+        length = np.linalg.norm(seg, axis=1)
+        if np.any(length <= 0):
+            raise ShapeError("PolylinePath.waypoints: consecutive waypoints must differ")
+        object.__setattr__(self, "waypoints", w)
+        object.__setattr__(self, "_pts", pts)
+        object.__setattr__(self, "_seg", seg)
+        object.__setattr__(self, "_len", length)
+        object.__setattr__(self, "_cum", np.concatenate([[0.0], np.cumsum(length)]))
+
+    def _locate(self, t: np.ndarray):
+        s = self.speed * np.maximum(np.asarray(t, dtype=np.float64) - self.start_time, 0.0)
+        total = self._cum[-1]
+        moving = np.ones_like(s, dtype=bool)
+        if self.loop:
+            s = np.mod(s, total)
+        else:
+            moving = s < total
+            s = np.minimum(s, total)
+        k = np.clip(np.searchsorted(self._cum, s, side="right") - 1, 0, len(self._len) - 1)
+        frac = (s - self._cum[k]) / self._len[k]
+        return k, frac, moving
+
+    def position(self, t: np.ndarray) -> np.ndarray:
+        k, frac, _ = self._locate(t)
+        return self._pts[k] + frac[:, None] * self._seg[k]
+
+    def velocity(self, t: np.ndarray) -> np.ndarray:
+        k, _, moving = self._locate(t)
+        v = self.speed * self._seg[k] / self._len[k][:, None]
+        return np.where(moving[:, None], v, 0.0)
+
+
+@dataclass(frozen=True)
+class CirclePath(Trajectory):
+    """p(t) = c + r (cos(ω t + φ0), sin(ω t + φ0))."""
+
+    center: np.ndarray
+    radius: float
+    angular_speed: float
+    phase: float = 0.0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "center", as_float_array("CirclePath.center", self.center, (2,)))
+        if not self.radius > 0:
+            raise ShapeError(f"CirclePath.radius: must be positive, got {self.radius}")
+
+    def position(self, t: np.ndarray) -> np.ndarray:
+        a = self.angular_speed * t + self.phase
+        return self.center + self.radius * np.stack([np.cos(a), np.sin(a)], -1)
+
+    def velocity(self, t: np.ndarray) -> np.ndarray:
+        a = self.angular_speed * t + self.phase
+        return self.radius * self.angular_speed * np.stack([-np.sin(a), np.cos(a)], -1)
+
+
+def _huber(e: np.ndarray, radius: float | None):
+    """ρ(|e|) = ½|e|² (quadratic) or Huber beyond ``radius``: value, ∂/∂e, ∂²/∂e², e (..., 2)."""
+    sq = np.sum(e * e, axis=-1)
+    if radius is None:
+        hess = np.broadcast_to(_I2, (*e.shape[:-1], 2, 2)).copy()
+        return 0.5 * sq, e.copy(), hess
+    r = float(radius)
+    norm = np.sqrt(sq)
+    outer = norm > r
+    safe = np.where(outer, norm, 1.0)
+    u = e / safe[..., None]
+    val = np.where(outer, r * (norm - 0.5 * r), 0.5 * sq)
+    grad = np.where(outer[..., None], r * u, e)
+    h_out = (r / safe)[..., None, None] * (_I2 - u[..., :, None] * u[..., None, :])
+    hess = np.where(outer[..., None, None], h_out, _I2)
+    return val, grad, hess
+
+
+# ----------------------------------------------------------------------------- external fields
+
+
+@dataclass(frozen=True)
+class GoalAttraction(FieldTerm):
+    """Per-robot slot attraction φ = Σ_i w_i k ρ(x_i − (p(t) + o_i)), ρ quadratic or Huber.
+
+    ``target`` is a :class:`Trajectory` (a point, or a path: φ(X, t) as in the paper's
+    Definition 1); ``offsets`` (N, 2) or (B, N, 2) are the slots relative to it;
+    ``weights`` (N,) selects or weights robots (default all 1).
+    """
+
+    stiffness: float
+    target: Trajectory
+    offsets: np.ndarray
+    weights: np.ndarray | None = None
+    huber_radius: float | None = None
+
+    def __post_init__(self) -> None:
+        if not np.isfinite(self.stiffness) or self.stiffness <= 0:
+            raise ShapeError(f"GoalAttraction.stiffness: must be positive, got {self.stiffness}")
+        off = as_float_array("GoalAttraction.offsets", self.offsets)
+        if off.shape[-1:] != (2,) or off.ndim not in (2, 3):
+            raise ShapeError(
+                f"GoalAttraction.offsets: expected (N, 2) or (B, N, 2), got {off.shape}"
+            )
+        object.__setattr__(self, "offsets", off)
+        if self.weights is not None:
+            w = as_float_array("GoalAttraction.weights", self.weights, (off.shape[-2],))
+            check_positive("GoalAttraction.weights", w, strict=False)
+            object.__setattr__(self, "weights", w)
+        if self.huber_radius is not None and not self.huber_radius > 0:
+            raise ShapeError(
+                f"GoalAttraction.huber_radius: must be positive, got {self.huber_radius}"
+            )
+
+    def slot_targets(self, t: np.ndarray) -> np.ndarray:
+        """(B, N, 2) world positions of the slots at time t."""
+        return self.target.position(t)[:, None, :] + self.offsets
+
+    def evaluate(self, pos: np.ndarray, ctx: FieldContext) -> FieldEval:
+        n_rob = self.offsets.shape[-2]
+        _check_pos(pos, n_rob, "GoalAttraction")
+        b = pos.shape[0]
+        e = pos - self.slot_targets(ctx.t)
+        val, grad, hess = _huber(e, self.huber_radius)
+        w = self.stiffness * (np.ones(n_rob) if self.weights is None else self.weights)
+        val = np.sum(w * val, axis=-1)
+        grad = w[:, None] * grad
+        hess = w[:, None, None] * hess
+        grad_t = None
+        if self.target.moving:
+            vel = self.target.velocity(ctx.t)  # (B, 2)
+            grad_t = -np.einsum("bnij,bj->bni", hess, vel).reshape(b, -1)
+        return FieldEval(val, grad.reshape(b, -1), _block_diag(hess), grad_t)
+
+
+@dataclass(frozen=True)
+class CentroidGoal(FieldTerm):
+    """Attraction of the M-weighted team centroid c(X) = Σ m_i x_i / Σ m_i to p(t)."""
+
+    stiffness: float
+    target: Trajectory
+    mass: np.ndarray
+    huber_radius: float | None = None
+
+    def __post_init__(self) -> None:
+        if not np.isfinite(self.stiffness) or self.stiffness <= 0:
+            raise ShapeError(f"CentroidGoal.stiffness: must be positive, got {self.stiffness}")
+        m = as_float_array("CentroidGoal.mass", self.mass, (None,))
+        check_positive("CentroidGoal.mass", m)
+        object.__setattr__(self, "mass", m)
+
+    def evaluate(self, pos: np.ndarray, ctx: FieldContext) -> FieldEval:
+        n_rob = self.mass.shape[0]
+        _check_pos(pos, n_rob, "CentroidGoal")
+        b = pos.shape[0]
+        wgt = self.mass / self.mass.sum()  # ∂c/∂x_i = wgt_i I
+        c = np.einsum("n,bnd->bd", wgt, pos)
+        e = c - self.target.position(ctx.t)
+        val, ge, he = _huber(e, self.huber_radius)
+        k = self.stiffness
+        grad = k * wgt[None, :, None] * ge[:, None, :]
+        ww = np.outer(wgt, wgt)
+        hess = k * ww[None, :, None, :, None] * he[:, None, :, None, :]  # (B, N, 2, N, 2)
+        grad_t = None
+        if self.target.moving:
+            vel = self.target.velocity(ctx.t)
+            gt = -k * np.einsum("bij,bj->bi", he, vel)
+            grad_t = (wgt[None, :, None] * gt[:, None, :]).reshape(b, -1)
+        return FieldEval(
+            k * val, grad.reshape(b, -1), hess.reshape(b, 2 * n_rob, 2 * n_rob), grad_t
+        )
+
+
+@dataclass(frozen=True)
+class ObstacleRepulsion(FieldTerm):
+    """FIRAS repulsion Σ_i Σ_shapes ½η(1/d − 1/d0)², d = distance − radius_i (DESIGN §3).
+
+    Hessian per robot and shape: φ''(d) u uᵀ + φ'(d) (I − u uᵀ)/ρ. Reads
+    ``ctx.obstacles``; sums over every shape within d0, so a corridor is a valley.
+    """
+
+    eta: float
+    d0: float
+    radius: np.ndarray
+    min_clearance: float = 1e-3
+
+    def __post_init__(self) -> None:
+        if not self.eta > 0 or not self.d0 > 0 or not 0 < self.min_clearance < self.d0:
+            raise ShapeError(
+                f"ObstacleRepulsion: need eta > 0, d0 > 0 and 0 < min_clearance < d0, got "
+                f"eta={self.eta}, d0={self.d0}, min_clearance={self.min_clearance}"
+            )
+        r = as_float_array("ObstacleRepulsion.radius", self.radius, (None,))
+        check_positive("ObstacleRepulsion.radius", r, strict=False)
+        object.__setattr__(self, "radius", r)
+
+    def evaluate(self, pos: np.ndarray, ctx: FieldContext) -> FieldEval:
+        n_rob = self.radius.shape[0]
+        _check_pos(pos, n_rob, "ObstacleRepulsion")
+        b = pos.shape[0]
+        geo = ctx.obstacles
+        if geo is None or geo.distance.shape[-1] == 0:
+            return FieldEval(
+                np.zeros(b), np.zeros((b, 2 * n_rob)), np.zeros((b, 2 * n_rob, 2 * n_rob))
+            )
+        d = geo.distance - self.radius[None, :, None]
+        p0, p1, p2 = firas(d, self.eta, self.d0, self.min_clearance)
+        m = geo.mask
+        p0, p1, p2 = np.where(m, p0, 0.0), np.where(m, p1, 0.0), np.where(m, p2, 0.0)
+        u = geo.normal
+        uu = u[..., :, None] * u[..., None, :]
+        inv_rho = np.where(
+            np.isfinite(geo.rho) & m, 1.0 / np.where(geo.rho > 0, geo.rho, np.inf), 0.0
+        )
+        blocks = p2[..., None, None] * uu + (p1 * inv_rho)[..., None, None] * (_I2 - uu)
+        val = p0.sum(axis=(1, 2))
+        grad = np.sum(p1[..., None] * u, axis=2)  # (B, N, 2)
+        return FieldEval(val, grad.reshape(b, -1), _block_diag(blocks.sum(axis=2)))
+
+
+@dataclass(frozen=True)
+class UniformField(FieldTerm):
+    """A uniform force field (wind, current, in-plane gravity): φ = −Σ_i w_i f·x_i, zero Hessian.
+
+    ``force`` (2,) or (B, 2) is per unit weight; ``weights`` (N,) are typically the masses.
+    """
+
+    force: np.ndarray
+    weights: np.ndarray
+
+    def __post_init__(self) -> None:
+        f = as_float_array("UniformField.force", self.force)
+        if f.shape[-1:] != (2,) or f.ndim > 2:
+            raise ShapeError(f"UniformField.force: expected (2,) or (B, 2), got {f.shape}")
+        object.__setattr__(self, "force", f)
+        object.__setattr__(
+            self, "weights", as_float_array("UniformField.weights", self.weights, (None,))
+        )
+
+    def evaluate(self, pos: np.ndarray, ctx: FieldContext) -> FieldEval:
+        n_rob = self.weights.shape[0]
+        _check_pos(pos, n_rob, "UniformField")
+        b = pos.shape[0]
+        f = np.broadcast_to(self.force, (b, 2))
+        val = -np.einsum("n,bnd,bd->b", self.weights, pos, f)
+        grad = -self.weights[None, :, None] * f[:, None, :]
+        return FieldEval(val, grad.reshape(b, -1), np.zeros((b, 2 * n_rob, 2 * n_rob)))
+
+
+# ----------------------------------------------------------------------------- internal fields
+
+
+@dataclass(frozen=True)
+class DisplacementFormation(FieldTerm):
+    """½ Σ_(i,j)∈E w_ij |x_j − x_i − s R(α) δ_ij|² (constant Hessian: weighted Laplacian ⊗ I2).
+
+    ``offsets`` δ_ij (E, 2) or (B, E, 2); ``weights`` (E,) or (B, E); ``scale`` s and
+    ``rotation`` α scalars or (B,).
+    """
+
+    num_robots: int
+    edges: np.ndarray
+    offsets: np.ndarray
+    weights: np.ndarray | float = 1.0
+    scale: np.ndarray | float = 1.0
+    rotation: np.ndarray | float = 0.0
+
+    def __post_init__(self) -> None:
+        e = _edges("DisplacementFormation.edges", self.edges, self.num_robots)
+        object.__setattr__(self, "edges", e)
+        object.__setattr__(
+            self, "offsets", _per_edge("DisplacementFormation.offsets", self.offsets, len(e), (2,))
+        )
+        w = _per_edge("DisplacementFormation.weights", self.weights, len(e))
+        check_positive("DisplacementFormation.weights", np.asarray(w), strict=False)
+        object.__setattr__(self, "weights", w)
+
+    def evaluate(self, pos: np.ndarray, ctx: FieldContext) -> FieldEval:
+        _check_pos(pos, self.num_robots, "DisplacementFormation")
+        b, n_rob = pos.shape[0], self.num_robots
+        i, j = self.edges[:, 0], self.edges[:, 1]
+        rot = _rot(np.broadcast_to(np.asarray(self.rotation, dtype=np.float64), (b,)))
+        s = np.broadcast_to(np.asarray(self.scale, dtype=np.float64), (b,))
+        target = s[:, None, None] * np.einsum(
+            "bij,bej->bei", rot, np.broadcast_to(self.offsets, (b, *self.offsets.shape[-2:]))
+        )
+        w = np.broadcast_to(self.weights, (b, len(i)))
+        r = pos[:, j] - pos[:, i] - target
+        val = 0.5 * np.sum(w * np.sum(r * r, axis=-1), axis=-1)
+        ge = w[..., None] * r
+        ke = w[..., None, None] * _I2
+        return FieldEval(val, _pair_grad(i, j, ge, n_rob), _pair_hessian(i, j, ke, n_rob))
+
+
+@dataclass(frozen=True)
+class DistanceFormation(FieldTerm):
+    """¼ Σ_(i,j)∈E w_ij (|x_j − x_i|² − d_ij²)² (rotation-invariant formation potential)."""
+
+    num_robots: int
+    edges: np.ndarray
+    distances: np.ndarray
+    weights: np.ndarray | float = 1.0
+
+    def __post_init__(self) -> None:
+        e = _edges("DistanceFormation.edges", self.edges, self.num_robots)
+        object.__setattr__(self, "edges", e)
+        d = _per_edge("DistanceFormation.distances", self.distances, len(e))
+        check_positive("DistanceFormation.distances", np.asarray(d))
+        object.__setattr__(self, "distances", d)
+        w = _per_edge("DistanceFormation.weights", self.weights, len(e))
+        check_positive("DistanceFormation.weights", np.asarray(w), strict=False)
+        object.__setattr__(self, "weights", w)
+
+    def evaluate(self, pos: np.ndarray, ctx: FieldContext) -> FieldEval:
+        _check_pos(pos, self.num_robots, "DistanceFormation")
+        b, n_rob = pos.shape[0], self.num_robots
+        i, j = self.edges[:, 0], self.edges[:, 1]
+        w = np.broadcast_to(self.weights, (b, len(i)))
+        d = np.broadcast_to(self.distances, (b, len(i)))
+        e = pos[:, j] - pos[:, i]
+        q = np.sum(e * e, axis=-1) - d * d
+        val = 0.25 * np.sum(w * q * q, axis=-1)
+        ge = (w * q)[..., None] * e
+        ke = w[..., None, None] * (
+            q[..., None, None] * _I2 + 2.0 * e[..., :, None] * e[..., None, :]
+        )
+        return FieldEval(val, _pair_grad(i, j, ge, n_rob), _pair_hessian(i, j, ke, n_rob))
+
+
+@dataclass(frozen=True)
+class RobotRepulsion(FieldTerm):
+    """FIRAS repulsion on pairwise clearances d_ij = |x_j − x_i| − r_i − r_j (internal field).
+
+    ``pairs`` (E, 2) defaults to every pair.
+    """
+
+    radius: np.ndarray
+    eta: float
+    d0: float
+    pairs: np.ndarray | None = None
+    min_clearance: float = 1e-3
+    _ij: tuple = field(default=(), repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        r = as_float_array("RobotRepulsion.radius", self.radius, (None,))
+        check_positive("RobotRepulsion.radius", r, strict=False)
+        object.__setattr__(self, "radius", r)
+        if not self.eta > 0 or not self.d0 > 0 or not 0 < self.min_clearance < self.d0:
+            raise ShapeError(
+                f"RobotRepulsion: need eta > 0, d0 > 0 and 0 < min_clearance < d0, got "
+                f"eta={self.eta}, d0={self.d0}, min_clearance={self.min_clearance}"
+            )
+        n = r.shape[0]
+        if self.pairs is None:
+            ii, jj = np.triu_indices(n, 1)
+            pairs = np.stack([ii, jj], 1).astype(np.intp)
+        else:
+            pairs = _edges("RobotRepulsion.pairs", self.pairs, n)
+        object.__setattr__(self, "pairs", pairs)
+
+    def evaluate(self, pos: np.ndarray, ctx: FieldContext) -> FieldEval:
+        n_rob = self.radius.shape[0]
+        _check_pos(pos, n_rob, "RobotRepulsion")
+        i, j = self.pairs[:, 0], self.pairs[:, 1]
+        e = pos[:, j] - pos[:, i]
+        dist = np.sqrt(np.sum(e * e, axis=-1))
+        safe = np.where(dist > 0, dist, 1.0)
+        u = e / safe[..., None]
+        d = dist - self.radius[i] - self.radius[j]
+        p0, p1, p2 = firas(d, self.eta, self.d0, self.min_clearance)
+        uu = u[..., :, None] * u[..., None, :]
+        ke = p2[..., None, None] * uu + (p1 / safe)[..., None, None] * (_I2 - uu)
+        ge = p1[..., None] * u
+        return FieldEval(p0.sum(-1), _pair_grad(i, j, ge, n_rob), _pair_hessian(i, j, ke, n_rob))

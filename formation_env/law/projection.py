@@ -1,0 +1,150 @@
+"""Projections (DESIGN §4 steps 5 and 8).
+
+* :func:`project_velocity`: the M-weighted least change of a desired velocity that meets
+  every velocity-level constraint at once — linear rows exactly, nonlinear rows by
+  Gauss–Newton — in the least-squares sense when rows are redundant or conflict. The
+  multipliers ν are the constraint forces M(Ẋ − Ẋ_des) = −Cᵀν: the internal field that
+  the paper solves eq. (19) for.
+* :func:`project_positions`: M-weighted Newton iterations back onto c(X) = 0, so holonomic
+  constraints do not drift over long episodes.
+
+Every correction is solved by one batched SVD of the mass-scaled rows C M^{-1/2}; rows whose
+singular values fall under ``rcond`` times the largest are dropped (pseudo-inverse).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from formation_env.law.constraints import HolonomicConstraint, VelocityConstraint, stack_holonomic
+
+__all__ = ["PositionProjection", "VelocityProjection", "project_positions", "project_velocity"]
+
+
+def _min_norm_correction(rows: np.ndarray, rhs: np.ndarray, inv_sqrt_m: np.ndarray, rcond: float):
+    """Least M-norm dv with rows·dv = rhs (least squares if inconsistent); also ν = (C M⁻¹ Cᵀ)⁺ (−rhs).
+
+    rows (B, k, n), rhs (B, k), inv_sqrt_m (B, n). Returns dv (B, n), nu (B, k).
+    """
+    c = rows * inv_sqrt_m[:, None, :]
+    u, s, vh = np.linalg.svd(c, full_matrices=False)
+    keep = s > rcond * np.maximum(s[:, :1], 1e-300)
+    s_inv = np.where(keep, 1.0 / np.where(keep, s, 1.0), 0.0)
+    ur = np.einsum("bkr,bk->br", u, rhs)
+    dy = np.einsum("brn,br->bn", vh, s_inv * ur)
+    nu = -np.einsum("bkr,br->bk", u, s_inv * s_inv * ur)
+    return dy * inv_sqrt_m, nu
+
+
+@dataclass(frozen=True)
+class VelocityProjection:
+    """Result of :func:`project_velocity`."""
+
+    vel: np.ndarray  # (B, n)
+    multipliers: np.ndarray  # (B, k) constraint forces ν: M(vel − vel_des) = −Cᵀ ν
+    residual: np.ndarray  # (B,) max |row residual|
+    iterations: np.ndarray  # (B,) Gauss–Newton iterations used
+
+
+def project_velocity(
+    vel_des: np.ndarray,
+    mass_coord: np.ndarray,
+    pos: np.ndarray,
+    heading: np.ndarray,
+    *,
+    linear_rows: np.ndarray,
+    nonlinear: Sequence[VelocityConstraint] = (),
+    rcond: float = 1e-10,
+    gn_iters: int = 20,
+    gn_tol: float = 1e-12,
+) -> VelocityProjection:
+    """Least M-weighted change of ``vel_des`` (B, n) meeting ``linear_rows`` (B, k, n) Ẋ = 0 and
+    every nonlinear constraint r(X, Ẋ) = 0.
+
+    ``mass_coord`` (B, n) or (n,) is the diagonal of M. Gauss–Newton linearises the nonlinear rows
+    at the current iterate and re-solves from ``vel_des`` with all rows stacked; each batch row stops
+    (and is frozen, so results never depend on the batch) once its max residual is under ``gn_tol``.
+    """
+    b, n = vel_des.shape
+    inv_sqrt_m = np.broadcast_to(1.0 / np.sqrt(mass_coord), (b, n))
+    k_lin = linear_rows.shape[1]
+    vel = vel_des
+    nu = np.zeros((b, k_lin))
+    if k_lin:
+        rhs = -np.einsum("bkn,bn->bk", linear_rows, vel_des)
+        dv, nu = _min_norm_correction(linear_rows, rhs, inv_sqrt_m, rcond)
+        vel = vel_des + dv
+    iters = np.zeros(b, dtype=np.int64)
+    k_nl = sum(c.num_rows for c in nonlinear)
+    if k_nl == 0:
+        res = (
+            np.max(np.abs(np.einsum("bkn,bn->bk", linear_rows, vel)), axis=1)
+            if k_lin
+            else np.zeros(b)
+        )
+        return VelocityProjection(vel, nu, res, iters)
+    nu = np.concatenate([nu, np.zeros((b, k_nl))], axis=1)
+    vel3 = vel.reshape(b, -1, 2)
+    for _ in range(gn_iters):
+        r = np.concatenate([c.residual(pos, heading, vel3) for c in nonlinear], axis=1)
+        active = np.max(np.abs(r), axis=1) >= gn_tol
+        if not np.any(active):
+            break
+        jac = np.concatenate([c.velocity_jacobian(pos, heading, vel3) for c in nonlinear], axis=1)
+        rows = np.concatenate([linear_rows, jac], axis=1)[active]
+        target = np.einsum("bkn,bn->bk", jac[active], vel[active]) - r[active]
+        rhs = np.concatenate([np.zeros((rows.shape[0], k_lin)), target], axis=1)
+        vd = vel_des[active]
+        dv, nu_a = _min_norm_correction(
+            rows, rhs - np.einsum("bkn,bn->bk", rows, vd), inv_sqrt_m[active], rcond
+        )
+        vel = vel.copy()
+        vel[active] = vd + dv
+        nu[active] = nu_a
+        iters[active] += 1
+        vel3 = vel.reshape(b, -1, 2)
+    r = np.concatenate([c.residual(pos, heading, vel3) for c in nonlinear], axis=1)
+    res = np.max(np.abs(r), axis=1)
+    if k_lin:
+        res = np.maximum(res, np.max(np.abs(np.einsum("bkn,bn->bk", linear_rows, vel)), axis=1))
+    return VelocityProjection(vel, nu, res, iters)
+
+
+@dataclass(frozen=True)
+class PositionProjection:
+    """Result of :func:`project_positions`."""
+
+    pos: np.ndarray  # (B, N, 2)
+    residual: np.ndarray  # (B,) max |c(X)| after projection
+    iterations: np.ndarray  # (B,)
+
+
+def project_positions(
+    pos: np.ndarray,
+    mass_coord: np.ndarray,
+    constraints: Sequence[HolonomicConstraint],
+    *,
+    tol: float = 1e-10,
+    max_iter: int = 30,
+    rcond: float = 1e-10,
+) -> PositionProjection:
+    """M-weighted Newton projection of ``pos`` (B, N, 2) onto c(X) = 0 (stops per row at ``tol``)."""
+    b, n_rob = pos.shape[:2]
+    iters = np.zeros(b, dtype=np.int64)
+    if not constraints:
+        return PositionProjection(pos, np.zeros(b), iters)
+    inv_sqrt_m = np.broadcast_to(1.0 / np.sqrt(mass_coord), (b, 2 * n_rob))
+    x = pos.reshape(b, -1).copy()
+    for _ in range(max_iter):
+        c, jac = stack_holonomic(constraints, x.reshape(b, n_rob, 2))
+        active = np.max(np.abs(c), axis=1) >= tol
+        if not np.any(active):
+            break
+        dx, _ = _min_norm_correction(jac[active], -c[active], inv_sqrt_m[active], rcond)
+        x[active] += dx
+        iters[active] += 1
+    c, _ = stack_holonomic(constraints, x.reshape(b, n_rob, 2))
+    return PositionProjection(x.reshape(b, n_rob, 2), np.max(np.abs(c), axis=1), iters)

@@ -1,0 +1,446 @@
+"""One step of the formation law (DESIGN §4 steps 1–8), batched, state in, state out.
+
+    fields → tangent → span → λ → velocity constraints → saturation per group
+           → vehicles → integration (Euler with substeps, or RK4) → position projection
+
+Collisions (step 9) belong to the world layer, which is the only one that knows pymunk;
+the law asks it for obstacle distances through ``geometry_fn`` and never imports it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from formation_env.errors import InfeasibleConstraintsError, ShapeError
+from formation_env.law._checks import as_float_array, check_positive
+from formation_env.law.constraints import HolonomicConstraint, VelocityConstraint, stack_holonomic
+from formation_env.law.fields import FieldContext, FieldTerm, ObstacleGeometry, evaluate_fields
+from formation_env.law.projection import project_positions, project_velocity
+from formation_env.law.span import span_direction, tangent_basis
+from formation_env.law.vehicles import (
+    HOLONOMIC,
+    VehicleSpec,
+    car_turn_limit,
+    desired_turn_rate,
+    speed_limits,
+)
+
+__all__ = [
+    "FormationModel",
+    "LawParams",
+    "LawState",
+    "StepInfo",
+    "constraint_groups",
+    "lambda_blocks",
+    "law_step",
+]
+
+GeometryFn = Callable[[np.ndarray, np.ndarray], ObstacleGeometry]
+
+
+@dataclass(frozen=True)
+class LawParams:
+    """Numerical parameters of the law (units: seconds, metres)."""
+
+    dt: float = 0.05
+    substeps: int = 1
+    integrator: str = "euler"  # "euler" (with substeps) or "rk4"
+    tau: float = 1.0
+    mu_floor: float = 1e-2
+    projection_tol: float = 1e-10
+    projection_max_iter: int = 30
+    gauss_newton_iters: int = 20
+    gauss_newton_tol: float = 1e-12
+    rank_tol: float = 1e-9
+
+    def __post_init__(self) -> None:
+        for name in ("dt", "tau", "mu_floor", "projection_tol", "gauss_newton_tol", "rank_tol"):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and np.isfinite(v) and v > 0):
+                raise ShapeError(f"LawParams.{name}: must be a positive finite number, got {v!r}")
+        for name in ("substeps", "projection_max_iter", "gauss_newton_iters"):
+            v = getattr(self, name)
+            if not (isinstance(v, int | np.integer) and v >= 1):
+                raise ShapeError(f"LawParams.{name}: must be an integer >= 1, got {v!r}")
+        if self.integrator not in ("euler", "rk4"):
+            raise ShapeError(
+                f"LawParams.integrator: expected 'euler' or 'rk4', got {self.integrator!r}"
+            )
+
+
+def constraint_groups(
+    num_robots: int, constraints: Sequence[HolonomicConstraint | VelocityConstraint]
+) -> np.ndarray:
+    """Label (N,) of the connected components of robots joined by constraints (union–find)."""
+    parent = list(range(num_robots))
+
+    def find(a: int) -> int:
+        while parent[a] != a:
+            parent[a] = parent[parent[a]]
+            a = parent[a]
+        return a
+
+    for con in constraints:
+        rob = list(con.robots)
+        for r in rob[1:]:
+            ra, rb = find(rob[0]), find(r)
+            if ra != rb:
+                parent[max(ra, rb)] = min(ra, rb)
+    roots = np.array([find(i) for i in range(num_robots)])
+    _, labels = np.unique(roots, return_inverse=True)
+    return labels.astype(np.intp)
+
+
+@dataclass(frozen=True)
+class FormationModel:
+    """Everything fixed about a team: masses, field terms, constraints, vehicles, parameters.
+
+    ``velocity`` holds the formation-level velocity constraints (towing, pursuit, equal
+    speeds, parallel headings); the vehicles' no-slip rows come from ``vehicles``.
+    """
+
+    mass: np.ndarray
+    fields: tuple[FieldTerm, ...] = ()
+    holonomic: tuple[HolonomicConstraint, ...] = ()
+    velocity: tuple[VelocityConstraint, ...] = ()
+    vehicles: VehicleSpec | None = None
+    params: LawParams = field(default_factory=LawParams)
+    groups: np.ndarray = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        m = as_float_array("FormationModel.mass", self.mass, (None,))
+        if m.shape[0] == 0:
+            raise ShapeError("FormationModel.mass: a team needs at least one robot")
+        check_positive("FormationModel.mass", m)
+        object.__setattr__(self, "mass", m)
+        n = m.shape[0]
+        object.__setattr__(self, "fields", tuple(self.fields))
+        object.__setattr__(self, "holonomic", tuple(self.holonomic))
+        object.__setattr__(self, "velocity", tuple(self.velocity))
+        veh = self.vehicles if self.vehicles is not None else VehicleSpec.uniform(n)
+        if veh.num_robots != n:
+            raise ShapeError(
+                f"FormationModel.vehicles: describes {veh.num_robots} robots, mass has {n}"
+            )
+        object.__setattr__(self, "vehicles", veh)
+        for con in (*self.holonomic, *self.velocity):
+            con.check(n)
+        object.__setattr__(self, "groups", constraint_groups(n, (*self.holonomic, *self.velocity)))
+
+    @property
+    def num_robots(self) -> int:
+        return int(self.mass.shape[0])
+
+    @property
+    def mass_coord(self) -> np.ndarray:
+        """Diagonal of M, (2N,)."""
+        return np.repeat(self.mass, 2)
+
+    def project(self, pos: np.ndarray):
+        """Project ``pos`` (B, N, 2) onto the holonomic constraints; see :func:`project_positions`."""
+        p = self.params
+        return project_positions(
+            pos,
+            self.mass_coord,
+            self.holonomic,
+            tol=p.projection_tol,
+            max_iter=p.projection_max_iter,
+        )
+
+    def feasible_start(self, pos: np.ndarray) -> np.ndarray:
+        """Project a start configuration onto c(X) = 0, raising if the constraints cannot be met."""
+        pos = as_float_array("pos", pos, (None, self.num_robots, 2))
+        res = self.project(pos)
+        bad = res.residual > 1e3 * self.params.projection_tol
+        if np.any(bad):
+            b = int(np.argmax(bad))
+            c = np.concatenate([con.residual(res.pos[b : b + 1])[0] for con in self.holonomic])
+            worst, offset = int(np.argmax(np.abs(c))), 0
+            for con in self.holonomic:
+                if worst < offset + con.num_rows:
+                    break
+                offset += con.num_rows
+            raise InfeasibleConstraintsError(
+                f"holonomic constraints cannot all hold near the start configuration of env {b}: "
+                f"max |c| = {res.residual[b]:.3g} after {int(res.iterations[b])} Newton iterations, "
+                f"worst {con.describe()} (residual {c[worst]:.3g}); check that the distances are consistent"
+            )
+        return res.pos
+
+
+@dataclass(frozen=True)
+class LawState:
+    """Team state: ``pos`` (B, N, 2), ``heading`` (B, N), time ``t`` (B,), last velocity ``vel`` (B, N, 2)."""
+
+    pos: np.ndarray
+    heading: np.ndarray
+    t: np.ndarray
+    vel: np.ndarray
+
+    @staticmethod
+    def at_rest(
+        pos: np.ndarray, heading: np.ndarray | None = None, t: np.ndarray | None = None
+    ) -> LawState:
+        pos = np.asarray(pos, dtype=np.float64)
+        b, n = pos.shape[:2]
+        heading = np.zeros((b, n)) if heading is None else np.asarray(heading, dtype=np.float64)
+        t = np.zeros(b) if t is None else np.asarray(t, dtype=np.float64)
+        return LawState(pos, heading, t, np.zeros_like(pos))
+
+    @property
+    def batch_size(self) -> int:
+        return int(self.pos.shape[0])
+
+
+@dataclass(frozen=True)
+class StepInfo:
+    """Everything one law step computed (values at the start of the step unless stated)."""
+
+    h: np.ndarray  # (B, N, 2) span direction
+    mu: np.ndarray  # (B, m) modal spectrum, ascending (l_j = −μ_j)
+    vel_des: np.ndarray  # (B, N, 2) Λ h (or the velocity action)
+    vel: np.ndarray  # (B, N, 2) applied velocity (after constraints, limits, vehicles)
+    omega: np.ndarray  # (B, N) applied turn rate
+    multipliers: np.ndarray  # (B, k) constraint forces ν of the velocity projection
+    constraint_force: np.ndarray  # (B, N, 2) M(vel − vel_des) before saturation
+    phi: np.ndarray  # (B,) field value
+    saturation: np.ndarray  # (B, N) group saturation factor s ≤ 1
+    velocity_residual: np.ndarray  # (B,) max |velocity-constraint row| over the step's stages
+    holonomic_residual: np.ndarray  # (B,) max |c(X)| after the position projection
+    projection_iterations: np.ndarray  # (B,) Newton iterations of the position projection
+
+
+def lambda_blocks(gain: np.ndarray, angle: np.ndarray) -> np.ndarray:
+    """λ_i = σ_i R(α_i) (DESIGN §4 step 4): gains and angles (B, N) -> blocks (B, N, 2, 2)."""
+    c, s = np.cos(angle), np.sin(angle)
+    return gain[..., None, None] * np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)
+
+
+@dataclass(frozen=True)
+class _Stage:
+    vel: np.ndarray
+    omega: np.ndarray
+    h: np.ndarray
+    mu: np.ndarray
+    vel_des: np.ndarray
+    multipliers: np.ndarray
+    force: np.ndarray
+    phi: np.ndarray
+    saturation: np.ndarray
+    vres: np.ndarray
+
+
+def _group_saturation(speed: np.ndarray, limit: np.ndarray, groups: np.ndarray) -> np.ndarray:
+    """One factor s = min(1, min_i∈g limit_i/|v_i|) per constrained group, broadcast to robots."""
+    ratio = np.where(speed > limit, limit / np.where(speed > 0, speed, 1.0), 1.0)
+    num_groups = int(groups.max()) + 1
+    per_group = np.ones((speed.shape[0], num_groups))
+    np.minimum.at(per_group, (slice(None), groups), ratio)
+    return per_group[:, groups]
+
+
+def _stage(
+    model: FormationModel,
+    fields: Sequence[FieldTerm],
+    pos: np.ndarray,
+    heading: np.ndarray,
+    t: np.ndarray,
+    lam: np.ndarray | None,
+    vel_override: np.ndarray | None,
+    geometry_fn: GeometryFn | None,
+) -> _Stage:
+    """Steps 1–7 of the law at one state: the velocity and turn rate to integrate."""
+    p = model.params
+    b, n_rob = pos.shape[:2]
+    mc = model.mass_coord
+    geo = geometry_fn(pos, t) if geometry_fn is not None else None
+    fe = evaluate_fields(fields, pos, FieldContext(t, geo))  # step 1
+    _, jac_h = stack_holonomic(model.holonomic, pos)
+    tangent = tangent_basis(jac_h, rank_tol=p.rank_tol)  # step 2, eq. (19.a)
+    h, mu = span_direction(
+        fe.grad,
+        fe.hess,
+        model.mass,
+        tangent=tangent,
+        mu_floor=p.mu_floor,
+        tau=p.tau,
+        grad_t=fe.grad_t,
+        check=False,
+    )  # step 3, eq. (18)
+    h = h.reshape(b, n_rob, 2)
+    base = h if vel_override is None else vel_override
+    vel_des = base if lam is None else np.einsum("bnij,bnj->bni", lam, base)  # step 4
+    # step 5: every velocity-level row at once
+    veh = model.vehicles
+    lin_form = [c.rows(pos, heading) for c in model.velocity if c.linear]
+    nonlin = [c for c in model.velocity if not c.linear]
+    form_rows = np.concatenate([jac_h, *lin_form], axis=1) if lin_form else jac_h
+    no_slip = veh.no_slip_constraints()
+    vd = vel_des.reshape(b, -1)
+    kw = dict(nonlinear=nonlin, gn_iters=p.gauss_newton_iters, gn_tol=p.gauss_newton_tol)
+    if no_slip:
+        slip_rows = np.concatenate([c.rows(pos, heading) for c in no_slip], axis=1)
+        all_rows = np.concatenate([form_rows, slip_rows], axis=1)
+        proj = project_velocity(vd, mc, pos, heading, linear_rows=all_rows, **kw)
+        # the direction the formation alone allows: where non-holonomic robots turn to (step 7)
+        free = project_velocity(vd, mc, pos, heading, linear_rows=form_rows, **kw)
+        omega = desired_turn_rate(heading, free.vel.reshape(b, n_rob, 2), veh)
+    else:
+        all_rows = form_rows
+        proj = project_velocity(vd, mc, pos, heading, linear_rows=form_rows, **kw)
+        omega = np.zeros((b, n_rob))
+    vel = proj.vel.reshape(b, n_rob, 2)
+    force = (mc * (proj.vel - vd)).reshape(b, n_rob, 2)
+    # step 6: one saturation factor per constrained group (keeps every homogeneous row)
+    speed = np.linalg.norm(vel, axis=-1)
+    sat = _group_saturation(speed, speed_limits(omega, veh), model.groups)
+    vel = vel * sat[..., None]
+    # step 7: car-like turn rate depends on the (saturated) forward speed
+    if np.any(veh.kind != HOLONOMIC):
+        fwd = vel[..., 0] * np.cos(heading) + vel[..., 1] * np.sin(heading)
+        omega = car_turn_limit(omega, fwd, veh)
+    return _Stage(
+        vel,
+        omega,
+        h,
+        mu,
+        vel_des,
+        proj.multipliers,
+        force,
+        fe.value,
+        sat,
+        velocity_residual(all_rows, nonlin, pos, heading, vel),
+    )
+
+
+def velocity_residual(
+    rows: np.ndarray,
+    nonlinear: Sequence[VelocityConstraint],
+    pos: np.ndarray,
+    heading: np.ndarray,
+    vel: np.ndarray,
+) -> np.ndarray:
+    """Max |residual| (B,) of the linear ``rows`` (B, k, 2N) and the nonlinear constraints at ``vel``."""
+    b = vel.shape[0]
+    res = np.zeros(b)
+    if rows.shape[1]:
+        res = np.max(np.abs(np.einsum("bkn,bn->bk", rows, vel.reshape(b, -1))), axis=1)
+    for c in nonlinear:
+        res = np.maximum(res, np.max(np.abs(c.residual(pos, heading, vel)), axis=1))
+    return res
+
+
+def _check_state(model: FormationModel, state: LawState) -> LawState:
+    n = model.num_robots
+    pos = as_float_array("state.pos", state.pos, (None, n, 2))
+    b = pos.shape[0]
+    heading = as_float_array("state.heading", state.heading, (b, n))
+    t = as_float_array("state.t", state.t, (b,))
+    vel = as_float_array("state.vel", state.vel, (b, n, 2))
+    return LawState(pos, heading, t, vel)
+
+
+def law_step(
+    model: FormationModel,
+    state: LawState,
+    *,
+    lam: np.ndarray | None = None,
+    vel_override: np.ndarray | None = None,
+    fields: Sequence[FieldTerm] | None = None,
+    geometry_fn: GeometryFn | None = None,
+) -> tuple[LawState, StepInfo]:
+    """Advance the team by ``model.params.dt`` under the formation law.
+
+    Args:
+        model: the team (masses, fields, constraints, vehicles, parameters).
+        state: positions (B, N, 2), headings (B, N), time (B,), last velocity.
+        lam: λ(t) blocks (B, N, 2, 2), one per robot (eq. 18); ``None`` is λ = I (the pure law).
+        vel_override: (B, N, 2) desired velocities that replace h (the ``velocity`` ablation).
+        fields: field terms to use this step instead of ``model.fields`` (action-shaped φ_int).
+        geometry_fn: ``(pos, t) -> ObstacleGeometry`` for the obstacle field (the world layer).
+
+    Returns:
+        The new state and a :class:`StepInfo`. Inputs are never modified.
+    """
+    state = _check_state(model, state)
+    b, n = state.pos.shape[:2]
+    if lam is not None:
+        lam = as_float_array("lam", lam, (b, n, 2, 2))
+    if vel_override is not None:
+        vel_override = as_float_array("vel_override", vel_override, (b, n, 2))
+    terms = model.fields if fields is None else tuple(fields)
+    p = model.params
+    pos, heading, t = state.pos, state.heading, state.t
+    first: _Stage | None = None
+    vres = np.zeros(b)
+    if p.integrator == "euler":
+        dt = p.dt / p.substeps
+        for _ in range(p.substeps):
+            st = _stage(model, terms, pos, heading, t, lam, vel_override, geometry_fn)
+            first = first or st
+            vres = np.maximum(vres, st.vres)
+            pos = pos + dt * st.vel
+            heading = heading + dt * st.omega
+            t = t + dt
+            proj = model.project(pos)
+            pos = proj.pos
+        vel_applied = st.vel if p.substeps == 1 else (pos - state.pos) / p.dt
+    else:
+        dt = p.dt
+        k1 = first = _stage(model, terms, pos, heading, t, lam, vel_override, geometry_fn)
+        k2 = _stage(
+            model,
+            terms,
+            pos + 0.5 * dt * k1.vel,
+            heading + 0.5 * dt * k1.omega,
+            t + 0.5 * dt,
+            lam,
+            vel_override,
+            geometry_fn,
+        )
+        k3 = _stage(
+            model,
+            terms,
+            pos + 0.5 * dt * k2.vel,
+            heading + 0.5 * dt * k2.omega,
+            t + 0.5 * dt,
+            lam,
+            vel_override,
+            geometry_fn,
+        )
+        k4 = _stage(
+            model,
+            terms,
+            pos + dt * k3.vel,
+            heading + dt * k3.omega,
+            t + dt,
+            lam,
+            vel_override,
+            geometry_fn,
+        )
+        vel_applied = (k1.vel + 2 * k2.vel + 2 * k3.vel + k4.vel) / 6.0
+        omega = (k1.omega + 2 * k2.omega + 2 * k3.omega + k4.omega) / 6.0
+        vres = np.max(np.stack([k.vres for k in (k1, k2, k3, k4)]), axis=0)
+        proj = model.project(pos + dt * vel_applied)
+        pos, heading, t = proj.pos, heading + dt * omega, t + dt
+    heading = (heading + np.pi) % (2 * np.pi) - np.pi
+    assert first is not None
+    new = LawState(pos, heading, t, vel_applied)
+    info = StepInfo(
+        h=first.h,
+        mu=first.mu,
+        vel_des=first.vel_des,
+        vel=vel_applied,
+        omega=first.omega,
+        multipliers=first.multipliers,
+        constraint_force=first.force,
+        phi=first.phi,
+        saturation=first.saturation,
+        velocity_residual=vres,
+        holonomic_residual=proj.residual,
+        projection_iterations=proj.iterations,
+    )
+    return new, info

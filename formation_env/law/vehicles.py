@@ -1,0 +1,174 @@
+"""Vehicle kinematics (DESIGN §4 step 7).
+
+Holonomic robots take any planar velocity. Non-holonomic ones (unicycle, differential
+drive, car-like) move only along their heading at the start of the step — the
+no-slip rows −sin θ ẋ + cos θ ẏ = 0 enter the velocity projection — and turn, with a
+bounded rate, toward the direction that the formation constraints alone would allow:
+
+* unicycle: |v| ≤ v_max, |ω| ≤ ω_max;
+* differential drive: wheel speeds v ± ω b/2 within ±w_max (b the track width), so the
+  forward speed limit is w_max − |ω| b/2;
+* car-like: ω = v tan δ / L with |δ| ≤ δ_max, i.e. |ω| ≤ |v| tan δ_max / L.
+
+Heterogeneous teams are one :class:`VehicleSpec` with a kind per robot.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from formation_env.errors import ShapeError
+from formation_env.law._checks import as_float_array
+from formation_env.law.constraints import NoSlipConstraint
+
+__all__ = [
+    "CAR",
+    "DIFF_DRIVE",
+    "HOLONOMIC",
+    "KIND_NAMES",
+    "UNICYCLE",
+    "VehicleSpec",
+    "car_turn_limit",
+    "desired_turn_rate",
+    "speed_limits",
+]
+
+HOLONOMIC, UNICYCLE, DIFF_DRIVE, CAR = 0, 1, 2, 3
+KIND_NAMES = {"holonomic": HOLONOMIC, "unicycle": UNICYCLE, "diff_drive": DIFF_DRIVE, "car": CAR}
+
+
+@dataclass(frozen=True)
+class VehicleSpec:
+    """Per-robot vehicle kinds and limits, all arrays of shape (N,).
+
+    ``kind`` holds :data:`HOLONOMIC`, :data:`UNICYCLE`, :data:`DIFF_DRIVE` or :data:`CAR`.
+    Limits that do not apply to a robot's kind are ignored. ``heading_gain`` [1/s] sets how
+    fast a non-holonomic robot turns toward its desired direction (before the rate bound).
+    """
+
+    kind: np.ndarray
+    v_max: np.ndarray
+    omega_max: np.ndarray
+    wheel_speed_max: np.ndarray
+    track_width: np.ndarray
+    steer_max: np.ndarray
+    wheelbase: np.ndarray
+    heading_gain: np.ndarray
+
+    def __post_init__(self) -> None:
+        kind = np.asarray(self.kind)
+        if kind.ndim != 1 or not np.issubdtype(kind.dtype, np.integer):
+            raise ShapeError(
+                f"VehicleSpec.kind: expected an integer array (N,), got {kind.dtype} {kind.shape}"
+            )
+        bad = ~np.isin(kind, list(KIND_NAMES.values()))
+        if np.any(bad):
+            raise ShapeError(
+                f"VehicleSpec.kind: unknown kind {int(kind[bad][0])} for robot {int(np.argmax(bad))}"
+            )
+        object.__setattr__(self, "kind", kind.astype(np.int64))
+        n = kind.shape[0]
+        for name in (
+            "v_max",
+            "omega_max",
+            "wheel_speed_max",
+            "track_width",
+            "steer_max",
+            "wheelbase",
+            "heading_gain",
+        ):
+            arr = as_float_array(
+                f"VehicleSpec.{name}",
+                np.broadcast_to(np.asarray(getattr(self, name), float), (n,)),
+                (n,),
+                finite=False,
+            )
+            if np.any(np.isnan(arr)) or np.any(arr <= 0):
+                i = int(np.argmax(np.isnan(arr) | (arr <= 0)))
+                raise ShapeError(
+                    f"VehicleSpec.{name}: robot {i} has {arr[i]!r}; every limit must be positive (inf allowed)"
+                )
+            object.__setattr__(self, name, arr.copy())
+        ok = self.steer_max < np.pi / 2
+        if np.any((kind == CAR) & ~ok):
+            raise ShapeError("VehicleSpec.steer_max: must be below pi/2 for car-like robots")
+
+    @staticmethod
+    def uniform(
+        num_robots: int,
+        kind: int = HOLONOMIC,
+        *,
+        v_max: float = np.inf,
+        omega_max: float = np.inf,
+        wheel_speed_max: float = np.inf,
+        track_width: float = 0.2,
+        steer_max: float = 0.6,
+        wheelbase: float = 0.3,
+        heading_gain: float = 4.0,
+    ) -> VehicleSpec:
+        """All robots of one kind with the same limits."""
+        full = lambda v: np.full(num_robots, v, dtype=np.float64)  # noqa: E731
+        return VehicleSpec(
+            np.full(num_robots, kind, dtype=np.int64),
+            full(v_max),
+            full(omega_max),
+            full(wheel_speed_max),
+            full(track_width),
+            full(steer_max),
+            full(wheelbase),
+            full(heading_gain),
+        )
+
+    @property
+    def num_robots(self) -> int:
+        return int(self.kind.shape[0])
+
+    @property
+    def nonholonomic(self) -> np.ndarray:
+        """(N,) bool: robots with a no-slip constraint."""
+        return self.kind != HOLONOMIC
+
+    def no_slip_constraints(self) -> tuple[NoSlipConstraint, ...]:
+        return tuple(NoSlipConstraint(int(i)) for i in np.flatnonzero(self.nonholonomic))
+
+
+def _wrap(a: np.ndarray) -> np.ndarray:
+    return (a + np.pi) % (2 * np.pi) - np.pi
+
+
+def desired_turn_rate(
+    heading: np.ndarray, direction: np.ndarray, spec: VehicleSpec, *, eps: float = 1e-9
+) -> np.ndarray:
+    """ω (B, N) turning each non-holonomic robot toward ``direction`` (B, N, 2), rate-bounded.
+
+    Robots whose desired direction is (near) zero do not turn; holonomic robots get ω = 0.
+    """
+    speed = np.linalg.norm(direction, axis=-1)
+    target = np.arctan2(direction[..., 1], direction[..., 0])
+    err = np.where(speed > eps, _wrap(target - heading), 0.0)
+    cap = spec.omega_max.copy()
+    dd = spec.kind == DIFF_DRIVE
+    cap[dd] = np.minimum(cap[dd], 2.0 * spec.wheel_speed_max[dd] / spec.track_width[dd])
+    omega = np.clip(spec.heading_gain * err, -cap, cap)
+    return np.where(spec.nonholonomic, omega, 0.0)
+
+
+def speed_limits(omega: np.ndarray, spec: VehicleSpec) -> np.ndarray:
+    """Per-robot speed limit (B, N): v_max, and for differential drive w_max − |ω| b/2 (≥ 0)."""
+    lim = np.broadcast_to(spec.v_max, omega.shape).copy()
+    dd = spec.kind == DIFF_DRIVE
+    if np.any(dd):
+        wheel = np.maximum(spec.wheel_speed_max - 0.5 * np.abs(omega) * spec.track_width, 0.0)
+        lim = np.where(dd, np.minimum(lim, wheel), lim)
+    return lim
+
+
+def car_turn_limit(omega: np.ndarray, forward_speed: np.ndarray, spec: VehicleSpec) -> np.ndarray:
+    """Clip car-like robots' ω to |v| tan δ_max / L (the bicycle model)."""
+    car = spec.kind == CAR
+    if not np.any(car):
+        return omega
+    cap = np.abs(forward_speed) * np.tan(spec.steer_max) / spec.wheelbase
+    return np.where(car, np.clip(omega, -cap, cap), omega)
