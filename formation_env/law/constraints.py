@@ -314,6 +314,11 @@ class VelocityConstraint:
         """∂residual/∂Ẋ (B, k, 2N)."""
         return self.rows(pos, heading)
 
+    def velocity_hessian(self, pos: np.ndarray, heading: np.ndarray, vel: np.ndarray) -> np.ndarray:
+        """∂²residual/∂Ẋ² (B, k, 2N, 2N); zero for linear rows."""
+        b, n_rob = vel.shape[:2]
+        return np.zeros((b, self.num_rows, 2 * n_rob, 2 * n_rob))
+
     def check(self, num_robots: int) -> None:
         for r in self.robots:
             if r >= num_robots:
@@ -408,6 +413,13 @@ class EqualSpeedConstraint(VelocityConstraint):
             1,
         )
 
+    def velocity_hessian(self, pos: np.ndarray, heading: np.ndarray, vel: np.ndarray) -> np.ndarray:
+        b, n_rob = vel.shape[:2]
+        out = np.zeros((b, 1, n_rob, 2, n_rob, 2))
+        out[:, 0, self.i, :, self.i, :] = 2 * np.eye(2)
+        out[:, 0, self.j, :, self.j, :] = -2 * np.eye(2)
+        return out.reshape(b, 1, 2 * n_rob, 2 * n_rob)
+
 
 @dataclass(frozen=True)
 class ParallelHeadingConstraint(VelocityConstraint):
@@ -438,3 +450,11 @@ class ParallelHeadingConstraint(VelocityConstraint):
         di = np.stack([vj[:, 1], -vj[:, 0]], -1)
         dj = np.stack([-vi[:, 1], vi[:, 0]], -1)
         return _sparse_rows(pos.shape[0], pos.shape[1], [(0, self.i, di), (0, self.j, dj)], 1)
+
+    def velocity_hessian(self, pos: np.ndarray, heading: np.ndarray, vel: np.ndarray) -> np.ndarray:
+        b, n_rob = vel.shape[:2]
+        out = np.zeros((b, 1, n_rob, 2, n_rob, 2))
+        cross = np.array([[0.0, 1.0], [-1.0, 0.0]])  # ∂²(a×b)/∂a∂b
+        out[:, 0, self.i, :, self.j, :] = cross
+        out[:, 0, self.j, :, self.i, :] = cross.T
+        return out.reshape(b, 1, 2 * n_rob, 2 * n_rob)

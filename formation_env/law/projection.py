@@ -86,26 +86,46 @@ def project_velocity(
             else np.zeros(b)
         )
         return VelocityProjection(vel, nu, res, iters)
+    # Newton on the KKT conditions of min ½|v − v_des|²_M s.t. A v = 0, r(v) = 0. From ν_nl = 0 the
+    # first iterate is the Gauss–Newton step; the Lagrangian's curvature Σ ν_k ∇²r_k then makes the
+    # convergence quadratic. Each batch row stops (and is frozen) once it meets the tolerance.
+    mc = np.broadcast_to(mass_coord, (b, n))
     nu = np.concatenate([nu, np.zeros((b, k_nl))], axis=1)
-    vel3 = vel.reshape(b, -1, 2)
+    vel = vel.copy()
+    done = np.zeros(b, dtype=bool)
     for _ in range(gn_iters):
-        r = np.concatenate([c.residual(pos, heading, vel3) for c in nonlinear], axis=1)
-        active = np.max(np.abs(r), axis=1) >= gn_tol
-        if not np.any(active):
-            break
-        jac = np.concatenate([c.velocity_jacobian(pos, heading, vel3) for c in nonlinear], axis=1)
-        rows = np.concatenate([linear_rows, jac], axis=1)[active]
-        target = np.einsum("bkn,bn->bk", jac[active], vel[active]) - r[active]
-        rhs = np.concatenate([np.zeros((rows.shape[0], k_lin)), target], axis=1)
-        vd = vel_des[active]
-        dv, nu_a = _min_norm_correction(
-            rows, rhs - np.einsum("bkn,bn->bk", rows, vd), inv_sqrt_m[active], rcond
-        )
-        vel = vel.copy()
-        vel[active] = vd + dv
-        nu[active] = nu_a
-        iters[active] += 1
         vel3 = vel.reshape(b, -1, 2)
+        r = np.concatenate([c.residual(pos, heading, vel3) for c in nonlinear], axis=1)
+        jac = np.concatenate([c.velocity_jacobian(pos, heading, vel3) for c in nonlinear], axis=1)
+        rows = np.concatenate([linear_rows, jac], axis=1)
+        stat = mc * (vel - vel_des) + np.einsum("bkn,bk->bn", rows, nu)
+        lin_res = np.einsum("bkn,bn->bk", linear_rows, vel)
+        err = np.max(np.abs(np.concatenate([r, lin_res], axis=1)), axis=1)
+        done |= (err < gn_tol) & (
+            np.max(np.abs(stat), axis=1) < 1e3 * gn_tol * (1.0 + np.max(np.abs(vel_des), axis=1))
+        )
+        act = ~done
+        if not np.any(act):
+            break
+        hess = np.concatenate([c.velocity_hessian(pos, heading, vel3) for c in nonlinear], axis=1)
+        lag = np.einsum("bk,bkmn->bmn", nu[act, k_lin:], hess[act]) + mc[act][:, :, None] * np.eye(
+            n
+        )
+        ra = rows[act]
+        k = ra.shape[1]
+        kkt = np.concatenate(
+            [
+                np.concatenate([lag, ra.transpose(0, 2, 1)], 2),
+                np.concatenate([ra, np.zeros((ra.shape[0], k, k))], 2),
+            ],
+            1,
+        )
+        rhs = -np.concatenate([stat[act], lin_res[act], r[act]], axis=1)
+        step = np.einsum("bij,bj->bi", np.linalg.pinv(kkt, rcond=rcond), rhs)
+        vel[act] += step[:, :n]
+        nu[act] += step[:, n:]
+        iters[act] += 1
+    vel3 = vel.reshape(b, -1, 2)
     r = np.concatenate([c.residual(pos, heading, vel3) for c in nonlinear], axis=1)
     res = np.max(np.abs(r), axis=1)
     if k_lin:
