@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from formation_env.errors import ShapeError
-from formation_env.law._checks import as_float_array
+from formation_env.law._checks import as_float_array, check_indices
 
 __all__ = [
     "CircleConstraint",
@@ -173,7 +173,13 @@ class RigidConstraint(HolonomicConstraint):
             ii, jj = np.triu_indices(pos.shape[0], 1)
             p = np.stack([ii, jj], 1)
         else:
-            p = np.asarray(pairs, dtype=np.intp)
+            p = np.asarray(pairs)
+            if p.ndim != 2 or p.shape[1] != 2 or not np.issubdtype(p.dtype, np.integer):
+                raise ShapeError(
+                    f"RigidConstraint.from_positions.pairs: expected integer pairs (E, 2), "
+                    f"got shape {p.shape}"
+                )
+            check_indices("RigidConstraint.from_positions.pairs", p, pos.shape[0])
         return RigidConstraint(p, np.linalg.norm(pos[p[:, 1]] - pos[p[:, 0]], axis=1))
 
     def residual(self, pos: np.ndarray) -> np.ndarray:

@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from formation_env.errors import ShapeError
+from formation_env.errors import NonFiniteError, ShapeError
 from formation_env.law._checks import as_float_array, check_indices, check_positive
 
 __all__ = [
@@ -114,6 +114,7 @@ class FieldTerm:
 
 def evaluate_fields(terms: Sequence[FieldTerm], pos: np.ndarray, ctx: FieldContext) -> FieldEval:
     """Sum of the terms (paper eq. 14): φ = φ_ext + φ_int, its gradient and Hessian J(φ)."""
+    pos = _check_pos(pos, None, "evaluate_fields")
     b, n_rob = pos.shape[0], pos.shape[1]
     n = 2 * n_rob
     total = FieldEval(np.zeros(b), np.zeros((b, n)), np.zeros((b, n, n)), None)
@@ -191,10 +192,29 @@ def _per_edge(
     )
 
 
-def _check_pos(pos: np.ndarray, n_rob: int | None, term: str) -> None:
+def _check_pos(pos: np.ndarray, n_rob: int | None, term: str) -> np.ndarray:
+    """``pos`` as a float64 (B, N, 2) array of finite values, or a ShapeError/NonFiniteError."""
+    pos = as_float_array(f"{term}: pos", pos, finite=False)
     if pos.ndim != 3 or pos.shape[2] != 2 or (n_rob is not None and pos.shape[1] != n_rob):
         want = f"(B, {n_rob if n_rob is not None else 'N'}, 2)"
         raise ShapeError(f"{term}: pos must have shape {want}, got {pos.shape}")
+    return as_float_array(f"{term}: pos", pos)
+
+
+def _check_t(ctx: FieldContext, b: int, term: str) -> np.ndarray:
+    """``ctx.t`` as a finite (B,) array (time-dependent terms only)."""
+    return as_float_array(f"{term}: ctx.t", ctx.t, (b,))
+
+
+def _bcast(name: str, value: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
+    """np.broadcast_to with an error naming the (batched) parameter that does not fit."""
+    try:
+        return np.broadcast_to(value, shape)
+    except ValueError:
+        raise ShapeError(
+            f"{name}: shape {np.shape(value)} does not broadcast to {shape} "
+            f"(a per-env parameter must have the batch size of pos)"
+        ) from None
 
 
 def _rot(alpha: np.ndarray) -> np.ndarray:
@@ -256,7 +276,7 @@ class StaticTarget(Trajectory):
         object.__setattr__(self, "point", arr)
 
     def position(self, t: np.ndarray) -> np.ndarray:
-        return np.broadcast_to(self.point, (t.shape[0], 2))
+        return _bcast("StaticTarget.point", self.point, (np.shape(t)[0], 2))
 
     def velocity(self, t: np.ndarray) -> np.ndarray:
         return np.zeros((t.shape[0], 2))
@@ -279,8 +299,8 @@ class PolylinePath(Trajectory):
         w = as_float_array("PolylinePath.waypoints", self.waypoints, (None, 2))
         if w.shape[0] < 2:
             raise ShapeError(f"PolylinePath.waypoints: need at least 2 waypoints, got {w.shape[0]}")
-        if not self.speed > 0:
-            raise ShapeError(f"PolylinePath.speed: must be positive, got {self.speed}")
+        if not (np.isfinite(self.speed) and self.speed > 0):
+            raise ShapeError(f"PolylinePath.speed: must be positive and finite, got {self.speed}")
         pts = np.vstack([w, w[:1]]) if self.loop else w
         seg = np.diff(pts, axis=0)
         length = np.linalg.norm(seg, axis=1)
@@ -293,13 +313,15 @@ class PolylinePath(Trajectory):
         object.__setattr__(self, "_cum", np.concatenate([[0.0], np.cumsum(length)]))
 
     def _locate(self, t: np.ndarray):
-        s = self.speed * np.maximum(np.asarray(t, dtype=np.float64) - self.start_time, 0.0)
+        t = np.asarray(t, dtype=np.float64)
+        s = self.speed * np.maximum(t - self.start_time, 0.0)
         total = self._cum[-1]
-        moving = np.ones_like(s, dtype=bool)
+        # the target waits at the first waypoint until start_time: zero velocity there too
+        moving = t >= self.start_time
         if self.loop:
             s = np.mod(s, total)
         else:
-            moving = s < total
+            moving &= s < total
             s = np.minimum(s, total)
         k = np.clip(np.searchsorted(self._cum, s, side="right") - 1, 0, len(self._len) - 1)
         frac = (s - self._cum[k]) / self._len[k]
@@ -326,8 +348,13 @@ class CirclePath(Trajectory):
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "center", as_float_array("CirclePath.center", self.center, (2,)))
-        if not self.radius > 0:
-            raise ShapeError(f"CirclePath.radius: must be positive, got {self.radius}")
+        if not (np.isfinite(self.radius) and self.radius > 0):
+            raise ShapeError(f"CirclePath.radius: must be positive and finite, got {self.radius}")
+        for name in ("angular_speed", "phase"):
+            if not np.isfinite(getattr(self, name)):
+                raise NonFiniteError(
+                    f"CirclePath.{name}: must be finite, got {getattr(self, name)}"
+                )
 
     def position(self, t: np.ndarray) -> np.ndarray:
         a = self.angular_speed * t + self.phase
@@ -394,13 +421,16 @@ class GoalAttraction(FieldTerm):
 
     def slot_targets(self, t: np.ndarray) -> np.ndarray:
         """(B, N, 2) world positions of the slots at time t."""
-        return self.target.position(t)[:, None, :] + self.offsets
+        t = np.asarray(t, dtype=np.float64)
+        off = _bcast("GoalAttraction.offsets", self.offsets, (t.shape[0], *self.offsets.shape[-2:]))
+        return self.target.position(t)[:, None, :] + off
 
     def evaluate(self, pos: np.ndarray, ctx: FieldContext) -> FieldEval:
         n_rob = self.offsets.shape[-2]
-        _check_pos(pos, n_rob, "GoalAttraction")
+        pos = _check_pos(pos, n_rob, "GoalAttraction")
         b = pos.shape[0]
-        e = pos - self.slot_targets(ctx.t)
+        t = _check_t(ctx, b, "GoalAttraction")
+        e = pos - self.slot_targets(t)
         val, grad, hess = _huber(e, self.huber_radius)
         w = self.stiffness * (np.ones(n_rob) if self.weights is None else self.weights)
         val = np.sum(w * val, axis=-1)
@@ -408,7 +438,7 @@ class GoalAttraction(FieldTerm):
         hess = w[:, None, None] * hess
         grad_t = None
         if self.target.moving:
-            vel = self.target.velocity(ctx.t)  # (B, 2)
+            vel = self.target.velocity(t)  # (B, 2)
             grad_t = -np.einsum("bnij,bj->bni", hess, vel).reshape(b, -1)
         return FieldEval(val, grad.reshape(b, -1), _block_diag(hess), grad_t)
 
@@ -428,14 +458,19 @@ class CentroidGoal(FieldTerm):
         m = as_float_array("CentroidGoal.mass", self.mass, (None,))
         check_positive("CentroidGoal.mass", m)
         object.__setattr__(self, "mass", m)
+        if self.huber_radius is not None and not self.huber_radius > 0:
+            raise ShapeError(
+                f"CentroidGoal.huber_radius: must be positive, got {self.huber_radius}"
+            )
 
     def evaluate(self, pos: np.ndarray, ctx: FieldContext) -> FieldEval:
         n_rob = self.mass.shape[0]
-        _check_pos(pos, n_rob, "CentroidGoal")
+        pos = _check_pos(pos, n_rob, "CentroidGoal")
         b = pos.shape[0]
+        t = _check_t(ctx, b, "CentroidGoal")
         wgt = self.mass / self.mass.sum()  # ∂c/∂x_i = wgt_i I
         c = np.einsum("n,bnd->bd", wgt, pos)
-        e = c - self.target.position(ctx.t)
+        e = c - self.target.position(t)
         val, ge, he = _huber(e, self.huber_radius)
         k = self.stiffness
         grad = k * wgt[None, :, None] * ge[:, None, :]
@@ -443,12 +478,38 @@ class CentroidGoal(FieldTerm):
         hess = k * ww[None, :, None, :, None] * he[:, None, :, None, :]  # (B, N, 2, N, 2)
         grad_t = None
         if self.target.moving:
-            vel = self.target.velocity(ctx.t)
+            vel = self.target.velocity(t)
             gt = -k * np.einsum("bij,bj->bi", he, vel)
             grad_t = (wgt[None, :, None] * gt[:, None, :]).reshape(b, -1)
         return FieldEval(
             k * val, grad.reshape(b, -1), hess.reshape(b, 2 * n_rob, 2 * n_rob), grad_t
         )
+
+
+def _check_geometry(geo: ObstacleGeometry, b: int, n_rob: int):
+    """Shapes (B, N, K[, 2]) of the obstacle data, and finite values on the real entries."""
+    name = "ObstacleRepulsion: ctx.obstacles"
+    dist = as_float_array(f"{name}.distance", geo.distance, (b, n_rob, None), finite=False)
+    k = dist.shape[2]
+    normal = as_float_array(f"{name}.normal", geo.normal, (b, n_rob, k, 2), finite=False)
+    rho = as_float_array(f"{name}.rho", geo.rho, (b, n_rob, k), finite=False)
+    mask = np.asarray(geo.mask)
+    if mask.shape != (b, n_rob, k):
+        raise ShapeError(f"{name}.mask: expected shape {(b, n_rob, k)}, got {mask.shape}")
+    mask = mask.astype(bool)
+    for field_name, bad in (
+        ("distance", ~np.isfinite(dist)),
+        ("normal", ~np.all(np.isfinite(normal), axis=-1)),
+        ("rho", np.isnan(rho)),  # rho = inf is a flat face
+    ):
+        bad &= mask
+        if np.any(bad):
+            first = tuple(int(i) for i in np.argwhere(bad)[0])
+            raise NonFiniteError(
+                f"{name}.{field_name}: {int(bad.sum())} real (mask True) entries are NaN"
+                f"{'' if field_name == 'rho' else ' or inf'}, first at (env, robot, shape) {first}"
+            )
+    return dist, normal, rho, mask
 
 
 @dataclass(frozen=True)
@@ -465,7 +526,7 @@ class ObstacleRepulsion(FieldTerm):
     min_clearance: float = 1e-3
 
     def __post_init__(self) -> None:
-        if not self.eta > 0 or not self.d0 > 0 or not 0 < self.min_clearance < self.d0:
+        if not (np.isfinite(self.eta) and self.eta > 0) or not 0 < self.min_clearance < self.d0:
             raise ShapeError(
                 f"ObstacleRepulsion: need eta > 0, d0 > 0 and 0 < min_clearance < d0, got "
                 f"eta={self.eta}, d0={self.d0}, min_clearance={self.min_clearance}"
@@ -476,22 +537,24 @@ class ObstacleRepulsion(FieldTerm):
 
     def evaluate(self, pos: np.ndarray, ctx: FieldContext) -> FieldEval:
         n_rob = self.radius.shape[0]
-        _check_pos(pos, n_rob, "ObstacleRepulsion")
+        pos = _check_pos(pos, n_rob, "ObstacleRepulsion")
         b = pos.shape[0]
         geo = ctx.obstacles
-        if geo is None or geo.distance.shape[-1] == 0:
+        if geo is None:
             return FieldEval(
                 np.zeros(b), np.zeros((b, 2 * n_rob)), np.zeros((b, 2 * n_rob, 2 * n_rob))
             )
-        d = geo.distance - self.radius[None, :, None]
+        dist, u, rho, m = _check_geometry(geo, b, n_rob)
+        if dist.shape[-1] == 0:
+            return FieldEval(
+                np.zeros(b), np.zeros((b, 2 * n_rob)), np.zeros((b, 2 * n_rob, 2 * n_rob))
+            )
+        d = dist - self.radius[None, :, None]
+        u = np.where(m[..., None], u, 0.0)  # padding (mask False) may hold anything, even NaN
         p0, p1, p2 = firas(d, self.eta, self.d0, self.min_clearance)
-        m = geo.mask
         p0, p1, p2 = np.where(m, p0, 0.0), np.where(m, p1, 0.0), np.where(m, p2, 0.0)
-        u = geo.normal
         uu = u[..., :, None] * u[..., None, :]
-        inv_rho = np.where(
-            np.isfinite(geo.rho) & m, 1.0 / np.where(geo.rho > 0, geo.rho, np.inf), 0.0
-        )
+        inv_rho = np.where(np.isfinite(rho) & m, 1.0 / np.where(rho > 0, rho, np.inf), 0.0)
         blocks = p2[..., None, None] * uu + (p1 * inv_rho)[..., None, None] * (_I2 - uu)
         val = p0.sum(axis=(1, 2))
         grad = np.sum(p1[..., None] * u, axis=2)  # (B, N, 2)
@@ -519,9 +582,9 @@ class UniformField(FieldTerm):
 
     def evaluate(self, pos: np.ndarray, ctx: FieldContext) -> FieldEval:
         n_rob = self.weights.shape[0]
-        _check_pos(pos, n_rob, "UniformField")
+        pos = _check_pos(pos, n_rob, "UniformField")
         b = pos.shape[0]
-        f = np.broadcast_to(self.force, (b, 2))
+        f = _bcast("UniformField.force", self.force, (b, 2))
         val = -np.einsum("n,bnd,bd->b", self.weights, pos, f)
         grad = -self.weights[None, :, None] * f[:, None, :]
         return FieldEval(val, grad.reshape(b, -1), np.zeros((b, 2 * n_rob, 2 * n_rob)))
@@ -554,17 +617,23 @@ class DisplacementFormation(FieldTerm):
         w = _per_edge("DisplacementFormation.weights", self.weights, len(e))
         check_positive("DisplacementFormation.weights", np.asarray(w), strict=False)
         object.__setattr__(self, "weights", w)
+        for name in ("scale", "rotation"):
+            v = as_float_array(f"DisplacementFormation.{name}", getattr(self, name))
+            if v.ndim > 1:
+                raise ShapeError(
+                    f"DisplacementFormation.{name}: expected a scalar or shape (B,), got {v.shape}"
+                )
+            object.__setattr__(self, name, v)
 
     def evaluate(self, pos: np.ndarray, ctx: FieldContext) -> FieldEval:
-        _check_pos(pos, self.num_robots, "DisplacementFormation")
+        pos = _check_pos(pos, self.num_robots, "DisplacementFormation")
         b, n_rob = pos.shape[0], self.num_robots
         i, j = self.edges[:, 0], self.edges[:, 1]
-        rot = _rot(np.broadcast_to(np.asarray(self.rotation, dtype=np.float64), (b,)))
-        s = np.broadcast_to(np.asarray(self.scale, dtype=np.float64), (b,))
-        target = s[:, None, None] * np.einsum(
-            "bij,bej->bei", rot, np.broadcast_to(self.offsets, (b, *self.offsets.shape[-2:]))
-        )
-        w = np.broadcast_to(self.weights, (b, len(i)))
+        rot = _rot(_bcast("DisplacementFormation.rotation", self.rotation, (b,)))
+        s = _bcast("DisplacementFormation.scale", self.scale, (b,))
+        off = _bcast("DisplacementFormation.offsets", self.offsets, (b, len(i), 2))
+        target = s[:, None, None] * np.einsum("bij,bej->bei", rot, off)
+        w = _bcast("DisplacementFormation.weights", self.weights, (b, len(i)))
         r = pos[:, j] - pos[:, i] - target
         val = 0.5 * np.sum(w * np.sum(r * r, axis=-1), axis=-1)
         ge = w[..., None] * r
@@ -592,11 +661,11 @@ class DistanceFormation(FieldTerm):
         object.__setattr__(self, "weights", w)
 
     def evaluate(self, pos: np.ndarray, ctx: FieldContext) -> FieldEval:
-        _check_pos(pos, self.num_robots, "DistanceFormation")
+        pos = _check_pos(pos, self.num_robots, "DistanceFormation")
         b, n_rob = pos.shape[0], self.num_robots
         i, j = self.edges[:, 0], self.edges[:, 1]
-        w = np.broadcast_to(self.weights, (b, len(i)))
-        d = np.broadcast_to(self.distances, (b, len(i)))
+        w = _bcast("DistanceFormation.weights", self.weights, (b, len(i)))
+        d = _bcast("DistanceFormation.distances", self.distances, (b, len(i)))
         e = pos[:, j] - pos[:, i]
         q = np.sum(e * e, axis=-1) - d * d
         val = 0.25 * np.sum(w * q * q, axis=-1)
@@ -625,7 +694,7 @@ class RobotRepulsion(FieldTerm):
         r = as_float_array("RobotRepulsion.radius", self.radius, (None,))
         check_positive("RobotRepulsion.radius", r, strict=False)
         object.__setattr__(self, "radius", r)
-        if not self.eta > 0 or not self.d0 > 0 or not 0 < self.min_clearance < self.d0:
+        if not (np.isfinite(self.eta) and self.eta > 0) or not 0 < self.min_clearance < self.d0:
             raise ShapeError(
                 f"RobotRepulsion: need eta > 0, d0 > 0 and 0 < min_clearance < d0, got "
                 f"eta={self.eta}, d0={self.d0}, min_clearance={self.min_clearance}"
@@ -640,7 +709,7 @@ class RobotRepulsion(FieldTerm):
 
     def evaluate(self, pos: np.ndarray, ctx: FieldContext) -> FieldEval:
         n_rob = self.radius.shape[0]
-        _check_pos(pos, n_rob, "RobotRepulsion")
+        pos = _check_pos(pos, n_rob, "RobotRepulsion")
         i, j = self.pairs[:, 0], self.pairs[:, 1]
         e = pos[:, j] - pos[:, i]
         dist = np.sqrt(np.sum(e * e, axis=-1))
