@@ -17,9 +17,9 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _util import median_time, print_table  # noqa: E402
+from _util import median_time, print_table
 
-from formation_env.law import (  # noqa: E402
+from formation_env.law import (
     DisplacementFormation,
     DistanceConstraint,
     FormationModel,

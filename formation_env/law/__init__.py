@@ -5,6 +5,7 @@ See ``docs/law.md`` for the map from the paper's equations to these functions.
 
 from formation_env.law.constraints import (
     CircleConstraint,
+    CollinearConstraint,
     DistanceConstraint,
     EqualSpeedConstraint,
     HolonomicConstraint,
@@ -61,6 +62,7 @@ __all__ = [
     "CentroidGoal",
     "CircleConstraint",
     "CirclePath",
+    "CollinearConstraint",
     "DisplacementFormation",
     "DistanceConstraint",
     "DistanceFormation",

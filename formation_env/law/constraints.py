@@ -25,6 +25,7 @@ from formation_env.law._checks import as_float_array, check_indices
 
 __all__ = [
     "CircleConstraint",
+    "CollinearConstraint",
     "DistanceConstraint",
     "EqualSpeedConstraint",
     "HolonomicConstraint",
@@ -280,6 +281,41 @@ class LineConstraint(HolonomicConstraint):
         b, n_rob = pos.shape[:2]
         coef = np.broadcast_to(self.normal, (b, 2))
         return _sparse_rows(b, n_rob, [(0, self.robot, coef)], 1)
+
+
+@dataclass(frozen=True)
+class CollinearConstraint(HolonomicConstraint):
+    """Robot ``m`` on the line through robots ``a`` and ``b``: c = ((x_m − x_a) × (x_b − x_a)) / |x_b − x_a|.
+
+    With the bar lengths it makes a straight rigid line exact: a rigid set of distances alone is
+    infinitesimally flexible when its points are collinear (the middle robot can move sideways).
+    """
+
+    a: int
+    m: int
+    b: int
+
+    def __post_init__(self) -> None:
+        idx = [_robot(f"CollinearConstraint.{k}", getattr(self, k)) for k in ("a", "m", "b")]
+        if len(set(idx)) != 3:
+            raise ShapeError(f"CollinearConstraint: robots a, m, b must differ, got {idx}")
+        object.__setattr__(self, "robots", tuple(idx))
+        object.__setattr__(self, "num_rows", 1)
+
+    def residual(self, pos: np.ndarray) -> np.ndarray:
+        u = pos[:, self.m] - pos[:, self.a]
+        w = pos[:, self.b] - pos[:, self.a]
+        return ((u[:, 0] * w[:, 1] - u[:, 1] * w[:, 0]) / np.linalg.norm(w, axis=-1))[:, None]
+
+    def jacobian(self, pos: np.ndarray) -> np.ndarray:
+        u = pos[:, self.m] - pos[:, self.a]
+        w = pos[:, self.b] - pos[:, self.a]
+        nw = np.linalg.norm(w, axis=-1, keepdims=True)
+        f = (u[:, 0] * w[:, 1] - u[:, 1] * w[:, 0])[:, None]
+        du = np.stack([w[:, 1], -w[:, 0]], -1) / nw
+        dw = np.stack([-u[:, 1], u[:, 0]], -1) / nw - f * w / nw**3
+        b, n_rob = pos.shape[:2]
+        return _sparse_rows(b, n_rob, [(0, self.m, du), (0, self.b, dw), (0, self.a, -du - dw)], 1)
 
 
 def stack_holonomic(

@@ -29,9 +29,7 @@ def tangent_basis(jac: np.ndarray, *, rank_tol: float = 1e-9) -> np.ndarray | No
     singular-value tolerance; m = n − (largest rank in the batch), so every row of the batch
     shares one m (the paper's "3N − d" count, here 2N − d in the plane).
     """
-    jac = np.asarray(jac, dtype=np.float64)
-    if jac.ndim != 3:
-        raise ShapeError(f"tangent_basis: jac must have shape (B, k, n), got {jac.shape}")
+    jac = as_float_array("tangent_basis: jac", jac, (None, None, None))
     if jac.shape[1] == 0:
         return None
     _, s, vh = np.linalg.svd(jac, full_matrices=True)
@@ -84,6 +82,10 @@ def span_direction(
     if check:
         grad = as_float_array("span_direction: grad", grad, (None, None))
         b, n = grad.shape
+        if n % 2:
+            raise ShapeError(
+                f"span_direction: grad: the coordinate count n = {n} must be even (n = 2N, x and y per robot)"
+            )
         hess = as_float_array("span_direction: hess", hess, (b, n, n))
         if grad_t is not None:
             grad_t = as_float_array("span_direction: grad_t", grad_t, (b, n))
@@ -106,6 +108,13 @@ def span_direction(
         if m == 0:
             return np.zeros((b, n)), np.zeros((b, 0))
         mt = np.einsum("bnm,bn,bnk->bmk", tangent, mc, tangent)
+        if check:
+            ev = np.linalg.eigvalsh(mt)
+            if np.any(ev[:, 0] <= 1e-12 * np.maximum(ev[:, -1], 1e-300)):
+                raise ShapeError(
+                    f"span_direction: tangent: the {m} columns must be linearly independent (a basis of the "
+                    f"tangent space, m <= n = {n}); got a rank-deficient basis"
+                )
         linv = np.linalg.inv(np.linalg.cholesky(mt))
         jt = tangent.transpose(0, 2, 1) @ hess @ tangent
         c = linv @ jt @ linv.transpose(0, 2, 1)

@@ -20,13 +20,7 @@ from formation_env.law.constraints import HolonomicConstraint, VelocityConstrain
 from formation_env.law.fields import FieldContext, FieldTerm, ObstacleGeometry, evaluate_fields
 from formation_env.law.projection import project_positions, project_velocity
 from formation_env.law.span import span_direction, tangent_basis
-from formation_env.law.vehicles import (
-    HOLONOMIC,
-    VehicleSpec,
-    car_turn_limit,
-    desired_turn_rate,
-    speed_limits,
-)
+from formation_env.law.vehicles import VehicleSpec, speed_limits, turn_rate
 
 __all__ = [
     "FormationModel",
@@ -129,6 +123,11 @@ class FormationModel:
         for con in (*self.holonomic, *self.velocity):
             con.check(n)
         object.__setattr__(self, "groups", constraint_groups(n, (*self.holonomic, *self.velocity)))
+        if self.params.integrator == "rk4" and np.any(veh.nonholonomic):
+            raise ShapeError(
+                "LawParams.integrator: 'rk4' averages four stage velocities, which breaks the no-slip rows of "
+                "non-holonomic vehicles; use 'euler' (with substeps) for teams with unicycle, diff_drive or car robots"
+            )
 
     @property
     def num_robots(self) -> int:
@@ -251,8 +250,10 @@ def _stage(
     lam: np.ndarray | None,
     vel_override: np.ndarray | None,
     geometry_fn: GeometryFn | None,
+    prev_vel: np.ndarray,
+    dt: float,
 ) -> _Stage:
-    """Steps 1–7 of the law at one state: the velocity and turn rate to integrate."""
+    """Steps 1–7 of the law at one state: the velocity and turn rate to integrate over ``dt``."""
     p = model.params
     b, n_rob = pos.shape[:2]
     mc = model.mass_coord
@@ -281,27 +282,28 @@ def _stage(
     no_slip = veh.no_slip_constraints()
     vd = vel_des.reshape(b, -1)
     kw = dict(nonlinear=nonlin, gn_iters=p.gauss_newton_iters, gn_tol=p.gauss_newton_tol)
+    omega = np.zeros((b, n_rob))
+    move_heading = heading
     if no_slip:
-        slip_rows = np.concatenate([c.rows(pos, heading) for c in no_slip], axis=1)
-        all_rows = np.concatenate([form_rows, slip_rows], axis=1)
-        proj = project_velocity(vd, mc, pos, heading, linear_rows=all_rows, **kw)
-        # the direction the formation alone allows: where non-holonomic robots turn to (step 7)
+        # step 7 (turn, then move): each non-holonomic robot first turns, rate-bounded, toward
+        # the direction the formation rows alone allow; the no-slip rows then use the heading
+        # after that turn. A rigid group of such vehicles can move only when their headings fit
+        # one instantaneous centre of rotation, which a turn that lands exactly on the free
+        # direction gives and a turn that stops short never does.
         free = project_velocity(vd, mc, pos, heading, linear_rows=form_rows, **kw)
-        omega = desired_turn_rate(heading, free.vel.reshape(b, n_rob, 2), veh)
+        omega = turn_rate(heading, free.vel.reshape(b, n_rob, 2), prev_vel, veh, dt)
+        move_heading = heading + dt * omega
+        slip_rows = np.concatenate([c.rows(pos, move_heading) for c in no_slip], axis=1)
+        all_rows = np.concatenate([form_rows, slip_rows], axis=1)
     else:
         all_rows = form_rows
-        proj = project_velocity(vd, mc, pos, heading, linear_rows=form_rows, **kw)
-        omega = np.zeros((b, n_rob))
+    proj = project_velocity(vd, mc, pos, move_heading, linear_rows=all_rows, **kw)
     vel = proj.vel.reshape(b, n_rob, 2)
     force = (mc * (proj.vel - vd)).reshape(b, n_rob, 2)
     # step 6: one saturation factor per constrained group (keeps every homogeneous row)
     speed = np.linalg.norm(vel, axis=-1)
     sat = _group_saturation(speed, speed_limits(omega, veh), model.groups)
     vel = vel * sat[..., None]
-    # step 7: car-like turn rate depends on the (saturated) forward speed
-    if np.any(veh.kind != HOLONOMIC):
-        fwd = vel[..., 0] * np.cos(heading) + vel[..., 1] * np.sin(heading)
-        omega = car_turn_limit(omega, fwd, veh)
     return _Stage(
         vel,
         omega,
@@ -312,7 +314,7 @@ def _stage(
         force,
         fe.value,
         sat,
-        velocity_residual(all_rows, nonlin, pos, heading, vel),
+        velocity_residual(all_rows, nonlin, pos, move_heading, vel),
     )
 
 
@@ -378,8 +380,9 @@ def law_step(
     vres = np.zeros(b)
     if p.integrator == "euler":
         dt = p.dt / p.substeps
+        prev_vel = state.vel
         for _ in range(p.substeps):
-            st = _stage(model, terms, pos, heading, t, lam, vel_override, geometry_fn)
+            st = _stage(model, terms, pos, heading, t, lam, vel_override, geometry_fn, prev_vel, dt)
             first = first or st
             vres = np.maximum(vres, st.vres)
             pos = pos + dt * st.vel
@@ -387,45 +390,37 @@ def law_step(
             t = t + dt
             proj = model.project(pos)
             pos = proj.pos
+            prev_vel = st.vel
         vel_applied = st.vel if p.substeps == 1 else (pos - state.pos) / p.dt
     else:
         dt = p.dt
-        k1 = first = _stage(model, terms, pos, heading, t, lam, vel_override, geometry_fn)
-        k2 = _stage(
-            model,
-            terms,
-            pos + 0.5 * dt * k1.vel,
-            heading + 0.5 * dt * k1.omega,
-            t + 0.5 * dt,
-            lam,
-            vel_override,
-            geometry_fn,
-        )
-        k3 = _stage(
-            model,
-            terms,
-            pos + 0.5 * dt * k2.vel,
-            heading + 0.5 * dt * k2.omega,
-            t + 0.5 * dt,
-            lam,
-            vel_override,
-            geometry_fn,
-        )
-        k4 = _stage(
-            model,
-            terms,
-            pos + dt * k3.vel,
-            heading + dt * k3.omega,
-            t + dt,
-            lam,
-            vel_override,
-            geometry_fn,
-        )
+
+        def stage(k: _Stage | None, frac: float) -> _Stage:
+            if k is None:
+                return _stage(
+                    model, terms, pos, heading, t, lam, vel_override, geometry_fn, state.vel, dt
+                )
+            return _stage(
+                model,
+                terms,
+                pos + frac * dt * k.vel,
+                heading,
+                t + frac * dt,
+                lam,
+                vel_override,
+                geometry_fn,
+                state.vel,
+                dt,
+            )
+
+        k1 = first = stage(None, 0.0)
+        k2 = stage(k1, 0.5)
+        k3 = stage(k2, 0.5)
+        k4 = stage(k3, 1.0)
         vel_applied = (k1.vel + 2 * k2.vel + 2 * k3.vel + k4.vel) / 6.0
-        omega = (k1.omega + 2 * k2.omega + 2 * k3.omega + k4.omega) / 6.0
         vres = np.max(np.stack([k.vres for k in (k1, k2, k3, k4)]), axis=0)
         proj = model.project(pos + dt * vel_applied)
-        pos, heading, t = proj.pos, heading + dt * omega, t + dt
+        pos, t = proj.pos, t + dt
     heading = (heading + np.pi) % (2 * np.pi) - np.pi
     assert first is not None
     new = LawState(pos, heading, t, vel_applied)

@@ -30,9 +30,8 @@ __all__ = [
     "KIND_NAMES",
     "UNICYCLE",
     "VehicleSpec",
-    "car_turn_limit",
-    "desired_turn_rate",
     "speed_limits",
+    "turn_rate",
 ]
 
 HOLONOMIC, UNICYCLE, DIFF_DRIVE, CAR = 0, 1, 2, 3
@@ -44,8 +43,7 @@ class VehicleSpec:
     """Per-robot vehicle kinds and limits, all arrays of shape (N,).
 
     ``kind`` holds :data:`HOLONOMIC`, :data:`UNICYCLE`, :data:`DIFF_DRIVE` or :data:`CAR`.
-    Limits that do not apply to a robot's kind are ignored. ``heading_gain`` [1/s] sets how
-    fast a non-holonomic robot turns toward its desired direction (before the rate bound).
+    Limits that do not apply to a robot's kind are ignored. Each limit is a scalar or (N,).
     """
 
     kind: np.ndarray
@@ -55,7 +53,6 @@ class VehicleSpec:
     track_width: np.ndarray
     steer_max: np.ndarray
     wheelbase: np.ndarray
-    heading_gain: np.ndarray
 
     def __post_init__(self) -> None:
         kind = np.asarray(self.kind)
@@ -77,14 +74,13 @@ class VehicleSpec:
             "track_width",
             "steer_max",
             "wheelbase",
-            "heading_gain",
         ):
-            arr = as_float_array(
-                f"VehicleSpec.{name}",
-                np.broadcast_to(np.asarray(getattr(self, name), float), (n,)),
-                (n,),
-                finite=False,
-            )
+            raw = as_float_array(f"VehicleSpec.{name}", getattr(self, name), finite=False)
+            if raw.shape not in ((), (n,)):
+                raise ShapeError(
+                    f"VehicleSpec.{name}: expected a scalar or shape ({n},) (one per robot), got {raw.shape}"
+                )
+            arr = np.broadcast_to(raw, (n,))
             if np.any(np.isnan(arr)) or np.any(arr <= 0):
                 i = int(np.argmax(np.isnan(arr) | (arr <= 0)))
                 raise ShapeError(
@@ -106,7 +102,6 @@ class VehicleSpec:
         track_width: float = 0.2,
         steer_max: float = 0.6,
         wheelbase: float = 0.3,
-        heading_gain: float = 4.0,
     ) -> VehicleSpec:
         """All robots of one kind with the same limits."""
         full = lambda v: np.full(num_robots, v, dtype=np.float64)  # noqa: E731
@@ -118,7 +113,6 @@ class VehicleSpec:
             full(track_width),
             full(steer_max),
             full(wheelbase),
-            full(heading_gain),
         )
 
     @property
@@ -138,20 +132,40 @@ def _wrap(a: np.ndarray) -> np.ndarray:
     return (a + np.pi) % (2 * np.pi) - np.pi
 
 
-def desired_turn_rate(
-    heading: np.ndarray, direction: np.ndarray, spec: VehicleSpec, *, eps: float = 1e-9
+def turn_rate(
+    heading: np.ndarray,
+    direction: np.ndarray,
+    prev_vel: np.ndarray,
+    spec: VehicleSpec,
+    dt: float,
+    *,
+    eps: float = 1e-9,
 ) -> np.ndarray:
-    """ω (B, N) turning each non-holonomic robot toward ``direction`` (B, N, 2), rate-bounded.
+    """ω (B, N) that turns each non-holonomic robot toward ``direction`` (B, N, 2) within one step ``dt``.
 
-    Robots whose desired direction is (near) zero do not turn; holonomic robots get ω = 0.
+    The robot aims its heading along ``direction`` or against it (driving backwards), whichever
+    is the smaller turn, and turns as far as its rate bound allows: it lands exactly on the
+    direction when the turn fits in one step. Bounds: unicycle ω_max; differential drive also
+    2 w_max / b (turning on the spot); car-like |v| tan δ_max / L with v the speed it already
+    has (``prev_vel``), so a car at rest cannot turn. Holonomic robots (and robots asked not to
+    move) get ω = 0.
     """
     speed = np.linalg.norm(direction, axis=-1)
     target = np.arctan2(direction[..., 1], direction[..., 0])
-    err = np.where(speed > eps, _wrap(target - heading), 0.0)
-    cap = spec.omega_max.copy()
+    err = _wrap(target - heading)
+    err = np.where(
+        np.abs(err) > np.pi / 2, _wrap(err + np.pi), err
+    )  # reversing is the smaller turn
+    err = np.where(speed > eps, err, 0.0)
+    cap = np.broadcast_to(spec.omega_max, heading.shape).copy()
     dd = spec.kind == DIFF_DRIVE
-    cap[dd] = np.minimum(cap[dd], 2.0 * spec.wheel_speed_max[dd] / spec.track_width[dd])
-    omega = np.clip(spec.heading_gain * err, -cap, cap)
+    if np.any(dd):
+        cap = np.where(dd, np.minimum(cap, 2.0 * spec.wheel_speed_max / spec.track_width), cap)
+    car = spec.kind == CAR
+    if np.any(car):
+        v_prev = np.linalg.norm(prev_vel, axis=-1)
+        cap = np.where(car, np.minimum(cap, v_prev * np.tan(spec.steer_max) / spec.wheelbase), cap)
+    omega = np.clip(err / dt, -cap, cap)
     return np.where(spec.nonholonomic, omega, 0.0)
 
 
@@ -163,12 +177,3 @@ def speed_limits(omega: np.ndarray, spec: VehicleSpec) -> np.ndarray:
         wheel = np.maximum(spec.wheel_speed_max - 0.5 * np.abs(omega) * spec.track_width, 0.0)
         lim = np.where(dd, np.minimum(lim, wheel), lim)
     return lim
-
-
-def car_turn_limit(omega: np.ndarray, forward_speed: np.ndarray, spec: VehicleSpec) -> np.ndarray:
-    """Clip car-like robots' ω to |v| tan δ_max / L (the bicycle model)."""
-    car = spec.kind == CAR
-    if not np.any(car):
-        return omega
-    cap = np.abs(forward_speed) * np.tan(spec.steer_max) / spec.wheelbase
-    return np.where(car, np.clip(omega, -cap, cap), omega)

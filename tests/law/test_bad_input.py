@@ -629,7 +629,7 @@ SPAN_CASES = [
         "tangent-basis-2d",
         lambda: tangent_basis(np.zeros((B, 8))),
         ShapeError,
-        r"tangent_basis: jac must have shape \(B, k, n\), got \(3, 8\)",
+        r"tangent_basis: jac: expected shape \(\*, \*, \*\), got \(3, 8\)",
     ),
 ]
 
@@ -639,15 +639,9 @@ def test_span_direction_bad_input(fn, exc, match):
     check_raises(fn, exc, match)
 
 
-# Known gaps in span.py (not ours to fix; reported). Strict xfails: they start failing
-# the day the validation is added, so the marker gets removed.
+# Gaps found in span.py and fixed there; these tests keep them fixed.
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=AssertionError,
-    reason="span.py: an odd grad length is reported as a mass-shape problem (n must be 2N)",
-)
 def test_span_direction_odd_coordinate_count_names_grad():
     check_raises(
         lambda: span_direction(np.zeros((B, 5)), np.zeros((B, 5, 5)), np.ones(2)),
@@ -656,11 +650,6 @@ def test_span_direction_odd_coordinate_count_names_grad():
     )
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=np.linalg.LinAlgError,
-    reason="span.py: a rank-deficient tangent basis crashes in np.linalg.cholesky",
-)
 def test_span_direction_rank_deficient_tangent():
     check_raises(
         lambda: span_direction(G, HESS, MASS, tangent=np.zeros((B, 8, 2))),
@@ -669,11 +658,6 @@ def test_span_direction_rank_deficient_tangent():
     )
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=np.linalg.LinAlgError,
-    reason="span.py: tangent_basis does not check finiteness; NaN rows crash in np.linalg.svd",
-)
 def test_tangent_basis_nan():
     check_raises(
         lambda: tangent_basis(np.full((B, 1, 8), np.nan)), NonFiniteError, r"tangent_basis: jac"
@@ -1165,7 +1149,6 @@ def _spec(kind=(0, 1, 3), **kw):
         track_width=ONES,
         steer_max=0.5 * ONES,
         wheelbase=ONES,
-        heading_gain=ONES,
     )
     parts.update(kw)
     return VehicleSpec(**parts)
@@ -1233,14 +1216,8 @@ def test_vehicle_spec_accepts_infinite_limits():
     assert np.all(np.isinf(spec.v_max))
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=ValueError,
-    reason="vehicles.py: a limit array of the wrong length fails in np.broadcast_to "
-    "(bare numpy ValueError) before the shape check",
-)
 def test_vehicle_spec_limit_of_wrong_length():
-    check_raises(lambda: _spec(v_max=np.ones(4)), ShapeError, r"VehicleSpec\.v_max: expected shape")
+    check_raises(lambda: _spec(v_max=np.ones(4)), ShapeError, r"VehicleSpec\.v_max: expected a scalar or shape \(3,\)")
 
 
 PARAM_CASES = [

@@ -8,6 +8,8 @@ from formation_env.law import (
     DIFF_DRIVE,
     UNICYCLE,
     CircleConstraint,
+    CirclePath,
+    CollinearConstraint,
     DistanceConstraint,
     DistanceFormation,
     FormationModel,
@@ -28,11 +30,13 @@ from formation_env.law import (
 from .analytic import circle_obstacles
 
 
-def paper_circle_model(radius=2.0, integrator="euler"):
+def paper_circle_model(radius=2.0, integrator="euler", moving_goal=True):
     """The paper's §4 example: 3 point masses of different masses on a circle of radius R, obstacles."""
     mass = np.array([1.0, 2.0, 3.0])
     cons = tuple(CircleConstraint(i, np.zeros(2), radius) for i in range(3))
-    goal = GoalAttraction(1.0, StaticTarget(np.array([0.0, 4.0])), np.zeros((3, 2)))
+    # a goal circling the team keeps it moving along the constraint circle for the whole rollout
+    target = CirclePath(np.zeros(2), 3.0, 0.3) if moving_goal else StaticTarget(np.array([0.0, 4.0]))
+    goal = GoalAttraction(1.0, target, np.zeros((3, 2)))
     obst = ObstacleRepulsion(0.5, 1.0, np.full(3, 0.15))
     rep = RobotRepulsion(np.full(3, 0.15), 0.2, 0.8)
     params = LawParams(dt=0.05, tau=0.5, integrator=integrator)
@@ -66,7 +70,7 @@ def test_paper_circle_1e5_random_lambda_steps_keep_constraints():
 
 
 def test_paper_circle_rk4_keeps_constraints_and_reaches_rest():
-    model, geo, pos = paper_circle_model(integrator="rk4")
+    model, geo, pos = paper_circle_model(integrator="rk4", moving_goal=False)
     state = LawState.at_rest(pos)
     for _ in range(400):
         state, info = law_step(model, state, geometry_fn=geo)
@@ -78,10 +82,12 @@ def test_paper_circle_rk4_keeps_constraints_and_reaches_rest():
 def _unicycle_line(spec_kind=UNICYCLE, b=1):
     n = 3
     spacing = 0.8
+    # a straight rigid line: two bars and a collinearity row (three bars between collinear
+    # points would leave the middle robot free to move sideways to first order)
     cons = (
         DistanceConstraint(0, 1, spacing),
         DistanceConstraint(1, 2, spacing),
-        DistanceConstraint(0, 2, 2 * spacing),
+        CollinearConstraint(0, 1, 2),
     )
     offsets = np.array([[-spacing, 0.0], [0.0, 0.0], [spacing, 0.0]])
     goal = GoalAttraction(1.0, StaticTarget(np.array([0.0, 6.0])), offsets)
@@ -94,7 +100,6 @@ def _unicycle_line(spec_kind=UNICYCLE, b=1):
         track_width=0.3,
         steer_max=0.5,
         wheelbase=0.4,
-        heading_gain=3.0,
     )
     model = FormationModel(
         np.ones(n), (goal,), cons, vehicles=veh, params=LawParams(dt=0.05, tau=1.0)
@@ -109,12 +114,12 @@ def test_nonholonomic_vehicles_in_rigid_line(kind):
     model, state = _unicycle_line(kind)
     start_err = np.linalg.norm(state.pos[0, 1] - np.array([0.0, 6.0]))
     for _ in range(1500):
-        heading0 = state.heading
         state, info = law_step(model, state)
         assert info.velocity_residual.max() <= 1e-9
         assert info.holonomic_residual.max() <= 1e-9
-        # the applied velocity is along the heading at the start of the step (no slip)
-        side = -np.sin(heading0) * info.vel[..., 0] + np.cos(heading0) * info.vel[..., 1]
+        # the applied velocity is along the heading the robot turned to in this step (no slip)
+        h1 = state.heading
+        side = -np.sin(h1) * info.vel[..., 0] + np.cos(h1) * info.vel[..., 1]
         assert np.max(np.abs(side)) <= 1e-9
         assert np.all(np.abs(info.omega) <= 1.5 + 1e-12)
         speed = np.linalg.norm(info.vel, axis=-1)
@@ -132,16 +137,17 @@ def test_car_like_team_in_a_soft_formation():
     offsets = np.array([[-1.0, 0.0], [0.0, 0.0], [1.0, 0.0]])
     goal = GoalAttraction(1.0, StaticTarget(np.array([2.0, 8.0])), offsets)
     form = DistanceFormation(n, np.array([[0, 1], [1, 2]]), np.array([1.0, 1.0]), weights=0.5)
-    veh = VehicleSpec.uniform(n, CAR, v_max=1.0, steer_max=0.5, wheelbase=0.4, heading_gain=3.0)
+    veh = VehicleSpec.uniform(n, CAR, v_max=1.0, steer_max=0.5, wheelbase=0.4)
     model = FormationModel(np.ones(n), (goal, form), vehicles=veh, params=LawParams(dt=0.05))
     state = LawState.at_rest(offsets.copy()[None], np.array([[0.5, 1.0, 1.5]]))
     for _ in range(800):
-        h0 = state.heading
+        prev_speed = np.linalg.norm(state.vel, axis=-1)
         state, info = law_step(model, state)
-        side = -np.sin(h0) * info.vel[..., 0] + np.cos(h0) * info.vel[..., 1]
+        h1 = state.heading
+        side = -np.sin(h1) * info.vel[..., 0] + np.cos(h1) * info.vel[..., 1]
         assert np.max(np.abs(side)) <= 1e-9
-        speed = np.abs(np.cos(h0) * info.vel[..., 0] + np.sin(h0) * info.vel[..., 1])
-        assert np.all(np.abs(info.omega) <= speed * np.tan(0.5) / 0.4 + 1e-12)
+        # a car turns only while it moves: |ω| ≤ |v| tan δ_max / L at the speed it had
+        assert np.all(np.abs(info.omega) <= prev_speed * np.tan(0.5) / 0.4 + 1e-12)
     err = np.linalg.norm(state.pos[0] - (np.array([2.0, 8.0]) + offsets), axis=-1)
     assert np.all(err < 0.5)
 
