@@ -1,5 +1,53 @@
-"""formation_env: multi-robot formation environments driven by the scalar-field formation law."""
+"""formation_env: multi-robot formation environments driven by the scalar-field formation law.
+
+import formation_env
+env = formation_env.parallel_env("corridor")          # PettingZoo ParallelEnv
+aec = formation_env.env("corridor")                   # PettingZoo AEC form
+cfg = formation_env.load_config("corridor", overrides={"law.v_max": 2.0})
+gym_env = gymnasium.make("formation_env/corridor-v0")  # one controller for the team
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from formation_env.config import ScenarioConfig, list_scenarios, load_config
+from formation_env.envs import (
+    CentralizedFormationEnv,
+    FormationParallelEnv,
+    parallel_env,
+    register_envs,
+)
 
 __version__ = "0.1.0"
 
-__all__ = ["__version__"]
+
+def env(
+    scenario: str | Path | Mapping[str, Any] | ScenarioConfig = "paper_circle",
+    *,
+    render_mode: str | None = None,
+    max_cycles: int | None = None,
+    overrides: Mapping[str, Any] | None = None,
+):
+    """The AEC form of :func:`parallel_env` (PettingZoo's converter, with order enforcing)."""
+    from pettingzoo.utils.conversions import parallel_to_aec
+
+    return parallel_to_aec(
+        parallel_env(scenario, render_mode=render_mode, max_cycles=max_cycles, overrides=overrides)
+    )
+
+
+register_envs()
+
+__all__ = [
+    "CentralizedFormationEnv",
+    "FormationParallelEnv",
+    "ScenarioConfig",
+    "__version__",
+    "env",
+    "list_scenarios",
+    "load_config",
+    "parallel_env",
+]

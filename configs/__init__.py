@@ -1,0 +1,1 @@
+"""Shipped scenario and training-recipe YAML files (installed as formation_env._configs)."""

@@ -1,0 +1,477 @@
+"""The batched environment core shared by every front end (PettingZoo, Gymnasium, SB3 VecEnv).
+
+:class:`FormationCore` runs B envs of one scenario with numpy arrays in and out — no
+PettingZoo, no dicts. Its state is an immutable :class:`CoreState`; :meth:`FormationCore.step`
+and :meth:`FormationCore.reset` return a new one. Randomness comes in as one
+``np.random.Generator`` per batch row, so row b's episode does not depend on B.
+
+Per step: decode actions (DESIGN §6) → the law (§4 steps 1–8) → collisions (§4 step 9, the
+world) → the field direction at the new state (for observations) → rewards, success, episode
+end (§7).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+
+from formation_env.config import ScenarioConfig
+from formation_env.errors import ConfigError, FormationError
+from formation_env.law import (
+    FieldContext,
+    LawState,
+    ObstacleGeometry,
+    evaluate_fields,
+    lambda_blocks,
+    law_step,
+)
+from formation_env.law.constraints import stack_holonomic
+from formation_env.law.span import span_direction, tangent_basis
+from formation_env.scenario import Scenario, obstacle_specs
+
+__all__ = ["CoreState", "FormationCore", "StepOutput", "observation_layout"]
+
+REWARD_TERMS = ("progress", "formation", "collision", "residual", "energy", "success")
+
+
+@dataclass(frozen=True)
+class CoreState:
+    """State of B envs. Arrays have a leading batch axis."""
+
+    law: LawState
+    goal: np.ndarray  # (B, 2) per-env goal point (path goals: the point at reset)
+    steps: np.ndarray  # (B,) int steps taken this episode
+    distance: np.ndarray  # (B, N) distance of each robot (or the centroid) to its target
+    shift: np.ndarray  # (B, N, 2) current shaping slot offsets (zeros outside shaping mode)
+    stiffness: np.ndarray  # (B, N) current shaping stiffness multipliers (ones outside shaping)
+    h: np.ndarray  # (B, N, 2) span direction at ``law.pos`` (under the current fields)
+    mu: np.ndarray  # (B, m) modal spectrum at ``law.pos``
+    local_curv: np.ndarray  # (B, N, 2) eigenvalues of M_i⁻¹ J_ii at ``law.pos``
+    geometry: ObstacleGeometry | None  # obstacle distances at ``law.pos``
+    success: np.ndarray  # (B,) bool
+    episode_return: np.ndarray  # (B,) team return so far
+
+
+@dataclass(frozen=True)
+class StepOutput:
+    """What one batched step returns besides the new state."""
+
+    reward: np.ndarray  # (B, N)
+    terminated: np.ndarray  # (B,) bool
+    truncated: np.ndarray  # (B,) bool
+    terms: dict[str, np.ndarray]  # reward terms, each (B, N), weighted
+    holonomic_residual: np.ndarray  # (B,)
+    velocity_residual: np.ndarray  # (B,)
+    clearance: np.ndarray  # (B, N)
+    collisions: np.ndarray  # (B, N) int: obstacle hits + robot contacts this step
+    saturation: np.ndarray  # (B, N)
+    formation_error: np.ndarray  # (B, N)
+    multipliers: np.ndarray  # (B, k)
+
+
+def observation_layout(cfg: ScenarioConfig, num_robots: int) -> list[tuple[str, int]]:
+    """Names and sizes of the blocks of one agent's observation, in order."""
+    k = (
+        num_robots - 1
+        if cfg.observation.neighbours == "all"
+        else min(int(cfg.observation.neighbours), num_robots - 1)
+    )
+    blocks = [
+        ("slot_error", 2),
+        ("goal_offset", 2),
+        ("velocity", 2),
+        ("heading", 2),
+        ("formation_error", 2),
+        ("neighbours", 2 * k),
+        ("lidar", cfg.observation.lidar.rays),
+    ]
+    if cfg.observation.spectrum:
+        blocks += [("span_direction", 2), ("local_curvature", 2), ("min_mode", 1)]
+    return [(name, size) for name, size in blocks if size > 0]
+
+
+def _signed_log(x: np.ndarray) -> np.ndarray:
+    return np.sign(x) * np.log1p(np.abs(x))
+
+
+class FormationCore:
+    """B envs of one scenario.
+
+    Args:
+        config: a validated scenario config.
+        num_envs: batch size B.
+    """
+
+    def __init__(self, config: ScenarioConfig, num_envs: int = 1) -> None:
+        if not isinstance(num_envs, int | np.integer) or isinstance(num_envs, bool) or num_envs < 1:
+            raise ConfigError(f"num_envs: expected a positive integer, got {num_envs!r}")
+        from formation_env.world import World
+
+        self.config = config
+        self.scenario = Scenario.from_config(config)
+        self.num_envs = int(num_envs)
+        sc = self.scenario
+        self.num_robots = n = sc.num_robots
+        self.model = sc.model
+        try:
+            self.world = World(
+                obstacle_specs(config), sc.radius, self.num_envs, skin=config.world.skin
+            )
+            self.world.check_spawn(sc.nominal_spawn[None], np.zeros(1))
+        except ConfigError:
+            raise
+        except FormationError as exc:
+            raise ConfigError(f"scenario {config.name!r}: {exc}") from None
+        rep = config.fields.obstacle
+        self._obstacle_reach = (
+            rep.d0 if rep is not None else 1.0
+        )  # FIRAS influence on the clearance
+        self._needs_geometry = bool(config.obstacles) and rep is not None
+        self.mode = config.control.mode
+        self.action_dim = 3 if self.mode == "shaping" else 2
+        self.layout = observation_layout(config, n)
+        self.obs_dim = sum(s for _, s in self.layout)
+        self._k_neigh = dict(self.layout).get("neighbours", 0) // 2
+        self.state_dim = 8 * n + 3
+        self.max_cycles = config.episode.max_cycles
+
+    # ------------------------------------------------------------------ helpers
+    def geometry(self, pos: np.ndarray, t: np.ndarray) -> ObstacleGeometry | None:
+        if not self._needs_geometry:
+            return None
+        return self.world.geometry(pos, t, self._obstacle_reach)
+
+    def _geometry_fn(self):
+        return (
+            (lambda pos, t: self.world.geometry(pos, t, self._obstacle_reach))
+            if self._needs_geometry
+            else None
+        )
+
+    def _fields(self, goal: np.ndarray, shift: np.ndarray, stiffness: np.ndarray):
+        if self.mode == "shaping":
+            return self.scenario.fields(goal, shift, stiffness)
+        return self.scenario.fields(goal)
+
+    def _diagnose(self, law: LawState, goal, shift, stiffness):
+        """h, μ and the per-robot curvature at a state (the observation's local-minimum signal)."""
+        geo = self.geometry(law.pos, law.t)
+        fe = evaluate_fields(
+            self._fields(goal, shift, stiffness), law.pos, FieldContext(law.t, geo)
+        )
+        _, jac = stack_holonomic(self.model.holonomic, law.pos)
+        tangent = tangent_basis(jac, rank_tol=self.model.params.rank_tol)
+        p = self.model.params
+        h, mu = span_direction(
+            fe.grad,
+            fe.hess,
+            self.model.mass,
+            tangent=tangent,
+            mu_floor=p.mu_floor,
+            tau=p.tau,
+            grad_t=fe.grad_t,
+            check=False,
+        )
+        b, n = law.pos.shape[:2]
+        hb = fe.hess.reshape(b, n, 2, n, 2)[:, np.arange(n), :, np.arange(n), :].transpose(
+            1, 0, 2, 3
+        )
+        curv = np.linalg.eigvalsh(hb / self.model.mass[None, :, None, None])
+        return h.reshape(b, n, 2), mu, curv, geo
+
+    def targets(self, state: CoreState) -> np.ndarray:
+        """(B, N, 2) each robot's slot target now (goal + slot + shaping offset)."""
+        g = self.scenario.goal_position(state.goal, state.law.t)
+        return g[:, None, :] + self.scenario.slots[None] + state.shift
+
+    def _distance(self, pos: np.ndarray, goal_now: np.ndarray, shift: np.ndarray) -> np.ndarray:
+        sc = self.scenario
+        if self.config.goal.target == "centroid":
+            w = self.model.mass / self.model.mass.sum()
+            c = np.einsum("n,bnd->bd", w, pos)
+            d = np.linalg.norm(c - goal_now, axis=-1)
+            return np.repeat(d[:, None], self.num_robots, axis=1)
+        return np.linalg.norm(pos - (goal_now[:, None, :] + sc.slots[None] + shift), axis=-1)
+
+    def formation_error(self, pos: np.ndarray, shift: np.ndarray) -> np.ndarray:
+        """(B, N, 2) each robot's offset from its slot in the formation centred on the team's centroid."""
+        slots = self.scenario.slots[None] + shift
+        return (pos - pos.mean(axis=1, keepdims=True)) - (slots - slots.mean(axis=1, keepdims=True))
+
+    # ------------------------------------------------------------------ reset
+    def initial_state(self, rngs: list[np.random.Generator]) -> CoreState:
+        """A fresh state with every row reset from its generator."""
+        b, n = self.num_envs, self.num_robots
+        zeros = np.zeros((b, n, 2))
+        law = LawState.at_rest(np.zeros((b, n, 2)))
+        blank = CoreState(
+            law,
+            np.zeros((b, 2)),
+            np.zeros(b, dtype=np.int64),
+            np.zeros((b, n)),
+            zeros,
+            np.ones((b, n)),
+            zeros,
+            np.zeros((b, 0)),
+            zeros,
+            None,
+            np.zeros(b, dtype=bool),
+            np.zeros(b),
+        )
+        return self.reset(blank, np.ones(b, dtype=bool), rngs)
+
+    def _sample_row(self, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        cfg = self.config
+        sp = cfg.robots.spawn
+        sc = self.scenario
+        n = self.num_robots
+        g = cfg.goal
+        if g.type == "region":
+            r = g.region
+            goal = np.array([rng.uniform(r[0], r[2]), rng.uniform(r[1], r[3])])
+        elif g.type == "path":
+            goal = sc.trajectory.position(np.zeros(1))[0]
+        else:
+            goal = np.asarray(g.point, dtype=np.float64)
+        last_err: FormationError | None = None
+        for _ in range(100):
+            shift = rng.uniform(-1.0, 1.0, 2) * np.asarray(sp.center_jitter)
+            pos = sc.nominal_spawn + shift + rng.uniform(-sp.jitter, sp.jitter, (n, 2))
+            try:
+                pos = self.model.feasible_start(pos[None])[0]
+            except FormationError as exc:
+                last_err = exc
+                continue
+            if np.all(
+                self.world.clearance(pos[None], np.zeros(1))[0] > 1e-3
+            ) and self._robots_apart(pos):
+                break
+        else:
+            raise ConfigError(
+                "robots.spawn: no collision-free start found in 100 draws around the nominal spawn"
+                + (f" ({last_err})" if last_err else "")
+            )
+        if sp.heading == "goal":
+            d = goal - pos.mean(axis=0)
+            heading = np.full(n, np.arctan2(d[1], d[0]))
+        elif sp.heading == "random":
+            heading = rng.uniform(-np.pi, np.pi, n)
+        else:
+            heading = np.broadcast_to(np.asarray(sp.heading, dtype=np.float64), (n,)).copy()
+        heading = heading + rng.uniform(-1.0, 1.0, n) * sp.heading_jitter
+        return pos, heading, goal
+
+    def _robots_apart(self, pos: np.ndarray) -> bool:
+        r = self.scenario.radius
+        d = np.linalg.norm(pos[:, None] - pos[None], axis=-1) - (r[:, None] + r[None])
+        np.fill_diagonal(d, np.inf)
+        return bool(np.all(d > 0))
+
+    def reset(
+        self, state: CoreState, rows: np.ndarray, rngs: list[np.random.Generator]
+    ) -> CoreState:
+        """Reset the rows where ``rows`` (B,) is True, each from ``rngs[b]``; other rows are kept."""
+        rows = np.asarray(rows, dtype=bool)
+        idx = np.flatnonzero(rows)
+        if idx.size == 0:
+            return state
+        pos = state.law.pos.copy()
+        heading = state.law.heading.copy()
+        t = state.law.t.copy()
+        vel = state.law.vel.copy()
+        goal = state.goal.copy()
+        for b in idx:
+            pos[b], heading[b], goal[b] = self._sample_row(rngs[b])
+            t[b] = 0.0
+            vel[b] = 0.0
+        shift = state.shift.copy()
+        shift[rows] = 0.0
+        stiff = state.stiffness.copy()
+        stiff[rows] = 1.0
+        law = LawState(pos, heading, t, vel)
+        h, mu, curv, geo = self._diagnose(law, goal, shift, stiff)
+        keep = ~rows
+        if state.mu.shape == mu.shape:
+            h = np.where(rows[:, None, None], h, state.h)
+            mu = np.where(rows[:, None], mu, state.mu)
+            curv = np.where(rows[:, None, None], curv, state.local_curv)
+        steps = np.where(keep, state.steps, 0)
+        distance = self._distance(pos, self.scenario.goal_position(goal, t), shift)
+        distance = np.where(rows[:, None], distance, state.distance)
+        success = np.where(keep, state.success, False)
+        ret = np.where(keep, state.episode_return, 0.0)
+        return CoreState(law, goal, steps, distance, shift, stiff, h, mu, curv, geo, success, ret)
+
+    # ------------------------------------------------------------------ step
+    def decode(self, actions: np.ndarray) -> dict[str, Any]:
+        """Map actions (B, N, A) in [-1, 1] to the law's inputs (DESIGN §6)."""
+        c = self.config.control
+        a = np.clip(actions, -1.0, 1.0)
+        if self.mode == "lambda":
+            sigma = np.where(a[..., 0] >= 0, 1.0 + a[..., 0] * (c.sigma_max - 1.0), 1.0 + a[..., 0])
+            return {"lam": lambda_blocks(sigma, a[..., 1] * c.alpha_max)}
+        if self.mode == "shaping":
+            return {
+                "shift": a[..., :2] * c.offset_max,
+                "stiffness": np.exp(a[..., 2] * c.log_stiffness_max),
+            }
+        return {"vel_override": a * self.config.law.v_max}
+
+    def step(self, state: CoreState, actions: np.ndarray) -> tuple[CoreState, StepOutput]:
+        """Advance every row by one step. ``actions`` (B, N, A) must be finite (the API layer checks)."""
+        cfg = self.config
+        sc = self.scenario
+        dec = self.decode(actions)
+        shift, stiff = state.shift, state.stiffness
+        if self.mode == "shaping":
+            shift, stiff = dec["shift"], dec["stiffness"]
+        fields = self._fields(state.goal, shift, stiff)
+        old = state.law
+        new, info = law_step(
+            self.model,
+            old,
+            lam=dec.get("lam"),
+            vel_override=dec.get("vel_override"),
+            fields=fields,
+            geometry_fn=self._geometry_fn(),
+        )
+        res = self.world.resolve(
+            old.pos, new.pos, old.t, new.t, self.model.groups, self.model.project
+        )
+        pos = res.pos
+        hit = res.collided
+        vel = (pos - old.pos) / self.model.params.dt
+        law = LawState(pos, new.heading, new.t, vel)
+        hol_res = (
+            np.max(np.abs(stack_holonomic(self.model.holonomic, pos)[0]), axis=1)
+            if self.model.holonomic
+            else np.zeros(self.num_envs)
+        )
+        h, mu, curv, geo = self._diagnose(law, state.goal, shift, stiff)
+        contacts = self.world.robot_contacts(pos)
+        collisions = hit.astype(np.int64) + contacts
+        goal_now = sc.goal_position(state.goal, law.t)
+        dist = self._distance(pos, goal_now, shift)
+        ferr = np.linalg.norm(self.formation_error(pos, shift), axis=-1)
+        clearance = self.world.clearance(pos, law.t)
+        # success: attracted robots at their targets and, where a formation field holds the shape, in formation
+        g = sc.goal_robots > 0
+        at_goal = np.max(np.where(g[None], dist, 0.0), axis=1) < cfg.goal.tolerance
+        in_form = (
+            np.max(ferr, axis=1) < cfg.episode.formation_tolerance
+            if sc.has_formation_field
+            else np.ones(self.num_envs, bool)
+        )
+        success = at_goal & in_form
+        rw = cfg.reward
+        energy = np.sum(np.clip(actions, -1, 1) ** 2, axis=-1)
+        prog_i = np.where(g[None], state.distance - dist, 0.0)
+        terms_i = {
+            "progress": rw.progress * prog_i,
+            "formation": -rw.formation * ferr,
+            "collision": -rw.collision * collisions,
+            "residual": -rw.residual
+            * np.repeat((hol_res + info.velocity_residual)[:, None], self.num_robots, 1),
+            "energy": -rw.energy * energy,
+            "success": rw.success * np.repeat(success[:, None].astype(float), self.num_robots, 1),
+        }
+        if rw.shared:
+            n_goal = max(int(g.sum()), 1)
+            team = {}
+            for k, v in terms_i.items():
+                if k == "progress":
+                    team[k] = v.sum(axis=1) / n_goal
+                elif k in ("residual", "success"):
+                    team[k] = v[:, 0]
+                else:
+                    team[k] = v.mean(axis=1)
+            terms = {k: np.repeat(v[:, None], self.num_robots, 1) for k, v in team.items()}
+        else:
+            terms = terms_i
+        reward = sum(terms.values())
+        steps = state.steps + 1
+        collided_any = np.any(collisions > 0, axis=1)
+        terminated = (success & cfg.episode.terminate_on_success) | (
+            collided_any & cfg.episode.terminate_on_collision
+        )
+        truncated = (steps >= self.max_cycles) & ~terminated
+        ret = state.episode_return + reward.mean(axis=1)
+        new_state = CoreState(
+            law, state.goal, steps, dist, shift, stiff, h, mu, curv, geo, success, ret
+        )
+        out = StepOutput(
+            reward=reward,
+            terminated=terminated,
+            truncated=truncated,
+            terms=terms,
+            holonomic_residual=hol_res,
+            velocity_residual=info.velocity_residual,
+            clearance=clearance,
+            collisions=collisions,
+            saturation=info.saturation,
+            formation_error=ferr,
+            multipliers=info.multipliers,
+        )
+        return new_state, out
+
+    # ------------------------------------------------------------------ observations
+    def observe(self, state: CoreState) -> np.ndarray:
+        """Observations (B, N, obs_dim) float32; the layout is :func:`observation_layout`."""
+        cfg = self.config
+        law = state.law
+        pos = law.pos
+        b, n = pos.shape[:2]
+        goal_now = self.scenario.goal_position(state.goal, law.t)
+        parts = [
+            pos - self.targets(state),
+            pos - goal_now[:, None, :],
+            law.vel,
+            np.stack([np.cos(law.heading), np.sin(law.heading)], -1),
+            self.formation_error(pos, state.shift),
+        ]
+        k = self._k_neigh
+        if k > 0:
+            rel = pos[:, None, :, :] - pos[:, :, None, :]  # rel[b, i, j] = x_j − x_i
+            off = ~np.eye(n, dtype=bool)
+            rel = rel[:, off].reshape(b, n, n - 1, 2)
+            if cfg.observation.neighbours != "all":
+                d = np.linalg.norm(rel, axis=-1)
+                order = np.argsort(d, axis=-1, kind="stable")[..., :k]
+                rel = np.take_along_axis(rel, order[..., None], axis=2)
+            parts.append(rel.reshape(b, n, 2 * k))
+        lid = cfg.observation.lidar
+        if lid.rays > 0:
+            parts.append(
+                self.world.lidar(
+                    pos, law.heading, law.t, lid.rays, lid.range, lid.fov, lid.include_robots
+                )
+            )
+        if cfg.observation.spectrum:
+            mu_min = state.mu[:, :1] if state.mu.shape[1] else np.zeros((b, 1))
+            parts += [
+                state.h,
+                _signed_log(state.local_curv),
+                np.repeat(_signed_log(mu_min)[:, None, :], n, 1),
+            ]
+        return np.concatenate(parts, axis=-1).astype(np.float32)
+
+    def global_state(self, state: CoreState) -> np.ndarray:
+        """Global state (B, state_dim) float32 for centralised critics."""
+        law = state.law
+        b = law.pos.shape[0]
+        goal_now = self.scenario.goal_position(state.goal, law.t)
+        parts = [
+            law.pos.reshape(b, -1),
+            law.vel.reshape(b, -1),
+            np.cos(law.heading),
+            np.sin(law.heading),
+            (law.pos - self.targets(state)).reshape(b, -1),
+            goal_now,
+            (state.steps / self.max_cycles)[:, None],
+        ]
+        return np.concatenate(parts, axis=-1).astype(np.float32)
+
+    def with_rows(self, state: CoreState, **arrays: Any) -> CoreState:
+        return replace(state, **arrays)

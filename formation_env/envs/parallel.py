@@ -1,0 +1,233 @@
+"""The PettingZoo parallel environment: one agent per robot (``robot_0 … robot_{N-1}``).
+
+The API layer translates, it does not compute: dicts ⇄ arrays around the batched
+:class:`~formation_env.envs.core.FormationCore` with B = 1, cached spaces, float32
+observations, reward terms in ``infos``. Invalid actions raise
+:class:`~formation_env.errors.ActionError` naming the agent, before anything changes.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from pettingzoo import ParallelEnv
+
+from formation_env.config import ScenarioConfig, load_config
+from formation_env.envs.core import FormationCore
+from formation_env.errors import ActionError, ConfigError, EpisodeFinishedError
+
+__all__ = ["FormationParallelEnv", "check_action_array", "parallel_env"]
+
+RENDER_MODES = ("rgb_array", "human")
+
+
+def check_action_array(agent: str, value: object, shape: tuple[int, ...]) -> np.ndarray:
+    """Validate one agent's action: a finite real array of ``shape`` (errors name the agent)."""
+    try:
+        arr = np.asarray(value)
+    except Exception as exc:  # ragged lists and the like
+        raise ActionError(f"{agent}: action is not an array ({exc})") from None
+    if arr.dtype == bool or not (
+        np.issubdtype(arr.dtype, np.floating) or np.issubdtype(arr.dtype, np.integer)
+    ):
+        raise ActionError(
+            f"{agent}: action dtype must be a real number type (float32 expected), got {arr.dtype}"
+        )
+    if arr.shape != shape:
+        raise ActionError(f"{agent}: action shape must be {shape}, got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ActionError(f"{agent}: action holds NaN or infinite values: {arr.tolist()}")
+    return arr.astype(np.float64)
+
+
+class FormationParallelEnv(ParallelEnv):
+    """PettingZoo ``ParallelEnv`` over one formation scenario.
+
+    Observations, actions and rewards are documented in the README (per control mode).
+    Finite actions outside ``[-1, 1]`` are clipped to the Box.
+    """
+
+    metadata = {
+        "name": "formation_v0",
+        "render_modes": list(RENDER_MODES),
+        "is_parallelizable": True,
+        "render_fps": 20,
+    }
+
+    def __init__(
+        self,
+        config: ScenarioConfig,
+        *,
+        render_mode: str | None = None,
+        max_cycles: int | None = None,
+    ) -> None:
+        if render_mode is not None and render_mode not in RENDER_MODES:
+            raise ConfigError(
+                f"render_mode: expected one of {list(RENDER_MODES)} or None, got {render_mode!r}"
+            )
+        if max_cycles is not None:
+            if (
+                isinstance(max_cycles, bool)
+                or not isinstance(max_cycles, int | np.integer)
+                or max_cycles < 1
+            ):
+                raise ConfigError(f"max_cycles: expected a positive integer, got {max_cycles!r}")
+            config = load_config(config, {"episode.max_cycles": int(max_cycles)})
+        self.config = config
+        self.core = FormationCore(config, 1)
+        self.render_mode = render_mode
+        self.metadata = {**self.metadata, "render_fps": config.render.fps}
+        n = self.core.num_robots
+        self.possible_agents = [f"robot_{i}" for i in range(n)]
+        self.agents: list[str] = []
+        self._index = {a: i for i, a in enumerate(self.possible_agents)}
+        obs_space = spaces.Box(-np.inf, np.inf, (self.core.obs_dim,), np.float32)
+        act_space = spaces.Box(-1.0, 1.0, (self.core.action_dim,), np.float32)
+        self._obs_spaces = {a: obs_space for a in self.possible_agents}
+        self._act_spaces = {a: act_space for a in self.possible_agents}
+        self.state_space = spaces.Box(-np.inf, np.inf, (self.core.state_dim,), np.float32)
+        self._rng = np.random.default_rng()
+        self._state = None
+        self._finished = False
+        self._renderer: Any = None
+        self._last: dict[str, Any] = {}
+
+    # ------------------------------------------------------------------ spaces
+    def observation_space(self, agent: str) -> spaces.Box:
+        return self._obs_spaces[agent]
+
+    def action_space(self, agent: str) -> spaces.Box:
+        return self._act_spaces[agent]
+
+    @property
+    def num_agents(self) -> int:
+        return len(self.agents)
+
+    @property
+    def max_num_agents(self) -> int:
+        return len(self.possible_agents)
+
+    # ------------------------------------------------------------------ episode
+    def reset(self, seed: int | None = None, options: dict | None = None):
+        if seed is not None:
+            self._rng = np.random.default_rng(seed)
+        if self._state is None:
+            self._state = self.core.initial_state([self._rng])
+        else:
+            self._state = self.core.reset(self._state, np.ones(1, bool), [self._rng])
+        self.agents = list(self.possible_agents)
+        self._finished = False
+        self._last = {}
+        if self._renderer is not None:
+            self._renderer.reset()
+        obs = self.core.observe(self._state)[0]
+        infos = {a: {} for a in self.agents}
+        if self.render_mode == "human":
+            self.render()
+        return {a: obs[i] for i, a in enumerate(self.agents)}, infos
+
+    def _actions_array(self, actions: Mapping[str, Any]) -> np.ndarray:
+        if self._state is None:
+            raise EpisodeFinishedError("step: call reset() before the first step")
+        if self._finished:
+            raise EpisodeFinishedError(
+                "step: the episode has ended (all agents are done); call reset() first"
+            )
+        if not isinstance(actions, Mapping):
+            raise ActionError(
+                f"step: expected a dict of agent name -> action, got {type(actions).__name__}"
+            )
+        unknown = [a for a in actions if a not in self._index]
+        if unknown:
+            raise ActionError(
+                f"step: unknown agent(s) {unknown}; agents are {self.possible_agents}"
+            )
+        missing = [a for a in self.agents if a not in actions]
+        if missing:
+            raise ActionError(f"step: no action for live agent(s) {missing}")
+        shape = (self.core.action_dim,)
+        arr = np.zeros((1, self.core.num_robots, self.core.action_dim))
+        for a in self.agents:
+            arr[0, self._index[a]] = check_action_array(a, actions[a], shape)
+        return arr
+
+    def step(self, actions: Mapping[str, Any]):
+        arr = self._actions_array(actions)  # validate everything before the state changes
+        self._state, out = self.core.step(self._state, arr)
+        obs = self.core.observe(self._state)[0]
+        term = bool(out.terminated[0])
+        trunc = bool(out.truncated[0])
+        agents = self.agents
+        observations = {a: obs[self._index[a]] for a in agents}
+        rewards = {a: float(out.reward[0, self._index[a]]) for a in agents}
+        terminations = {a: term for a in agents}
+        truncations = {a: trunc for a in agents}
+        infos = {a: self._info(out, self._index[a]) for a in agents}
+        self._last = {"out": out, "actions": arr}
+        if term or trunc:
+            self.agents = []
+            self._finished = True
+        if self.render_mode == "human":
+            self.render()
+        return observations, rewards, terminations, truncations, infos
+
+    def _info(self, out, i: int) -> dict[str, Any]:
+        return {
+            "reward_terms": {k: float(v[0, i]) for k, v in out.terms.items()},
+            "holonomic_residual": float(out.holonomic_residual[0]),
+            "velocity_residual": float(out.velocity_residual[0]),
+            "clearance": float(out.clearance[0, i]),
+            "collisions": int(out.collisions[0, i]),
+            "saturation": float(out.saturation[0, i]),
+            "formation_error": float(out.formation_error[0, i]),
+            "success": bool(self._state.success[0]),
+        }
+
+    # ------------------------------------------------------------------ extras
+    def state(self) -> np.ndarray:
+        if self._state is None:
+            raise EpisodeFinishedError("state: call reset() first")
+        return self.core.global_state(self._state)[0]
+
+    @property
+    def core_state(self):
+        """The current batched :class:`~formation_env.envs.core.CoreState` (B = 1)."""
+        return self._state
+
+    def render(self) -> np.ndarray | None:
+        if self.render_mode is None:
+            import gymnasium
+
+            gymnasium.logger.warn(
+                "render() called without a render_mode; pass render_mode='rgb_array' or 'human'"
+            )
+            return None
+        if self._state is None:
+            raise EpisodeFinishedError("render: call reset() first")
+        if self._renderer is None:
+            from formation_env.render import Renderer
+
+            self._renderer = Renderer(self.core, mode=self.render_mode)
+        return self._renderer.render(self._state, self._last)
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+
+def parallel_env(
+    scenario: str | Path | Mapping[str, Any] | ScenarioConfig = "paper_circle",
+    *,
+    render_mode: str | None = None,
+    max_cycles: int | None = None,
+    overrides: Mapping[str, Any] | None = None,
+) -> FormationParallelEnv:
+    """A PettingZoo parallel env for ``scenario`` (a name in ``configs/``, a YAML path, or a dict)."""
+    return FormationParallelEnv(
+        load_config(scenario, overrides), render_mode=render_mode, max_cycles=max_cycles
+    )
