@@ -360,6 +360,7 @@ class LidarConfig(_Strict):
 
 class ObservationConfig(_Strict):
     neighbours: Annotated[int, Field(ge=0)] | Literal["all"] = "all"
+    clip: PosFloat = 1.0e4  # observation (and state) bounds: every entry lies in [-clip, clip]
     lidar: LidarConfig = LidarConfig()
     spectrum: bool = True
 

@@ -455,7 +455,8 @@ class FormationCore:
                 _signed_log(state.local_curv),
                 np.repeat(_signed_log(mu_min)[:, None, :], n, 1),
             ]
-        return np.concatenate(parts, axis=-1).astype(np.float32)
+        c = cfg.observation.clip
+        return np.clip(np.concatenate(parts, axis=-1), -c, c).astype(np.float32)
 
     def global_state(self, state: CoreState) -> np.ndarray:
         """Global state (B, state_dim) float32 for centralised critics."""
@@ -471,7 +472,8 @@ class FormationCore:
             goal_now,
             (state.steps / self.max_cycles)[:, None],
         ]
-        return np.concatenate(parts, axis=-1).astype(np.float32)
+        c = self.config.observation.clip
+        return np.clip(np.concatenate(parts, axis=-1), -c, c).astype(np.float32)
 
     def with_rows(self, state: CoreState, **arrays: Any) -> CoreState:
         return replace(state, **arrays)

@@ -41,7 +41,8 @@ class CentralizedFormationEnv(gym.Env):
         self.metadata = {**self.metadata, "render_fps": self._par.metadata["render_fps"]}
         core = self._par.core
         self._n, self._a = core.num_robots, core.action_dim
-        self.observation_space = spaces.Box(-np.inf, np.inf, (self._n * core.obs_dim,), np.float32)
+        c = np.float32(self._par.config.observation.clip)
+        self.observation_space = spaces.Box(-c, c, (self._n * core.obs_dim,), np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, (self._n * self._a,), np.float32)
 
     @property

@@ -85,11 +85,12 @@ class FormationParallelEnv(ParallelEnv):
         self.possible_agents = [f"robot_{i}" for i in range(n)]
         self.agents: list[str] = []
         self._index = {a: i for i, a in enumerate(self.possible_agents)}
-        obs_space = spaces.Box(-np.inf, np.inf, (self.core.obs_dim,), np.float32)
+        c = np.float32(config.observation.clip)
+        obs_space = spaces.Box(-c, c, (self.core.obs_dim,), np.float32)
         act_space = spaces.Box(-1.0, 1.0, (self.core.action_dim,), np.float32)
         self._obs_spaces = {a: obs_space for a in self.possible_agents}
         self._act_spaces = {a: act_space for a in self.possible_agents}
-        self.state_space = spaces.Box(-np.inf, np.inf, (self.core.state_dim,), np.float32)
+        self.state_space = spaces.Box(-c, c, (self.core.state_dim,), np.float32)
         self._rng = np.random.default_rng()
         self._state = None
         self._finished = False
