@@ -20,15 +20,14 @@ import numpy as np
 from formation_env.config import ScenarioConfig
 from formation_env.errors import ConfigError, FormationError
 from formation_env.law import (
-    FieldContext,
+    Diagnosis,
     LawState,
     ObstacleGeometry,
-    evaluate_fields,
+    diagnose,
     lambda_blocks,
     law_step,
 )
 from formation_env.law.constraints import stack_holonomic
-from formation_env.law.span import span_direction, tangent_basis
 from formation_env.scenario import Scenario, obstacle_specs
 
 __all__ = ["CoreState", "FormationCore", "StepOutput", "observation_layout"]
@@ -49,7 +48,7 @@ class CoreState:
     h: np.ndarray  # (B, N, 2) span direction at ``law.pos`` (under the current fields)
     mu: np.ndarray  # (B, m) modal spectrum at ``law.pos``
     local_curv: np.ndarray  # (B, N, 2) eigenvalues of M_i⁻¹ J_ii at ``law.pos``
-    geometry: ObstacleGeometry | None  # obstacle distances at ``law.pos``
+    diag: Diagnosis | None  # fields, tangent space and span at ``law.pos``, reused by the next step
     success: np.ndarray  # (B,) bool
     episode_return: np.ndarray  # (B,) team return so far
 
@@ -136,6 +135,7 @@ class FormationCore:
         self._k_neigh = dict(self.layout).get("neighbours", 0) // 2
         self.state_dim = 8 * n + 3
         self.max_cycles = config.episode.max_cycles
+        self._field_cache: tuple[bytes, tuple] | None = None
 
     # ------------------------------------------------------------------ helpers
     def geometry(self, pos: np.ndarray, t: np.ndarray) -> ObstacleGeometry | None:
@@ -153,33 +153,26 @@ class FormationCore:
     def _fields(self, goal: np.ndarray, shift: np.ndarray, stiffness: np.ndarray):
         if self.mode == "shaping":
             return self.scenario.fields(goal, shift, stiffness)
-        return self.scenario.fields(goal)
+        # outside shaping the terms depend on the per-env goals only, which change at resets
+        key = goal.tobytes()
+        if self._field_cache is None or self._field_cache[0] != key:
+            self._field_cache = (key, self.scenario.fields(goal.copy()))
+        return self._field_cache[1]
 
     def _diagnose(self, law: LawState, goal, shift, stiffness):
         """h, μ and the per-robot curvature at a state (the observation's local-minimum signal)."""
-        geo = self.geometry(law.pos, law.t)
-        fe = evaluate_fields(
-            self._fields(goal, shift, stiffness), law.pos, FieldContext(law.t, geo)
-        )
-        _, jac = stack_holonomic(self.model.holonomic, law.pos)
-        tangent = tangent_basis(jac, rank_tol=self.model.params.rank_tol)
-        p = self.model.params
-        h, mu = span_direction(
-            fe.grad,
-            fe.hess,
-            self.model.mass,
-            tangent=tangent,
-            mu_floor=p.mu_floor,
-            tau=p.tau,
-            grad_t=fe.grad_t,
-            check=False,
+        d = diagnose(
+            self.model,
+            law,
+            fields=self._fields(goal, shift, stiffness),
+            geometry_fn=self._geometry_fn(),
         )
         b, n = law.pos.shape[:2]
-        hb = fe.hess.reshape(b, n, 2, n, 2)[:, np.arange(n), :, np.arange(n), :].transpose(
+        hb = d.fields.hess.reshape(b, n, 2, n, 2)[:, np.arange(n), :, np.arange(n), :].transpose(
             1, 0, 2, 3
         )
         curv = np.linalg.eigvalsh(hb / self.model.mass[None, :, None, None])
-        return h.reshape(b, n, 2), mu, curv, geo
+        return d.h, d.mu, curv, d
 
     def targets(self, state: CoreState) -> np.ndarray:
         """(B, N, 2) each robot's slot target now (goal + slot + shaping offset)."""
@@ -293,10 +286,6 @@ class FormationCore:
         law = LawState(pos, heading, t, vel)
         h, mu, curv, geo = self._diagnose(law, goal, shift, stiff)
         keep = ~rows
-        if state.mu.shape == mu.shape:
-            h = np.where(rows[:, None, None], h, state.h)
-            mu = np.where(rows[:, None], mu, state.mu)
-            curv = np.where(rows[:, None, None], curv, state.local_curv)
         steps = np.where(keep, state.steps, 0)
         distance = self._distance(pos, self.scenario.goal_position(goal, t), shift)
         distance = np.where(rows[:, None], distance, state.distance)
@@ -329,6 +318,7 @@ class FormationCore:
             shift, stiff = dec["shift"], dec["stiffness"]
         fields = self._fields(state.goal, shift, stiff)
         old = state.law
+        reuse = state.diag if self.mode != "shaping" else None  # shaping changes φ_int, so h too
         new, info = law_step(
             self.model,
             old,
@@ -336,6 +326,7 @@ class FormationCore:
             vel_override=dec.get("vel_override"),
             fields=fields,
             geometry_fn=self._geometry_fn(),
+            diagnosis=reuse,
         )
         res = self.world.resolve(
             old.pos, new.pos, old.t, new.t, self.model.groups, self.model.project

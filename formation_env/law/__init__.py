@@ -42,11 +42,13 @@ from formation_env.law.fields import (
 from formation_env.law.projection import project_positions, project_velocity
 from formation_env.law.span import span_direction, tangent_basis
 from formation_env.law.step import (
+    Diagnosis,
     FormationModel,
     LawParams,
     LawState,
     StepInfo,
     constraint_groups,
+    diagnose,
     lambda_blocks,
     law_step,
     velocity_residual,
@@ -63,6 +65,7 @@ __all__ = [
     "CircleConstraint",
     "CirclePath",
     "CollinearConstraint",
+    "Diagnosis",
     "DisplacementFormation",
     "DistanceConstraint",
     "DistanceFormation",
@@ -94,6 +97,7 @@ __all__ = [
     "VehicleSpec",
     "VelocityConstraint",
     "constraint_groups",
+    "diagnose",
     "evaluate_fields",
     "firas",
     "lambda_blocks",

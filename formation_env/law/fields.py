@@ -17,7 +17,9 @@ No pymunk here: the obstacle term reads distances, normals and curvature radii f
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import contextlib
+import contextvars
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -43,6 +45,7 @@ __all__ = [
     "UniformField",
     "evaluate_fields",
     "firas",
+    "trusted_inputs",
 ]
 
 
@@ -192,8 +195,28 @@ def _per_edge(
     )
 
 
+_TRUSTED = contextvars.ContextVar("formation_env_trusted_inputs", default=False)
+
+
+@contextlib.contextmanager
+def trusted_inputs() -> Iterator[None]:
+    """Skip the per-term input checks inside this block.
+
+    For callers that validated ``pos``, ``t`` and the obstacle geometry once already
+    (``law_step`` does); the checks cost more than the field itself at small batch sizes.
+    """
+    token = _TRUSTED.set(True)
+    try:
+        yield
+    finally:
+        _TRUSTED.reset(token)
+
+
 def _check_pos(pos: np.ndarray, n_rob: int | None, term: str) -> np.ndarray:
     """``pos`` as a float64 (B, N, 2) array of finite values, or a ShapeError/NonFiniteError."""
+    if _TRUSTED.get():  # finite (B, N, 2) float64 already; only the robot count can differ
+        if n_rob is None or pos.shape[1] == n_rob:
+            return pos
     pos = as_float_array(f"{term}: pos", pos, finite=False)
     if pos.ndim != 3 or pos.shape[2] != 2 or (n_rob is not None and pos.shape[1] != n_rob):
         want = f"(B, {n_rob if n_rob is not None else 'N'}, 2)"
@@ -203,6 +226,8 @@ def _check_pos(pos: np.ndarray, n_rob: int | None, term: str) -> np.ndarray:
 
 def _check_t(ctx: FieldContext, b: int, term: str) -> np.ndarray:
     """``ctx.t`` as a finite (B,) array (time-dependent terms only)."""
+    if _TRUSTED.get():
+        return ctx.t
     return as_float_array(f"{term}: ctx.t", ctx.t, (b,))
 
 
@@ -488,6 +513,8 @@ class CentroidGoal(FieldTerm):
 
 def _check_geometry(geo: ObstacleGeometry, b: int, n_rob: int):
     """Shapes (B, N, K[, 2]) of the obstacle data, and finite values on the real entries."""
+    if _TRUSTED.get():
+        return geo.distance, geo.normal, geo.rho, geo.mask
     name = "ObstacleRepulsion: ctx.obstacles"
     dist = as_float_array(f"{name}.distance", geo.distance, (b, n_rob, None), finite=False)
     k = dist.shape[2]

@@ -14,20 +14,29 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from formation_env.errors import InfeasibleConstraintsError, ShapeError
+from formation_env.errors import InfeasibleConstraintsError, NonFiniteError, ShapeError
 from formation_env.law._checks import as_float_array, check_positive
 from formation_env.law.constraints import HolonomicConstraint, VelocityConstraint, stack_holonomic
-from formation_env.law.fields import FieldContext, FieldTerm, ObstacleGeometry, evaluate_fields
+from formation_env.law.fields import (
+    FieldContext,
+    FieldEval,
+    FieldTerm,
+    ObstacleGeometry,
+    evaluate_fields,
+    trusted_inputs,
+)
 from formation_env.law.projection import project_positions, project_velocity
 from formation_env.law.span import span_direction, tangent_basis
 from formation_env.law.vehicles import VehicleSpec, speed_limits, turn_rate
 
 __all__ = [
+    "Diagnosis",
     "FormationModel",
     "LawParams",
     "LawState",
     "StepInfo",
     "constraint_groups",
+    "diagnose",
     "lambda_blocks",
     "law_step",
 ]
@@ -219,6 +228,95 @@ def lambda_blocks(gain: np.ndarray, angle: np.ndarray) -> np.ndarray:
 
 
 @dataclass(frozen=True)
+class Diagnosis:
+    """Steps 1–3 of the law at one state (fields, tangent space, span): what observations need.
+
+    Pass it back to :func:`law_step` as ``diagnosis`` for the same state and fields to skip
+    recomputing them in the step's first stage.
+    """
+
+    fields: FieldEval
+    geometry: ObstacleGeometry | None
+    jac: np.ndarray  # (B, k, 2N) stacked holonomic Jacobian
+    tangent: np.ndarray | None  # (B, 2N, m)
+    h: np.ndarray  # (B, N, 2)
+    mu: np.ndarray  # (B, m)
+
+
+def _diagnose(
+    model: FormationModel,
+    fields: Sequence[FieldTerm],
+    pos: np.ndarray,
+    t: np.ndarray,
+    geometry_fn: GeometryFn | None,
+) -> Diagnosis:
+    p = model.params
+    b, n_rob = pos.shape[:2]
+    geo = None
+    if geometry_fn is not None:
+        geo = geometry_fn(pos, t)
+        _check_geometry_output(geo, b, n_rob)
+    fe = evaluate_fields(fields, pos, FieldContext(t, geo))  # step 1
+    _, jac_h = stack_holonomic(model.holonomic, pos)
+    tangent = tangent_basis(jac_h, rank_tol=p.rank_tol)  # step 2, eq. (19.a)
+    h, mu = span_direction(
+        fe.grad,
+        fe.hess,
+        model.mass,
+        tangent=tangent,
+        mu_floor=p.mu_floor,
+        tau=p.tau,
+        grad_t=fe.grad_t,
+        check=False,
+    )  # step 3, eq. (18)
+    return Diagnosis(fe, geo, jac_h, tangent, h.reshape(b, n_rob, 2), mu)
+
+
+def _check_geometry_output(geo: object, b: int, n_rob: int) -> None:
+    """The world's answer must be well formed; NaN would silently switch an obstacle off."""
+    if not isinstance(geo, ObstacleGeometry):
+        raise ShapeError(f"geometry_fn: must return an ObstacleGeometry, got {type(geo).__name__}")
+    k = geo.distance.shape[-1] if np.ndim(geo.distance) == 3 else -1
+    if (
+        np.shape(geo.distance) != (b, n_rob, k)
+        or np.shape(geo.normal) != (b, n_rob, k, 2)
+        or np.shape(geo.rho) != (b, n_rob, k)
+        or np.shape(geo.mask) != (b, n_rob, k)
+    ):
+        raise ShapeError(
+            f"geometry_fn: expected distance/rho/mask of shape (B, N, K) = ({b}, {n_rob}, K) and normal "
+            f"(B, N, K, 2), got {np.shape(geo.distance)}, {np.shape(geo.rho)}, {np.shape(geo.mask)}, {np.shape(geo.normal)}"
+        )
+    m = np.asarray(geo.mask, dtype=bool)
+    bad = m & ~(np.isfinite(geo.distance) & np.all(np.isfinite(geo.normal), axis=-1) & ~np.isnan(geo.rho))
+    if np.any(bad):
+        first = tuple(int(i) for i in np.argwhere(bad)[0])
+        raise NonFiniteError(
+            f"geometry_fn: returned NaN or inf for {int(bad.sum())} obstacle entries (distance, normal or rho), "
+            f"first at (env, robot, shape) {first}"
+        )
+
+
+def diagnose(
+    model: FormationModel,
+    state: LawState,
+    *,
+    fields: Sequence[FieldTerm] | None = None,
+    geometry_fn: GeometryFn | None = None,
+) -> Diagnosis:
+    """Fields, tangent basis and span direction h at ``state`` (DESIGN §4 steps 1–3)."""
+    state = _check_state(model, state)
+    with trusted_inputs():
+        return _diagnose(
+            model,
+            model.fields if fields is None else tuple(fields),
+            state.pos,
+            state.t,
+            geometry_fn,
+        )
+
+
+@dataclass(frozen=True)
 class _Stage:
     vel: np.ndarray
     omega: np.ndarray
@@ -252,26 +350,14 @@ def _stage(
     geometry_fn: GeometryFn | None,
     prev_vel: np.ndarray,
     dt: float,
+    diag: Diagnosis | None = None,
 ) -> _Stage:
     """Steps 1–7 of the law at one state: the velocity and turn rate to integrate over ``dt``."""
     p = model.params
     b, n_rob = pos.shape[:2]
     mc = model.mass_coord
-    geo = geometry_fn(pos, t) if geometry_fn is not None else None
-    fe = evaluate_fields(fields, pos, FieldContext(t, geo))  # step 1
-    _, jac_h = stack_holonomic(model.holonomic, pos)
-    tangent = tangent_basis(jac_h, rank_tol=p.rank_tol)  # step 2, eq. (19.a)
-    h, mu = span_direction(
-        fe.grad,
-        fe.hess,
-        model.mass,
-        tangent=tangent,
-        mu_floor=p.mu_floor,
-        tau=p.tau,
-        grad_t=fe.grad_t,
-        check=False,
-    )  # step 3, eq. (18)
-    h = h.reshape(b, n_rob, 2)
+    d = diag if diag is not None else _diagnose(model, fields, pos, t, geometry_fn)
+    fe, jac_h, h, mu = d.fields, d.jac, d.h, d.mu
     base = h if vel_override is None else vel_override
     vel_des = base if lam is None else np.einsum("bnij,bnj->bni", lam, base)  # step 4
     # step 5: every velocity-level row at once
@@ -353,6 +439,7 @@ def law_step(
     vel_override: np.ndarray | None = None,
     fields: Sequence[FieldTerm] | None = None,
     geometry_fn: GeometryFn | None = None,
+    diagnosis: Diagnosis | None = None,
 ) -> tuple[LawState, StepInfo]:
     """Advance the team by ``model.params.dt`` under the formation law.
 
@@ -363,6 +450,7 @@ def law_step(
         vel_override: (B, N, 2) desired velocities that replace h (the ``velocity`` ablation).
         fields: field terms to use this step instead of ``model.fields`` (action-shaped φ_int).
         geometry_fn: ``(pos, t) -> ObstacleGeometry`` for the obstacle field (the world layer).
+        diagnosis: :func:`diagnose` of this same state with these same fields, to reuse (optional).
 
     Returns:
         The new state and a :class:`StepInfo`. Inputs are never modified.
@@ -374,6 +462,12 @@ def law_step(
     if vel_override is not None:
         vel_override = as_float_array("vel_override", vel_override, (b, n, 2))
     terms = model.fields if fields is None else tuple(fields)
+    with trusted_inputs():
+        return _law_step(model, state, lam, vel_override, terms, geometry_fn, diagnosis)
+
+
+def _law_step(model, state, lam, vel_override, terms, geometry_fn, diagnosis):
+    b = state.pos.shape[0]
     p = model.params
     pos, heading, t = state.pos, state.heading, state.t
     first: _Stage | None = None
@@ -382,7 +476,19 @@ def law_step(
         dt = p.dt / p.substeps
         prev_vel = state.vel
         for _ in range(p.substeps):
-            st = _stage(model, terms, pos, heading, t, lam, vel_override, geometry_fn, prev_vel, dt)
+            st = _stage(
+                model,
+                terms,
+                pos,
+                heading,
+                t,
+                lam,
+                vel_override,
+                geometry_fn,
+                prev_vel,
+                dt,
+                diagnosis if first is None else None,
+            )
             first = first or st
             vres = np.maximum(vres, st.vres)
             pos = pos + dt * st.vel

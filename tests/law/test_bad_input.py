@@ -787,7 +787,7 @@ STEP_CASES = [
             geometry_fn=lambda p, t: geometry(distance=nan_at(geometry().distance, (0, 0, 0))),
         ),
         NonFiniteError,
-        r"ObstacleRepulsion: ctx\.obstacles\.distance: 1 real",
+        r"geometry_fn: returned NaN or inf for 1 obstacle entries",
     ),
     case(
         "geometry-fn-wrong-N",
@@ -795,7 +795,7 @@ STEP_CASES = [
             _obstacle_model(), STATE, geometry_fn=lambda p, t: ObstacleGeometry.empty(B, N - 1)
         ),
         ShapeError,
-        r"ctx\.obstacles\.distance: expected shape \(3, 4, \*\)",
+        r"geometry_fn: expected distance/rho/mask of shape \(B, N, K\) = \(3, 4, K\)",
     ),
 ]
 
