@@ -39,6 +39,22 @@ def env(
     )
 
 
+def make_vec_env(
+    scenario: str | Path | Mapping[str, Any] | ScenarioConfig,
+    num_envs: int,
+    *,
+    seed: int | None = None,
+    overrides: Mapping[str, Any] | None = None,
+):
+    """A batched stable-baselines3 VecEnv (``num_envs`` envs × N robots); see :mod:`formation_env.envs.vec`.
+
+    Needs the ``train`` extra (stable-baselines3); imported lazily so ``import formation_env`` stays light.
+    """
+    from formation_env.envs.vec import make_vec_env as _make
+
+    return _make(scenario, num_envs, seed=seed, overrides=overrides)
+
+
 register_envs()
 
 __all__ = [
@@ -49,5 +65,6 @@ __all__ = [
     "env",
     "list_scenarios",
     "load_config",
+    "make_vec_env",
     "parallel_env",
 ]

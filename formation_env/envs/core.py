@@ -115,10 +115,15 @@ class FormationCore:
         self.num_robots = n = sc.num_robots
         self.model = sc.model
         try:
-            self.world = World(
-                obstacle_specs(config), sc.radius, self.num_envs, skin=config.world.skin
+            specs = obstacle_specs(config)
+            self.world = World(specs, sc.radius, self.num_envs, skin=config.world.skin)
+            # one row at t = 0 to check spawns (each reset row is drawn on its own)
+            self._spawn_world = (
+                self.world
+                if self.num_envs == 1
+                else World(specs, sc.radius, 1, skin=config.world.skin)
             )
-            self.world.check_spawn(sc.nominal_spawn[None], np.zeros(1))
+            self._spawn_world.check_spawn(sc.nominal_spawn[None], np.zeros(1))
         except ConfigError:
             raise
         except FormationError as exc:
@@ -237,9 +242,8 @@ class FormationCore:
             except FormationError as exc:
                 last_err = exc
                 continue
-            if np.all(
-                self.world.clearance(pos[None], np.zeros(1))[0] > 1e-3
-            ) and self._robots_apart(pos):
+            clear = self._spawn_world.clearance(pos[None], np.zeros(1))[0]
+            if np.all(clear > 1e-3) and self._robots_apart(pos):
                 break
         else:
             raise ConfigError(

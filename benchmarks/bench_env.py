@@ -1,0 +1,75 @@
+"""PettingZoo ``parallel_env`` throughput beside MPE2's ``simple_spread`` in the same run.
+
+    python benchmarks/bench_env.py [--steps 2000]
+
+Steps each env with random actions (sampled up front, so sampling is not timed) and
+auto-reset, and prints env-steps/s (one step = all agents acting once), the median of
+repeats, with the ratio against MPE2 at the nearest agent count. MPE2 is measured only if
+installed (``pip install mpe2``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+import numpy as np
+
+import formation_env
+
+
+def _throughput(make, steps: int, repeats: int, seed: int = 0) -> float:
+    env = make()
+    obs, _ = env.reset(seed=seed)
+    rng = np.random.default_rng(seed)
+    spaces = {a: env.action_space(a) for a in env.possible_agents}
+    acts = [
+        {a: rng.uniform(sp.low, sp.high).astype(sp.dtype) for a, sp in spaces.items()} for _ in range(256)
+    ]
+    rates = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for k in range(steps):
+            if not env.agents:
+                env.reset()
+            a = acts[k % len(acts)]
+            env.step({ag: a[ag] for ag in env.agents})
+        rates.append(steps / (time.perf_counter() - t0))
+    env.close()
+    return statistics.median(rates)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--steps", type=int, default=2000)
+    ap.add_argument("--repeats", type=int, default=3)
+    args = ap.parse_args()
+    rows = []
+    mpe = {}
+    try:
+        from mpe2 import simple_spread_v3
+
+        for n in (3, 10):
+            mpe[n] = _throughput(
+                lambda n=n: simple_spread_v3.parallel_env(N=n, max_cycles=25, continuous_actions=True),
+                args.steps, args.repeats,
+            )
+            rows.append([f"mpe2 simple_spread", n, f"{mpe[n]:,.0f}", "1.00"])
+    except ImportError:
+        pass
+    for name, n, ref in (("corridor", 4, 3), ("paper_circle", 3, 3), ("unicycle_line", 3, 3), ("swarm", 20, 10)):
+        rate = _throughput(lambda name=name: formation_env.parallel_env(name), args.steps, args.repeats)
+        ratio = f"{rate / mpe[ref]:.2f} (vs {ref})" if ref in mpe else "n/a"
+        rows.append([f"formation_env {name}", n, f"{rate:,.0f}", ratio])
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from _util import print_table
+
+    print_table(["env", "agents", "env-steps/s", "ratio vs MPE2"], rows)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,112 @@
+"""The batched SB3 VecEnv: contract, auto-reset, seeding, equality with the PettingZoo env, SuperSuit."""
+
+import numpy as np
+import pytest
+
+import formation_env
+from formation_env.errors import ActionError
+
+
+def test_vecenv_contract_and_autoreset():
+    venv = formation_env.make_vec_env("corridor", 3, seed=5, overrides={"episode.max_cycles": 7})
+    n = 4
+    assert venv.num_envs == 3 * n
+    obs = venv.reset()
+    assert obs.shape == (12, venv.observation_space.shape[0]) and obs.dtype == np.float32
+    assert venv.action_space.shape == (2,)
+    rng = np.random.default_rng(0)
+    for t in range(1, 15):
+        obs, rew, dones, infos = venv.step(rng.uniform(-1, 1, (12, 2)).astype(np.float32))
+        assert (
+            obs.shape == (12, venv.observation_space.shape[0])
+            and rew.shape == (12,)
+            and dones.shape == (12,)
+        )
+        assert len(infos) == 12
+        if t % 7 == 0:
+            assert dones.all()
+            for info in infos:
+                assert "terminal_observation" in info and info["TimeLimit.truncated"] is True
+                assert info["terminal_observation"].shape == venv.observation_space.shape
+            assert np.all(venv.core_state.steps == 0)  # reset already happened
+            # the returned observation is the new episode's first one, not the terminal one
+            assert not np.array_equal(obs[0], infos[0]["terminal_observation"])
+        else:
+            assert not dones.any()
+    assert venv.reset_infos == [{} for _ in range(12)]
+
+
+def test_rows_equal_pettingzoo_envs_with_matching_seeds():
+    b, seed, steps = 3, 40, 60
+    venv = formation_env.make_vec_env(
+        "towing_chain", b, seed=seed, overrides={"episode.max_cycles": 25}
+    )
+    envs = [formation_env.parallel_env("towing_chain", max_cycles=25) for _ in range(b)]
+    vobs = venv.reset()
+    pobs = [e.reset(seed=seed + k)[0] for k, e in enumerate(envs)]
+    rng = np.random.default_rng(1)
+    n = 4
+    for _ in range(steps):
+        acts = rng.uniform(-1, 1, (b * n, 2)).astype(np.float32)
+        for k, e in enumerate(envs):
+            np.testing.assert_array_equal(
+                vobs[k * n : (k + 1) * n], np.stack([pobs[k][a] for a in e.possible_agents])
+            )
+        vobs, vrew, vdone, _ = venv.step(acts)
+        for k, e in enumerate(envs):
+            pobs_k, prew, pterm, ptrunc, _ = e.step(
+                {f"robot_{i}": acts[k * n + i] for i in range(n)}
+            )
+            np.testing.assert_array_equal(
+                vrew[k * n : (k + 1) * n],
+                np.array([prew[f"robot_{i}"] for i in range(n)], np.float32),
+            )
+            done = pterm["robot_0"] or ptrunc["robot_0"]
+            assert bool(vdone[k * n]) == done
+            pobs[k] = e.reset()[0] if done else pobs_k
+
+
+def test_row_streams_do_not_depend_on_batch_size():
+    a = formation_env.make_vec_env("swarm", 2, seed=9).reset()
+    c = formation_env.make_vec_env("swarm", 5, seed=9).reset()
+    np.testing.assert_array_equal(a, c[: a.shape[0]])
+
+
+def test_bad_actions():
+    venv = formation_env.make_vec_env("corridor", 2, seed=0)
+    venv.reset()
+    with pytest.raises(ActionError, match=r"expected shape \(8, 2\)"):
+        venv.step(np.zeros((4, 2)))
+    bad = np.zeros((8, 2))
+    bad[5, 1] = np.nan
+    with pytest.raises(ActionError, match=r"sub-env 5 \(env 1, robot_1\)"):
+        venv.step(bad)
+
+
+def test_sb3_vecenv_checks_and_ppo_runs():
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import VecMonitor
+
+    venv = VecMonitor(formation_env.make_vec_env("u_trap", 2, overrides={"episode.max_cycles": 20}))
+    model = PPO("MlpPolicy", venv, n_steps=16, batch_size=48, n_epochs=1, seed=3, device="cpu")
+    model.learn(96)
+    act, _ = model.predict(venv.reset(), deterministic=True)
+    assert act.shape == (6, 2)
+
+
+def test_supersuit_conversion_path():
+    ss = pytest.importorskip(
+        "supersuit", reason="SuperSuit is an optional (dev) dependency of this path"
+    )
+    from stable_baselines3 import PPO
+
+    env = formation_env.parallel_env("u_trap", max_cycles=20)
+    venv = ss.concat_vec_envs_v1(
+        ss.pettingzoo_env_to_vec_env_v1(env), 2, num_cpus=0, base_class="stable_baselines3"
+    )
+    obs = venv.reset()
+    assert obs.shape[0] == 6
+    model = PPO(
+        "MlpPolicy", venv, n_steps=16, batch_size=48, n_epochs=1, device="cpu"
+    )  # no seed=: see README
+    model.learn(96)
