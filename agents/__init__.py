@@ -1,0 +1,18 @@
+"""Baselines, training and evaluation for formation_env (stable-baselines3 first).
+
+* :mod:`agents.policies` — the pure law, random, a hand-written heuristic, and SB3 models,
+  all as batched policies ``obs (M, obs_dim) -> actions (M, action_dim)`` over robot sub-envs.
+* :mod:`agents.evaluate` — seeded evaluation with confidence intervals.
+* :mod:`agents.train` — PPO with a shared policy on the batched VecEnv, from YAML recipes.
+"""
+
+from agents.policies import (
+    HeuristicPolicy,
+    Policy,
+    PurePolicy,
+    RandomPolicy,
+    SB3Policy,
+    make_policy,
+)
+
+__all__ = ["HeuristicPolicy", "Policy", "PurePolicy", "RandomPolicy", "SB3Policy", "make_policy"]

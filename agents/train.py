@@ -1,0 +1,203 @@
+"""PPO with a shared policy on the batched VecEnv, from a YAML recipe (``configs/train/*.yaml``).
+
+A run directory gets: ``model.zip`` (final), ``best_model.zip`` (best periodic evaluation),
+``progress.csv`` (SB3's training log), ``eval.csv`` (success rate and return on held-out seeds
+at every evaluation), ``config.yaml`` (the resolved scenario config), ``recipe.yaml`` and
+``meta.json`` (package versions, seed, time).
+"""
+
+from __future__ import annotations
+
+import json
+import platform
+import time
+from collections.abc import Mapping
+from importlib import resources
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from formation_env import __version__
+from formation_env.config import _format_errors, load_config
+from formation_env.errors import ConfigError
+
+__all__ = ["TrainRecipe", "list_recipes", "load_recipe", "train"]
+
+
+class PPOConfig(BaseModel):
+    model_config = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False, frozen=True)
+
+    n_steps: Annotated[int, Field(ge=2)] = 128
+    batch_size: Annotated[int, Field(ge=2)] = 1024
+    n_epochs: Annotated[int, Field(ge=1)] = 5
+    learning_rate: Annotated[float, Field(gt=0)] = 3.0e-4
+    gamma: Annotated[float, Field(gt=0, le=1)] = 0.99
+    gae_lambda: Annotated[float, Field(gt=0, le=1)] = 0.95
+    clip_range: Annotated[float, Field(gt=0)] = 0.2
+    ent_coef: Annotated[float, Field(ge=0)] = 0.0
+    vf_coef: Annotated[float, Field(gt=0)] = 0.5
+    max_grad_norm: Annotated[float, Field(gt=0)] = 0.5
+    use_sde: bool = False
+    sde_sample_freq: int = -1
+    net_arch: list[Annotated[int, Field(ge=1)]] = [64, 64]
+    log_std_init: float = 0.0
+
+
+class EvalConfig(BaseModel):
+    model_config = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False, frozen=True)
+
+    every: Annotated[int, Field(ge=1)] = 50_000
+    episodes: Annotated[int, Field(ge=1)] = 32
+    seed: int = 100_000  # held out: training rows are seeded from ``TrainRecipe.seed``
+
+
+class TrainRecipe(BaseModel):
+    model_config = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False, frozen=True)
+
+    name: str
+    scenario: str
+    mode: Literal["lambda", "shaping", "velocity"] = "lambda"
+    overrides: dict[str, Any] = {}
+    num_envs: Annotated[int, Field(ge=1)] = 16
+    timesteps: Annotated[int, Field(ge=1)] = 500_000
+    seed: int = 0
+    ppo: PPOConfig = PPOConfig()
+    eval: EvalConfig = EvalConfig()
+
+    def scenario_overrides(self) -> dict[str, Any]:
+        return {**self.overrides, "control.mode": self.mode}
+
+
+def _recipes_dir() -> Path:
+    return Path(str(resources.files("formation_env._configs"))) / "train"
+
+
+def list_recipes() -> list[str]:
+    return sorted(p.stem for p in _recipes_dir().glob("*.yaml"))
+
+
+def load_recipe(spec: str | Path | Mapping[str, Any], **changes: Any) -> TrainRecipe:
+    """A recipe by name (``configs/train/NAME.yaml``), path or dict; ``changes`` override top-level fields."""
+    if isinstance(spec, Mapping):
+        raw = dict(spec)
+    else:
+        p = Path(spec)
+        if not p.is_file():
+            p = _recipes_dir() / f"{spec}.yaml"
+            if not p.is_file():
+                raise ConfigError(
+                    f"recipe: unknown recipe {spec!r}; expected one of {list_recipes()} or a YAML path"
+                )
+        raw = yaml.safe_load(p.read_text()) or {}
+    raw.update({k: v for k, v in changes.items() if v is not None})
+    try:
+        recipe = TrainRecipe.model_validate(raw)
+    except ValidationError as exc:
+        raise ConfigError("recipe: " + _format_errors(exc)) from None
+    load_config(recipe.scenario, recipe.scenario_overrides())  # the scenario must load too
+    return recipe
+
+
+def train(
+    recipe: TrainRecipe,
+    out_dir: str | Path,
+    *,
+    progress_bar: bool = False,
+    verbose: int = 0,
+) -> Path:
+    """Train PPO per ``recipe`` into ``out_dir``; returns the path of the best model."""
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.logger import configure
+    from stable_baselines3.common.vec_env import VecMonitor
+
+    from agents.evaluate import evaluate, summarize
+    from agents.policies import SB3Policy
+    from formation_env.envs.vec import make_vec_env
+
+    out = Path(out_dir)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        (out / ".write_test").write_text("")
+        (out / ".write_test").unlink()
+    except OSError as exc:
+        raise ConfigError(f"out: cannot write to {out} ({exc.strerror})") from None
+    torch.set_num_threads(1)  # small MLPs: threads cost more than they give on 2 cores
+    overrides = recipe.scenario_overrides()
+    cfg = load_config(recipe.scenario, overrides)
+    (out / "config.yaml").write_text(yaml.safe_dump(cfg.model_dump(), sort_keys=False))
+    (out / "recipe.yaml").write_text(yaml.safe_dump(recipe.model_dump(), sort_keys=False))
+    venv = VecMonitor(make_vec_env(cfg, recipe.num_envs, seed=recipe.seed))
+    p = recipe.ppo
+    model = PPO(
+        "MlpPolicy",
+        venv,
+        n_steps=p.n_steps,
+        batch_size=p.batch_size,
+        n_epochs=p.n_epochs,
+        learning_rate=p.learning_rate,
+        gamma=p.gamma,
+        gae_lambda=p.gae_lambda,
+        clip_range=p.clip_range,
+        ent_coef=p.ent_coef,
+        vf_coef=p.vf_coef,
+        max_grad_norm=p.max_grad_norm,
+        use_sde=p.use_sde,
+        sde_sample_freq=p.sde_sample_freq,
+        policy_kwargs={"net_arch": list(p.net_arch), "log_std_init": p.log_std_init},
+        seed=recipe.seed,
+        device="cpu",
+        verbose=verbose,
+    )
+    model.set_logger(configure(str(out), ["csv"]))
+    eval_path = out / "eval.csv"
+    eval_path.write_text("timesteps,success_rate,collision_rate,return\n")
+    best = {"success": -1.0}
+
+    class PeriodicEval(BaseCallback):
+        def __init__(self) -> None:
+            super().__init__()
+            self.next_at = recipe.eval.every
+
+        def _on_step(self) -> bool:
+            if self.num_timesteps >= self.next_at:
+                self.next_at += recipe.eval.every
+                run_eval()
+            return True
+
+    def run_eval() -> None:
+        tmp = out / "_eval_model.zip"
+        model.save(str(tmp))
+        res = evaluate(cfg, SB3Policy(tmp), episodes=recipe.eval.episodes, seed=recipe.eval.seed)
+        s = summarize(res, recipe.scenario, recipe.name)
+        with eval_path.open("a") as fh:
+            fh.write(
+                f"{model.num_timesteps},{s.success_rate[0]:.4f},{s.collision_rate[0]:.4f},{s.episode_return[0]:.4f}\n"
+            )
+        if s.success_rate[0] > best["success"]:
+            best["success"] = s.success_rate[0]
+            tmp.replace(out / "best_model.zip")
+        else:
+            tmp.unlink()
+
+    t0 = time.time()
+    model.learn(recipe.timesteps, callback=PeriodicEval(), progress_bar=progress_bar)
+    run_eval()
+    model.save(str(out / "model.zip"))
+    import stable_baselines3
+
+    meta = {
+        "formation_env": __version__,
+        "stable_baselines3": stable_baselines3.__version__,
+        "torch": torch.__version__,
+        "python": platform.python_version(),
+        "seed": recipe.seed,
+        "timesteps": int(model.num_timesteps),
+        "wall_time_s": round(time.time() - t0, 1),
+        "best_eval_success": best["success"],
+    }
+    (out / "meta.json").write_text(json.dumps(meta, indent=2))
+    return out / "best_model.zip"
