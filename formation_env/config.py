@@ -354,7 +354,7 @@ class ControlConfig(_Strict):
 class LidarConfig(_Strict):
     rays: Annotated[int, Field(ge=0, le=256)] = 0
     range: PosFloat = 3.0
-    fov: Annotated[float, Field(gt=0, le=6.2832)] = 6.2832
+    fov: Annotated[float, Field(gt=0, le=2 * math.pi)] = 2 * math.pi
     include_robots: bool = False
 
 

@@ -73,3 +73,18 @@ def test_pure_law_stalls_in_u_trap(seed):
     assert np.max(np.abs(st.law.vel)) < 1e-2
     assert np.all(st.law.pos[0, :, 0] < 4.0) and np.all(st.law.pos[0, :, 0] > 2.0)
     assert np.min(st.distance) > 2.5
+
+
+def test_lidar_observation_block():
+    from formation_env.envs.core import observation_layout
+
+    env = formation_env.parallel_env("u_trap", overrides={"observation.lidar.rays": 16, "observation.lidar.range": 3.0})
+    obs, _ = env.reset(seed=0)
+    layout = observation_layout(env.config, 3)
+    start = sum(size for name, size in layout[: [n for n, _ in layout].index("lidar")])
+    for _ in range(60):
+        obs, *_ = env.step({a: np.zeros(2, np.float32) for a in env.agents})
+    ranges = np.stack([obs[a][start : start + 16] for a in env.possible_agents])
+    assert np.all((ranges >= 0) & (ranges <= 1))
+    # in front of the U's back wall, the forward ray (ray 0, along the heading = +x) sees it within range
+    assert np.all(ranges[:, 0] < 1.0) and np.any(ranges == 1.0)
