@@ -50,8 +50,8 @@ def add_render_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--policy",
         default="pure",
-        help="'pure' (zero actions: the pure law), 'random', or a path to a stable-baselines3 PPO "
-        "model zip used as a shared per-agent policy (default: pure)",
+        help="'pure' (zero actions: the pure law), 'random', 'heuristic', or a path to a "
+        "stable-baselines3 PPO model zip used as a shared per-agent policy (default: pure)",
     )
     p.add_argument(
         "--out", default="episode.mp4", help="output video, .mp4 or .gif (default: episode.mp4)"
@@ -92,9 +92,15 @@ def add_render_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run_render(args: argparse.Namespace) -> int:
-    from formation_env.render import check_fps, check_overlays, check_size, record_episode
+    from agents.policies import make_policy
+    from formation_env.render import (
+        check_fps,
+        check_output_path,
+        check_overlays,
+        check_size,
+        record_episode,
+    )
     from formation_env.render.errors import RenderError
-    from formation_env.render.video import _check_policy_spec, check_output_path
 
     # every cheap check first: a typo must not cost an env build or an episode
     size = None if args.size is None else check_size(tuple(args.size), "--size")
@@ -114,8 +120,9 @@ def run_render(args: argparse.Namespace) -> int:
         )
         overlays = check_overlays(overlays)
     out = check_output_path(args.out)
-    _check_policy_spec(args.policy)
     overrides = _parse_set(args.set)
+    # shared per-agent policies (the agents layer): an SB3 zip loads here, before the env is built
+    policy = make_policy(args.policy, seed=args.seed)
 
     from formation_env import load_config, parallel_env
 
@@ -124,7 +131,7 @@ def run_render(args: argparse.Namespace) -> int:
     try:
         rec = record_episode(
             env,
-            args.policy,
+            policy,
             out,
             fps=fps,
             seed=args.seed,

@@ -30,7 +30,6 @@ from formation_env.render.video import (
     check_output_path,
     make_policy,
     record_episode,
-    sb3_policy,
     write_video,
 )
 
@@ -54,7 +53,6 @@ __all__ = [
     "probe_potential",
     "record_episode",
     "robot_colors",
-    "sb3_policy",
     "scene_bounds",
     "write_video",
 ]

@@ -27,7 +27,6 @@ __all__ = [
     "check_output_path",
     "make_policy",
     "record_episode",
-    "sb3_policy",
     "write_video",
 ]
 
@@ -163,84 +162,56 @@ def write_video(
     return p
 
 
-def sb3_policy(path: str | os.PathLike[str], env: Any) -> Policy:
-    """A shared Stable-Baselines3 PPO policy applied to every agent (one agent's obs -> its action).
-
-    The model zip is loaded lazily; its observation and action spaces must match the env's
-    per-agent spaces. Actions are ``model.predict(obs, deterministic=True)``, batched over
-    the live agents.
-    """
-    p = Path(path)
-    if not p.is_file():
-        raise RenderError(f"policy: no such model file {str(p)!r}")
-    try:
-        from stable_baselines3 import PPO
-    except ImportError as exc:
-        raise MissingDependencyError(
-            f"an SB3 policy needs stable-baselines3 ({exc}); install it with: pip install 'formation_env[train]'"
-        ) from None
-    try:
-        model = PPO.load(str(p), device="cpu")
-    except Exception as exc:  # SB3 raises assorted errors for non-model files
-        raise RenderError(
-            f"policy: cannot load {str(p)!r} as a stable-baselines3 PPO model ({exc})"
-        ) from None
-    par = _parallel(env)
-    agent = par.possible_agents[0]
-    want_obs = par.observation_space(agent).shape
-    want_act = par.action_space(agent).shape
-    if model.observation_space.shape != want_obs or model.action_space.shape != want_act:
-        raise RenderError(
-            f"policy {str(p)!r}: the model maps observations {model.observation_space.shape} to actions "
-            f"{model.action_space.shape}, but scenario {par.config.name!r} has per-agent observations "
-            f"{want_obs} and actions {want_act}"
-        )
-
-    def act(obs: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
-        agents = list(obs)
-        if not agents:
-            return {}
-        batch = np.stack([np.asarray(obs[a], dtype=np.float32) for a in agents])
-        actions, _ = model.predict(batch, deterministic=True)
-        return {a: np.asarray(actions[k], dtype=np.float32) for k, a in enumerate(agents)}
-
-    return act
-
-
 def make_policy(policy: Any, env: Any, seed: int | None = None) -> Policy:
-    """Resolve a policy spec: a callable (obs dict -> action dict), ``"pure"`` (zero actions: the
-    pure law), ``"random"`` (uniform in the Box, seeded by ``seed``) or a path to an SB3 model zip."""
+    """Resolve a policy spec to a function obs dict -> action dict for ``env``'s live agents.
+
+    Accepted: a batched shared policy (an object with ``bind(core)`` whose call maps
+    observations (M, obs_dim) to actions (M, action_dim), like ``agents.make_policy(...)``,
+    including SB3 models); any other callable obs dict -> action dict; ``"pure"`` (zero
+    actions: the pure law); ``"random"`` (uniform in the Box, seeded by ``seed``).
+    """
+    _check_policy_spec(policy)
     par = _parallel(env)
+    dim = par.core.action_dim
+    if hasattr(policy, "bind"):
+        bound = policy.bind(par.core) or policy
+
+        def act(obs: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+            names = list(obs)
+            if not names:
+                return {}
+            batch = np.asarray(
+                bound(np.stack([np.asarray(obs[a]) for a in names])), dtype=np.float32
+            )
+            return {a: batch[k] for k, a in enumerate(names)}
+
+        return act
     if callable(policy):
         return policy
-    if isinstance(policy, str) and policy in ("pure", "random"):
-        dim = par.core.action_dim
-        if policy == "pure":
-            zero = np.zeros(dim, dtype=np.float32)
-            return lambda obs: {a: zero for a in obs}
-        rng = np.random.default_rng(seed)
-        return lambda obs: {a: rng.uniform(-1.0, 1.0, dim).astype(np.float32) for a in obs}
-    if isinstance(policy, str | os.PathLike):
-        return sb3_policy(policy, par)
-    raise RenderError(
-        f"policy: expected a callable (obs dict -> action dict), 'pure', 'random' or a path to an "
-        f"SB3 model zip, got {policy!r}"
-    )
+    if policy == "pure":
+        zero = np.zeros(dim, dtype=np.float32)
+        return lambda obs: {a: zero for a in obs}
+    rng = np.random.default_rng(seed)
+    return lambda obs: {a: rng.uniform(-1.0, 1.0, dim).astype(np.float32) for a in obs}
 
 
 def _check_policy_spec(policy: Any) -> None:
-    """The cheap part of :func:`make_policy`'s checks, run before the env is built."""
-    if callable(policy) or policy in ("pure", "random"):
+    """Reject what :func:`make_policy` cannot use, before any env is built."""
+    if (
+        callable(policy)
+        or hasattr(policy, "bind")
+        or (isinstance(policy, str) and policy in ("pure", "random"))
+    ):
         return
+    hint = ""
     if isinstance(policy, str | os.PathLike):
-        if not Path(policy).is_file():
-            raise RenderError(
-                f"policy: {str(policy)!r} is neither 'pure', 'random' nor an existing SB3 model file"
-            )
-        return
+        hint = (
+            "; for a saved stable-baselines3 model pass agents.make_policy(path), or use "
+            "formation-env render --policy PATH"
+        )
     raise RenderError(
-        f"policy: expected a callable (obs dict -> action dict), 'pure', 'random' or a path to an "
-        f"SB3 model zip, got {policy!r}"
+        f"policy: expected a callable (obs dict -> action dict), a batched policy with bind(core), "
+        f"'pure' or 'random', got {policy!r}{hint}"
     )
 
 
@@ -261,7 +232,8 @@ def record_episode(
     Args:
         env: a formation env (parallel, AEC, Gymnasium wrapper, any render mode) or a scenario
             (name, YAML path, dict or config; an env is then built for it).
-        policy: callable obs dict -> action dict, ``"pure"``, ``"random"`` or an SB3 model path.
+        policy: callable obs dict -> action dict, ``"pure"``, ``"random"``, or a batched shared
+            policy with ``bind(core)`` (e.g. ``agents.make_policy("heuristic")`` or an SB3 zip).
         path: output file (.mp4 or .gif); ``None`` returns the frames instead.
         fps: frames per second of the video; default the scenario's ``render.fps``.
         seed: reset seed (and the random policy's seed).

@@ -150,8 +150,17 @@ def test_sb3_policy_path(tmp_path):
     )
     assert iio.imread(out).shape == (4, 64, 128, 3)
     # a model for other spaces is refused with both shapes named
-    with pytest.raises(RenderError, match="per-agent observations"):
-        record_episode("swarm", model_path, max_steps=1)
+    from agents.policies import make_policy
+
+    with pytest.raises(ConfigError, match="expects observations"):
+        record_episode("swarm", make_policy(model_path), max_steps=1)
+
+
+def test_record_episode_takes_batched_agents_policies():
+    from agents.policies import make_policy
+
+    frames = record_episode("u_trap", make_policy("heuristic"), max_steps=3, size=(96, 96))
+    assert frames.shape == (4, 96, 96, 3)
 
 
 @pytest.fixture
@@ -179,7 +188,8 @@ def no_heavy_work(monkeypatch):
         (["--out", "{tmp}/episode.avi"], "expected a file ending in"),
         (["--out", "{tmp}/adir.mp4"], "is a directory"),
         (["--overlays", "heatmap", "sparkles"], "unknown overlay"),
-        (["--policy", "greedy"], "neither 'pure', 'random' nor an existing"),
+        (["--policy", "greedy"], "expected 'pure', 'random', 'heuristic' or a path"),
+        (["--policy", "{tmp}/missing.zip"], "no model file"),
         (["--set", "law.v_max"], "dotted.path=value"),
     ],
 )
@@ -222,6 +232,8 @@ def test_record_episode_bad_arguments(tmp_path):
         record_episode("corridor", max_steps=-1)
     with pytest.raises(RenderError, match="policy"):
         record_episode("corridor", policy=42)
+    with pytest.raises(RenderError, match=r"agents\.make_policy"):
+        record_episode("corridor", policy="model.zip")
     with pytest.raises(RenderError, match="size"):
         record_episode("corridor", size=(10, 0))
     assert issubclass(RenderError, FormationError)
@@ -264,9 +276,8 @@ def test_human_mode_runs_on_a_dummy_display(headless_human):
     env.close()
 
 
-def test_missing_optional_packages_name_their_extra(monkeypatch):
+def test_missing_optional_packages_name_their_extra(monkeypatch, tmp_path, capsys):
     from formation_env.render import _backend
-    from formation_env.render.video import sb3_policy
 
     env = formation_env.parallel_env("corridor")
     monkeypatch.setitem(sys.modules, "pygame", None)  # "import pygame" now raises ImportError
@@ -277,6 +288,20 @@ def test_missing_optional_packages_name_their_extra(monkeypatch):
     with pytest.raises(MissingDependencyError, match=r"formation_env\[render\]"):
         _backend.load_imageio()
     monkeypatch.setitem(sys.modules, "stable_baselines3", None)
-    model = __import__("pathlib").Path(__file__)  # any existing file: the import fails first
-    with pytest.raises(MissingDependencyError, match=r"formation_env\[train\]"):
-        sb3_policy(model, env)
+    model = tmp_path / "policy.zip"
+    model.write_bytes(b"")  # exists: the stable-baselines3 import fails first
+    assert (
+        main(
+            [
+                "render",
+                "--scenario",
+                "corridor",
+                "--policy",
+                str(model),
+                "--out",
+                str(tmp_path / "e.mp4"),
+            ]
+        )
+        == 2
+    )
+    assert "formation_env[train]" in capsys.readouterr().err
