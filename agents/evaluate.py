@@ -109,21 +109,17 @@ def evaluate(
         final: dict[int, tuple[bool, int, float]] = {}
         while live.any():
             obs, _, dones, infos = venv.step(pol(obs))
+            out = venv.last_output
             for b in np.flatnonzero(live):
-                inf = infos[b * n : (b + 1) * n]
-                agg["collided"][b] |= any(i["collisions"] > 0 for i in inf)
-                ferr = np.array([i["formation_error"] for i in inf])
-                agg["ferr_sum"][b] += ferr.mean()
-                agg["ferr_max"][b] = max(agg["ferr_max"][b], ferr.max())
-                agg["hol"][b] = max(agg["hol"][b], inf[0]["holonomic_residual"])
-                agg["vel"][b] = max(agg["vel"][b], inf[0]["velocity_residual"])
-                agg["clear"][b] = min(agg["clear"][b], min(i["clearance"] for i in inf))
+                agg["collided"][b] |= bool(np.any(out.collisions[b] > 0))
+                agg["ferr_sum"][b] += float(out.formation_error[b].mean())
+                agg["ferr_max"][b] = max(agg["ferr_max"][b], float(out.formation_error[b].max()))
+                agg["hol"][b] = max(agg["hol"][b], float(out.holonomic_residual[b]))
+                agg["vel"][b] = max(agg["vel"][b], float(out.velocity_residual[b]))
+                agg["clear"][b] = min(agg["clear"][b], float(out.clearance[b].min()))
                 if dones[b * n]:
-                    final[b] = (
-                        bool(inf[0]["success"]),
-                        int(inf[0]["episode_length"]),
-                        float(inf[0]["episode_return"]),
-                    )
+                    inf = infos[b * n]
+                    final[b] = (bool(inf["success"]), int(inf["episode_length"]), float(inf["episode_return"]))
                     live[b] = False
         for b in range(rows):
             ok, steps, ret = final[b]

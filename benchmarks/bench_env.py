@@ -21,7 +21,7 @@ import formation_env
 
 def _throughput(make, steps: int, repeats: int, seed: int = 0) -> float:
     env = make()
-    obs, _ = env.reset(seed=seed)
+    env.reset(seed=seed)
     rng = np.random.default_rng(seed)
     spaces = {a: env.action_space(a) for a in env.possible_agents}
     acts = [
@@ -55,7 +55,7 @@ def main() -> None:
                 lambda n=n: simple_spread_v3.parallel_env(N=n, max_cycles=25, continuous_actions=True),
                 args.steps, args.repeats,
             )
-            rows.append([f"mpe2 simple_spread", n, f"{mpe[n]:,.0f}", "1.00"])
+            rows.append(["mpe2 simple_spread", n, f"{mpe[n]:,.0f}", "1.00"])
     except ImportError:
         pass
     for name, n, ref in (("corridor", 4, 3), ("paper_circle", 3, 3), ("unicycle_line", 3, 3), ("swarm", 20, 10)):

@@ -367,6 +367,9 @@ class ObservationConfig(_Strict):
 
 class RewardConfig(_Strict):
     progress: NonNegFloat = 1.0
+    # distance the progress term measures: straight line, or shortest path around static obstacles
+    progress_metric: Literal["euclidean", "geodesic"] = "euclidean"
+    geodesic_resolution: Annotated[float, Field(gt=0.005)] = 0.05
     formation: NonNegFloat = 0.1
     collision: NonNegFloat = 1.0
     residual: NonNegFloat = 0.0
@@ -447,6 +450,11 @@ class ScenarioConfig(_Strict):
                     raise ValueError(
                         f"formation.graph.{k}: edge {[a, b]} must join two different robots in [0, {n})"
                     )
+        if self.reward.progress_metric == "geodesic":
+            if self.goal.type != "point":
+                raise ValueError("reward.progress_metric: 'geodesic' needs a fixed goal (goal.type: point)")
+            if any(o.motion is not None for o in self.obstacles):
+                raise ValueError("reward.progress_metric: 'geodesic' needs static obstacles (one has a motion)")
         if isinstance(self.goal.robots, list):
             if not self.goal.robots:
                 raise ValueError("goal.robots: must list at least one robot (or be 'all')")

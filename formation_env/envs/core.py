@@ -42,7 +42,7 @@ class CoreState:
     law: LawState
     goal: np.ndarray  # (B, 2) per-env goal point (path goals: the point at reset)
     steps: np.ndarray  # (B,) int steps taken this episode
-    distance: np.ndarray  # (B, N) distance of each robot (or the centroid) to its target
+    distance: np.ndarray  # (B, N) distance to the target that the progress reward measures
     shift: np.ndarray  # (B, N, 2) current shaping slot offsets (zeros outside shaping mode)
     stiffness: np.ndarray  # (B, N) current shaping stiffness multipliers (ones outside shaping)
     h: np.ndarray  # (B, N, 2) span direction at ``law.pos`` (under the current fields)
@@ -141,8 +141,56 @@ class FormationCore:
         self.state_dim = 8 * n + 3
         self.max_cycles = config.episode.max_cycles
         self._field_cache: tuple[bytes, tuple] | None = None
+        self._geodesic = None
+        if config.reward.progress_metric == "geodesic":
+            from formation_env.envs.geodesic import geodesic_field
+
+            goal = np.asarray(config.goal.point, dtype=np.float64)
+            bounds = self._arena_bounds()
+            key = (
+                config.model_dump_json(include={"obstacles", "robots", "goal", "render", "reward"}),
+            )
+            self._geodesic = geodesic_field(
+                self.world.table,
+                goal,
+                bounds,
+                config.reward.geodesic_resolution,
+                0.5 * float(sc.radius.max()),
+                key=key,
+            )
 
     # ------------------------------------------------------------------ helpers
+    def _arena_bounds(self) -> tuple[float, float, float, float]:
+        """The render bounds, or a box around spawn, goal and obstacles with a margin."""
+        if self.config.render.bounds is not None:
+            return tuple(self.config.render.bounds)
+        pts = [
+            self.scenario.nominal_spawn,
+            np.asarray(self.config.goal.point)[None] + self.scenario.slots,
+        ]
+        for spec in self.world.obstacles:
+            for part in spec.parts():
+                pts.append(
+                    np.asarray(part.vertices).reshape(-1, 2)
+                    + np.array([[-1.0, -1.0], [1.0, 1.0]])[:, None] * part.radius
+                )
+        allp = np.concatenate([np.asarray(p, float).reshape(-1, 2) for p in pts])
+        lo, hi = allp.min(axis=0) - 2.0, allp.max(axis=0) + 2.0
+        return (float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1]))
+
+    def _progress_distance(
+        self, pos: np.ndarray, goal_now: np.ndarray, shift: np.ndarray, euclid: np.ndarray
+    ) -> np.ndarray:
+        """The distance the progress reward measures: ``euclid``, or the geodesic one around obstacles."""
+        if self._geodesic is None:
+            return euclid
+        if self.config.goal.target == "centroid":
+            w = self.model.mass / self.model.mass.sum()
+            c = np.einsum("n,bnd->bd", w, pos)
+            return np.repeat(self._geodesic.distance(c)[:, None], self.num_robots, axis=1)
+        # each robot's own slot offset removed: the distance of its "formation centre" to the goal
+        return self._geodesic.distance(pos - self.scenario.slots[None] - shift)
+
     def geometry(self, pos: np.ndarray, t: np.ndarray) -> ObstacleGeometry | None:
         if not self._needs_geometry:
             return None
@@ -291,7 +339,10 @@ class FormationCore:
         h, mu, curv, geo = self._diagnose(law, goal, shift, stiff)
         keep = ~rows
         steps = np.where(keep, state.steps, 0)
-        distance = self._distance(pos, self.scenario.goal_position(goal, t), shift)
+        goal_now = self.scenario.goal_position(goal, t)
+        distance = self._progress_distance(
+            pos, goal_now, shift, self._distance(pos, goal_now, shift)
+        )
         distance = np.where(rows[:, None], distance, state.distance)
         success = np.where(keep, state.success, False)
         ret = np.where(keep, state.episode_return, 0.0)
@@ -362,7 +413,8 @@ class FormationCore:
         success = at_goal & in_form
         rw = cfg.reward
         energy = np.sum(np.clip(actions, -1, 1) ** 2, axis=-1)
-        prog_i = np.where(g[None], state.distance - dist, 0.0)
+        pdist = self._progress_distance(pos, goal_now, shift, dist)
+        prog_i = np.where(g[None], state.distance - pdist, 0.0)
         terms_i = {
             "progress": rw.progress * prog_i,
             "formation": -rw.formation * ferr,
@@ -394,7 +446,7 @@ class FormationCore:
         truncated = (steps >= self.max_cycles) & ~terminated
         ret = state.episode_return + reward.mean(axis=1)
         new_state = CoreState(
-            law, state.goal, steps, dist, shift, stiff, h, mu, curv, geo, success, ret
+            law, state.goal, steps, pdist, shift, stiff, h, mu, curv, geo, success, ret
         )
         out = StepOutput(
             reward=reward,

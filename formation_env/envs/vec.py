@@ -6,6 +6,9 @@ Sub-env ``b * N + i`` is robot i of env b. All robots of an env finish together;
 env is reset automatically and its robots' infos carry ``terminal_observation`` and
 ``TimeLimit.truncated`` (SB3's conventions).
 
+Per-step diagnostics (residuals, clearances, collisions, formation errors) are arrays in
+``last_output`` rather than per-sub-env info dicts.
+
 Seeding: ``seed(s)`` (or ``make_vec_env(..., seed=s)``) makes env b draw its episodes from
 ``np.random.default_rng(s + b)``, exactly as ``parallel_env(...).reset(seed=s + b)`` followed by
 plain ``reset()`` calls does, so row b of the VecEnv reproduces that PettingZoo env step for step.
@@ -53,6 +56,10 @@ class FormationVecEnv(VecEnv):
         self._rngs: list[np.random.Generator] = [np.random.default_rng() for _ in range(self.batch)]
         self._state = None
         self._actions: np.ndarray | None = None
+        #: the batched :class:`~formation_env.envs.core.StepOutput` of the last step (rewards, residuals,
+        #: clearances, collisions, formation errors as (B, N) or (B,) arrays)
+        self.last_output = None
+        self.last_success: np.ndarray | None = None
 
     # ------------------------------------------------------------------ seeding / reset
     def seed(self, seed: int | None = None) -> Sequence[int | None]:
@@ -109,23 +116,21 @@ class FormationVecEnv(VecEnv):
         obs = self.core.observe(self._state)
         rewards = out.reward.reshape(-1).astype(np.float32)
         dones = np.repeat(done_rows, n)
-        infos: list[dict[str, Any]] = []
-        for b in range(self.batch):
+        # per-step diagnostics stay in arrays (``last_output``): 4·B dicts of floats per step would
+        # cost more than the law; SB3 needs only the episode-end keys
+        infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
+        for b in np.flatnonzero(done_rows):
+            trunc = bool(out.truncated[b] and not out.terminated[b])
             for i in range(n):
-                info = {
-                    "success": bool(self._state.success[b]),
-                    "collisions": int(out.collisions[b, i]),
-                    "clearance": float(out.clearance[b, i]),
-                    "holonomic_residual": float(out.holonomic_residual[b]),
-                    "velocity_residual": float(out.velocity_residual[b]),
-                    "formation_error": float(out.formation_error[b, i]),
-                }
-                if done_rows[b]:
-                    info["terminal_observation"] = obs[b, i].copy()
-                    info["TimeLimit.truncated"] = bool(out.truncated[b] and not out.terminated[b])
-                    info["episode_return"] = float(self._state.episode_return[b])
-                    info["episode_length"] = int(self._state.steps[b])
-                infos.append(info)
+                infos[b * n + i].update(
+                    terminal_observation=obs[b, i].copy(),
+                    **{"TimeLimit.truncated": trunc},
+                    success=bool(self._state.success[b]),
+                    episode_return=float(self._state.episode_return[b]),
+                    episode_length=int(self._state.steps[b]),
+                )
+        self.last_output = out
+        self.last_success = self._state.success.copy()
         if np.any(done_rows):
             self._state = self.core.reset(self._state, done_rows, self._rngs)
             obs = self.core.observe(self._state)

@@ -78,7 +78,9 @@ def test_pure_law_stalls_in_u_trap(seed):
 def test_lidar_observation_block():
     from formation_env.envs.core import observation_layout
 
-    env = formation_env.parallel_env("u_trap", overrides={"observation.lidar.rays": 16, "observation.lidar.range": 3.0})
+    env = formation_env.parallel_env(
+        "u_trap", overrides={"observation.lidar.rays": 16, "observation.lidar.range": 3.0}
+    )
     obs, _ = env.reset(seed=0)
     layout = observation_layout(env.config, 3)
     start = sum(size for name, size in layout[: [n for n, _ in layout].index("lidar")])
