@@ -29,7 +29,9 @@ def signed_area(v: np.ndarray) -> float:
     return 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
 
 
-def _segments_intersect(p1: np.ndarray, p2: np.ndarray, q1: np.ndarray, q2: np.ndarray, eps: float) -> bool:
+def _segments_intersect(
+    p1: np.ndarray, p2: np.ndarray, q1: np.ndarray, q2: np.ndarray, eps: float
+) -> bool:
     """Closed segments [p1, p2] and [q1, q2] touch or cross (collinear overlap included)."""
     d1, d2 = _cross(q1, q2, p1), _cross(q1, q2, p2)
     d3, d4 = _cross(p1, p2, q1), _cross(p1, p2, q2)
@@ -39,8 +41,10 @@ def _segments_intersect(p1: np.ndarray, p2: np.ndarray, q1: np.ndarray, q2: np.n
         return True
 
     def on_segment(a: np.ndarray, b: np.ndarray, p: np.ndarray, d: float) -> bool:
-        return abs(d) <= eps and min(a[0], b[0]) - eps <= p[0] <= max(a[0], b[0]) + eps and (
-            min(a[1], b[1]) - eps <= p[1] <= max(a[1], b[1]) + eps
+        return (
+            abs(d) <= eps
+            and min(a[0], b[0]) - eps <= p[0] <= max(a[0], b[0]) + eps
+            and (min(a[1], b[1]) - eps <= p[1] <= max(a[1], b[1]) + eps)
         )
 
     return (
@@ -85,7 +89,10 @@ def polygon_problem(v: np.ndarray) -> str | None:
                 other_a = v[i] if j == i + 1 else v[1]
                 other_b = v[(j + 1) % n] if j == i + 1 else v[n - 1]
                 c = v[k_shared]
-                if abs(_cross(c, other_a, other_b)) <= eps and float(np.dot(other_a - c, other_b - c)) > 0:
+                if (
+                    abs(_cross(c, other_a, other_b)) <= eps
+                    and float(np.dot(other_a - c, other_b - c)) > 0
+                ):
                     return f"is self-intersecting (edges {i} and {j} overlap)"
                 continue
             if _segments_intersect(a1, a2, v[j], v[(j + 1) % n], eps):
@@ -113,7 +120,9 @@ def is_convex(v: np.ndarray, rel_tol: float = 1e-12) -> bool:
     return all(_cross(v[i - 1], v[i], v[(i + 1) % n]) >= -rel_tol * scale * scale for i in range(n))
 
 
-def _point_in_triangle(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray, eps: float) -> bool:
+def _point_in_triangle(
+    p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray, eps: float
+) -> bool:
     return _cross(a, b, p) >= -eps and _cross(b, c, p) >= -eps and _cross(c, a, p) >= -eps
 
 
@@ -130,9 +139,7 @@ def _ear_clip(v: np.ndarray) -> list[list[int]]:
             a, b, c = v[i0], v[i1], v[i2]
             if _cross(a, b, c) <= eps:
                 continue  # reflex (or flat) corner: not an ear
-            if any(
-                _point_in_triangle(v[j], a, b, c, eps) for j in idx if j not in (i0, i1, i2)
-            ):
+            if any(_point_in_triangle(v[j], a, b, c, eps) for j in idx if j not in (i0, i1, i2)):
                 continue
             tris.append([i0, i1, i2])
             del idx[k]

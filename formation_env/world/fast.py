@@ -6,11 +6,14 @@ radius). :class:`PartTable` holds their rest-pose vertices and radii, read back 
 very pymunk shapes the world queries, and the functions here answer, for whole batches
 at once, the questions pymunk answers one call at a time:
 
-* :func:`part_distances` — signed distance from points to each part's surface (pymunk
-  ``point_query`` convention: negative inside), its unit gradient, and the distance ρ
-  to the centre of curvature of the nearest boundary point (∞ on a flat face);
-* :func:`ray_cast` — first hit of rays against the parts (pymunk ``segment_query_first``
-  with radius 0).
+* :func:`part_distances` — signed distance from batches of points to every part's surface
+  (pymunk ``point_query`` convention: negative inside), with a bounding-circle cutoff;
+* :func:`pair_query` — the same for flat lists of (point, part) pairs, plus the unit
+  gradient and the distance ρ to the centre of curvature of the nearest boundary point
+  (∞ on a flat face);
+* :func:`pair_toi` — time of impact of a circle swept along a segment against a part
+  (pymunk ``Shape.segment_query`` with a radius), and :func:`ray_cast` built on it (lidar:
+  ``segment_query_first`` with radius 0);
 
 Moving parts are handled by a per-row, per-part translation ``disp`` (B, P, 2).
 Tests check both against pymunk on thousands of random points.
@@ -18,14 +21,28 @@ Tests check both against pymunk on thousands of random points.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["CAPSULE", "CIRCLE", "POLY", "PartTable", "part_distances", "ray_cast", "ray_circles", "ray_primitives"]
+__all__ = [
+    "CAPSULE",
+    "CIRCLE",
+    "POLY",
+    "PartTable",
+    "pair_query",
+    "pair_toi",
+    "part_distances",
+    "ray_cast",
+]
 
 CIRCLE, CAPSULE, POLY = 0, 1, 2
 _TINY = 1e-12  # below this distance to the core the gradient is taken from the face normal
+
+
+def _cx(v: np.ndarray) -> np.ndarray:
+    """Plane vectors (..., 2) as complex numbers x + iy (...)."""
+    return v[..., 0] + 1j * v[..., 1]
 
 
 def _rperp(v: np.ndarray) -> np.ndarray:
@@ -44,6 +61,7 @@ class PartTable:
     * polygons: ``poly`` (Pp,) ids; ``poly_v`` (Pp, V, 2) counter-clockwise vertices padded
       by repeating the last one; ``poly_e`` edges v[k+1] − v[k]; ``poly_inv`` 1/|e|² (0 on
       padding); ``poly_n`` outward unit edge normals (0 on padding).
+    * ``slot`` (P,): each part's row in its type's arrays.
     """
 
     kind: np.ndarray
@@ -62,13 +80,22 @@ class PartTable:
     poly_e: np.ndarray
     poly_inv: np.ndarray
     poly_n: np.ndarray
+    slot: np.ndarray
+    z: dict = field(default_factory=dict, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        # complex copies (x + iy) of the point and vector tables, for the ray kernels
+        for name in ("center", "circ_c", "cap_a", "cap_b", "cap_n", "poly_v", "poly_e", "poly_n"):
+            self.z[name] = _cx(getattr(self, name))
 
     @property
     def num_parts(self) -> int:
         return int(self.kind.shape[0])
 
     @staticmethod
-    def build(kinds: list[int], vertices: list[np.ndarray], radii: list[float], element: list[int]) -> PartTable:
+    def build(
+        kinds: list[int], vertices: list[np.ndarray], radii: list[float], element: list[int]
+    ) -> PartTable:
         """Tables from per-part kind, rest-pose vertices ((1|2|V), 2), radius and owning element."""
         kind = np.asarray(kinds, dtype=np.int8).reshape(-1)
         radius = np.asarray(radii, dtype=np.float64).reshape(-1)
@@ -85,7 +112,9 @@ class PartTable:
         cap_a = np.array([vertices[p][0] for p in cap]).reshape(-1, 2)
         cap_b = np.array([vertices[p][1] for p in cap]).reshape(-1, 2)
         d = cap_b - cap_a
-        cap_n = _rperp(d / np.linalg.norm(d, axis=1, keepdims=True)) if len(cap) else np.zeros((0, 2))
+        cap_n = (
+            _rperp(d / np.linalg.norm(d, axis=1, keepdims=True)) if len(cap) else np.zeros((0, 2))
+        )
         vmax = max([vertices[p].shape[0] for p in poly], default=3)
         poly_v = np.zeros((len(poly), vmax, 2))
         for k, p in enumerate(poly):
@@ -102,32 +131,56 @@ class PartTable:
         len2 = np.sum(poly_e * poly_e, axis=-1)
         poly_inv = np.where(len2 > 0, 1.0 / np.where(len2 > 0, len2, 1.0), 0.0)
         poly_n = _rperp(poly_e) * np.sqrt(poly_inv)[..., None]
-        return PartTable(kind, radius, np.asarray(element, dtype=np.intp), center, bound,
-                         circ, circ_c, cap, cap_a, cap_b, cap_n, poly, poly_v, poly_e, poly_inv, poly_n)
+        slot = np.zeros(len(kinds), dtype=np.intp)
+        for ids in (circ, cap, poly):
+            slot[ids] = np.arange(len(ids))
+        return PartTable(
+            kind,
+            radius,
+            np.asarray(element, dtype=np.intp),
+            center,
+            bound,
+            circ,
+            circ_c,
+            cap,
+            cap_a,
+            cap_b,
+            cap_n,
+            poly,
+            poly_v,
+            poly_e,
+            poly_inv,
+            poly_n,
+            slot,
+        )
 
 
-def _shifted(points: np.ndarray, disp: np.ndarray | None, ids: np.ndarray) -> np.ndarray:
-    """(B, N, Q, 2) points minus the translation of parts ``ids``: positions in each part's rest frame."""
-    rel = points[:, :, None, :]
-    if disp is not None:
-        rel = rel - disp[:, None, ids, :]
-    return rel
-
-
-def _poly_query(x: np.ndarray, v: np.ndarray, e: np.ndarray, inv: np.ndarray, n: np.ndarray, r: np.ndarray):
-    """Distance, normal, ρ of points x (C, 2) to rounded convex polygons (C, V, 2) (pymunk's algorithm)."""
-    w = x[:, None, :] - v  # (C, V, 2)
-    t = np.clip(np.einsum("cvk,cvk->cv", w, e) * inv, 0.0, 1.0)
-    diff = w - t[..., None] * e
-    d2 = np.einsum("cvk,cvk->cv", diff, diff)
+def _poly_query(x: np.ndarray, part_slot: np.ndarray, table: PartTable, normals: bool):
+    """Distance (and normal, ρ) of points x (C, 2), rest frame, to rounded convex polygons (pymunk's algorithm)."""
+    v, e, inv, nrm = (
+        table.poly_v[part_slot],
+        table.poly_e[part_slot],
+        table.poly_inv[part_slot],
+        table.poly_n[part_slot],
+    )
+    r = table.radius[table.poly[part_slot]]
+    wx = x[:, None, 0] - v[..., 0]  # (C, V)
+    wy = x[:, None, 1] - v[..., 1]
+    ex, ey = e[..., 0], e[..., 1]
+    t = np.clip((wx * ex + wy * ey) * inv, 0.0, 1.0)
+    qx, qy = wx - t * ex, wy - t * ey
+    d2 = qx * qx + qy * qy
     k = np.argmin(d2, axis=1)
     ar = np.arange(x.shape[0])
     dcore = np.sqrt(d2[ar, k])
-    inside = np.all(np.einsum("cvk,cvk->cv", w, n) <= 0.0, axis=1)
+    inside = np.all(wx * nrm[..., 0] + wy * nrm[..., 1] <= 0.0, axis=1)
     signed = np.where(inside, -dcore, dcore)
+    if not normals:
+        return signed - r, None, None
     small = dcore <= _TINY
-    g = diff[ar, k] / np.where(small, 1.0, signed)[:, None]
-    g = np.where(small[:, None], n[ar, k], g)
+    den = np.where(small, 1.0, signed)
+    g = np.stack([qx[ar, k] / den, qy[ar, k] / den], axis=-1)
+    g = np.where(small[:, None], nrm[ar, k], g)
     tk = t[ar, k]
     vertex = (tk <= 0.0) | (tk >= 1.0)
     rho = np.where(inside | ~vertex, np.inf, dcore)
@@ -139,8 +192,8 @@ def part_distances(
     points: np.ndarray,
     disp: np.ndarray | None = None,
     cutoff: np.ndarray | float | None = None,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Signed distance, unit gradient and curvature radius from ``points`` to every part.
+) -> np.ndarray:
+    """Signed distance (B, N, P) from ``points`` to every part's surface (negative inside).
 
     Args:
         table: the parts.
@@ -151,186 +204,286 @@ def part_distances(
             bound that is itself ``>= cutoff`` (so every distance below ``cutoff`` is exact).
             ``None`` evaluates everything.
 
-    Returns:
-        ``dist`` (B, N, P): distance from the point to the part's surface (negative inside);
-        ``normal`` (B, N, P, 2): its gradient (unit, pointing away from the part);
-        ``rho`` (B, N, P): distance to the centre of curvature of the nearest boundary
-        point — circle: |x − centre|; corner of a polygon or capsule: |x − corner|
-        (= distance + rounding radius); flat face or inside a polygon core: ``inf``.
+    Normals and curvature radii, needed only for a few pairs, come from :func:`pair_query`.
     """
     b, n = points.shape[:2]
-    p = table.num_parts
-    dist = np.empty((b, n, p))
-    normal = np.zeros((b, n, p, 2))
-    rho = np.full((b, n, p), np.inf)
+    dist = np.empty((b, n, table.num_parts))
+    # complex coordinates halve the number of array operations on these (B, N, Q) blocks
+    z = (points[..., 0] + 1j * points[..., 1])[..., None]  # (B, N, 1)
+    dz = None if disp is None else disp[..., 0] + 1j * disp[..., 1]  # (B, P)
+
+    def rest_frame(ids: np.ndarray) -> np.ndarray:
+        """Points in the rest frames of parts ``ids``, (B, N, Q) complex."""
+        return z if dz is None else z - dz[:, None, ids]
+
     if len(table.circ):
         ids = table.circ
-        rel = _shifted(points, disp, ids) - table.circ_c
-        d = np.sqrt(np.einsum("bnqk,bnqk->bnq", rel, rel))
-        small = d <= _TINY
-        g = rel / np.where(small, 1.0, d)[..., None]
-        g[small] = (0.0, 1.0)  # pymunk's choice at the centre
-        dist[:, :, ids] = d - table.radius[ids]
-        normal[:, :, ids] = g
-        rho[:, :, ids] = d
+        c = table.circ_c[:, 0] + 1j * table.circ_c[:, 1]
+        dist[:, :, ids] = np.abs(rest_frame(ids) - c) - table.radius[ids]
     if len(table.cap):
         ids = table.cap
-        w = _shifted(points, disp, ids) - table.cap_a
-        e = table.cap_b - table.cap_a
-        t = np.clip(np.einsum("bnqk,qk->bnq", w, e) / np.sum(e * e, axis=-1), 0.0, 1.0)
-        diff = w - t[..., None] * e
-        d = np.sqrt(np.einsum("bnqk,bnqk->bnq", diff, diff))
-        small = d <= _TINY
-        g = diff / np.where(small, 1.0, d)[..., None]
-        g = np.where(small[..., None], table.cap_n, g)
-        dist[:, :, ids] = d - table.radius[ids]
-        normal[:, :, ids] = g
-        rho[:, :, ids] = np.where((t <= 0.0) | (t >= 1.0), d, np.inf)
+        a = table.cap_a[:, 0] + 1j * table.cap_a[:, 1]
+        e = (table.cap_b[:, 0] - table.cap_a[:, 0]) + 1j * (table.cap_b[:, 1] - table.cap_a[:, 1])
+        w = rest_frame(ids) - a
+        t = np.clip((w * e.conj()).real / (e * e.conj()).real, 0.0, 1.0)
+        dist[:, :, ids] = np.abs(w - t * e) - table.radius[ids]
     if len(table.poly):
         ids = table.poly
-        rel = _shifted(points, disp, ids)  # (B, N, Pp, 2) in rest frames
-        rel = np.broadcast_to(rel, (b, n, len(ids), 2))
-        lower = np.linalg.norm(rel - table.center[ids], axis=-1) - table.bound[ids]
+        rel = np.broadcast_to(rest_frame(ids), (b, n, len(ids)))
+        sub = (
+            np.abs(rel - (table.center[ids, 0] + 1j * table.center[ids, 1])) - table.bound[ids]
+        )  # lower bound
         if cutoff is None:
-            sel = np.ones(lower.shape, dtype=bool)
+            bi, ni, qi = (a.reshape(-1) for a in np.indices(sub.shape))
         else:
             cut = np.asarray(cutoff, dtype=np.float64)
-            cut = cut[..., None] if cut.ndim == 2 else cut
-            sel = lower < cut
-        sub = dist[:, :, ids]
-        sub[...] = lower
-        nsub = np.zeros((b, n, len(ids), 2))
-        rsub = np.full((b, n, len(ids)), np.inf)
-        bi, ni, qi = np.nonzero(sel)
+            bi, ni, qi = np.nonzero(sub < (cut[..., None] if cut.ndim == 2 else cut))
         if len(bi):
-            dd, gg, rr = _poly_query(rel[bi, ni, qi], table.poly_v[qi], table.poly_e[qi],
-                                     table.poly_inv[qi], table.poly_n[qi], table.radius[ids][qi])
-            sub[bi, ni, qi] = dd
-            nsub[bi, ni, qi] = gg
-            rsub[bi, ni, qi] = rr
+            zr = rel[bi, ni, qi]
+            sub[bi, ni, qi] = _poly_query(np.stack([zr.real, zr.imag], axis=-1), qi, table, False)[
+                0
+            ]
         dist[:, :, ids] = sub
-        normal[:, :, ids] = nsub
-        rho[:, :, ids] = rsub
+    return dist
+
+
+def pair_query(table: PartTable, part: np.ndarray, x: np.ndarray, normals: bool = False):
+    """Flat lists of (point, part) pairs: points ``x`` (M, 2), in the rest frame, parts ``part`` (M,).
+
+    Returns ``dist`` (M,) signed distance to the part's surface and, with ``normals``,
+    ``normal`` (M, 2) its unit gradient and ``rho`` (M,) the distance to the centre of
+    curvature of the nearest boundary point — circle: |x − centre|; a polygon's or
+    capsule's corner: |x − corner| (= distance + rounding radius); a flat face, or inside a
+    polygon's core: ``inf`` (else ``None`` for both).
+    """
+    m = part.shape[0]
+    dist = np.empty(m)
+    normal = np.zeros((m, 2)) if normals else None
+    rho = np.full(m, np.inf) if normals else None
+    kind = table.kind[part]
+    slot = table.slot[part]
+    for k in (CIRCLE, CAPSULE, POLY):
+        sel = np.flatnonzero(kind == k)
+        if len(sel) == 0:
+            continue
+        q, xs = slot[sel], x[sel]
+        if k == POLY:
+            d, g, r = _poly_query(xs, q, table, normals)
+        else:
+            if k == CIRCLE:
+                diff = xs - table.circ_c[q]
+                corner = np.ones(len(sel), dtype=bool)
+                face = np.tile([0.0, 1.0], (len(sel), 1))  # pymunk's choice at the centre
+            else:
+                a, e = table.cap_a[q], table.cap_b[q] - table.cap_a[q]
+                w = xs - a
+                t = np.clip(np.sum(w * e, axis=-1) / np.sum(e * e, axis=-1), 0.0, 1.0)
+                diff = w - t[:, None] * e
+                corner = (t <= 0.0) | (t >= 1.0)
+                face = table.cap_n[q]
+            dc = np.sqrt(np.sum(diff * diff, axis=-1))
+            d = dc - table.radius[part[sel]]
+            if normals:
+                small = dc <= _TINY
+                g = np.where(small[:, None], face, diff / np.where(small, 1.0, dc)[:, None])
+                r = np.where(corner, dc, np.inf)
+        dist[sel] = d
+        if normals:
+            normal[sel] = g
+            rho[sel] = r
     return dist, normal, rho
 
 
-# ----------------------------------------------------------------------------- rays
+# ----------------------------------------------------------------------------- sweeps and rays
+# Complex numbers x + iy stand for plane vectors here: fewer, larger array operations.
 
 
-def ray_circles(o: np.ndarray, d: np.ndarray, c: np.ndarray, r: np.ndarray, valid: np.ndarray) -> np.ndarray:
-    """First hit s ≥ 0 of rays o + s d (…, 2), |d| = 1, on circles c (…, 2) of radius r; inf if none.
-
-    A ray starting inside a circle hits at 0 (pymunk's convention).
-    """
+def _ray_circles(
+    o: np.ndarray,
+    d: np.ndarray,
+    c: np.ndarray,
+    r: np.ndarray | float,
+    valid: np.ndarray | bool = True,
+) -> np.ndarray:
+    """First s ≥ 0 with |o + s d − c| = r (complex o, d, c; any |d|), reached from outside; inf if none."""
     m = o - c
-    bq = np.sum(m * d, axis=-1)
-    cq = np.sum(m * m, axis=-1) - r * r
-    disc = bq * bq - cq
-    s = -bq - np.sqrt(np.maximum(disc, 0.0))
-    hit = valid & (disc >= 0.0) & (s >= 0.0)
-    out = np.where(hit, s, np.inf)
-    return np.where(valid & (cq <= 0.0), 0.0, out)
+    a2 = d.real * d.real + d.imag * d.imag
+    bq = m.real * d.real + m.imag * d.imag
+    cq = m.real * m.real + m.imag * m.imag - r * r
+    disc = bq * bq - a2 * cq
+    ok = valid & (disc >= 0.0) & (a2 > 0.0)
+    s = (-bq - np.sqrt(np.where(ok, disc, 0.0))) / np.where(ok, a2, 1.0)
+    return np.where(ok & (s >= 0.0), s, np.inf)
 
 
-def _ray_segments(o: np.ndarray, d: np.ndarray, p0: np.ndarray, p1: np.ndarray, valid: np.ndarray) -> np.ndarray:
-    """First hit s ≥ 0 of rays o + s d on segments [p0, p1]; inf if none or parallel."""
-    e = p1 - p0
+def _ray_segments(
+    o: np.ndarray, d: np.ndarray, p0: np.ndarray, e: np.ndarray, valid: np.ndarray | bool = True
+) -> np.ndarray:
+    """First s ≥ 0 with o + s d on the segment p0 + u e, u ∈ [0, 1] (complex); inf if none or parallel."""
     q = p0 - o
-    den = d[..., 0] * e[..., 1] - d[..., 1] * e[..., 0]
-    ok = valid & (np.abs(den) > 1e-300)
+    den = d.real * e.imag - d.imag * e.real
+    ok = valid & (den != 0.0)
     den = np.where(ok, den, 1.0)
-    s = (q[..., 0] * e[..., 1] - q[..., 1] * e[..., 0]) / den
-    u = (q[..., 0] * d[..., 1] - q[..., 1] * d[..., 0]) / den
-    hit = ok & (s >= 0.0) & (u >= 0.0) & (u <= 1.0)
-    return np.where(hit, s, np.inf)
+    s = (q.real * e.imag - q.imag * e.real) / den
+    u = (q.real * d.imag - q.imag * d.real) / den
+    return np.where(ok & (s >= 0.0) & (u >= 0.0) & (u <= 1.0), s, np.inf)
 
 
-@dataclass(frozen=True)
-class _RayPrimitives:
-    """Per part, the circles and segments whose union covers its boundary (padded, with masks)."""
+def _first_contact(
+    table: PartTable, part: np.ndarray, o: np.ndarray, d: np.ndarray, grow: np.ndarray
+) -> np.ndarray:
+    """First s ≥ 0 at which o + s d (complex, (M,)) meets part ``part`` grown by ``grow`` (M,), from outside.
 
-    circ_c: np.ndarray  # (P, Qc, 2)
-    circ_r: np.ndarray  # (P, Qc)
-    circ_ok: np.ndarray  # (P, Qc)
-    seg_a: np.ndarray  # (P, Qs, 2)
-    seg_b: np.ndarray  # (P, Qs, 2)
-    seg_ok: np.ndarray  # (P, Qs)
+    The grown part is the core's edges pushed out by ``grow`` plus a circle of radius
+    ``grow`` at each corner; a path from outside meets its surface first on one of them.
+    """
+    out = np.full(part.shape[0], np.inf)
+    kind = table.kind[part]
+    slot = table.slot[part]
+    sel = np.flatnonzero(kind == CIRCLE)
+    if len(sel):
+        out[sel] = _ray_circles(o[sel], d[sel], table.z["circ_c"][slot[sel]], grow[sel])
+    sel = np.flatnonzero(kind == CAPSULE)
+    if len(sel):
+        q, g = slot[sel], grow[sel]
+        a, b = table.z["cap_a"][q], table.z["cap_b"][q]
+        e, off = b - a, g * table.z["cap_n"][q]
+        oo, dd = o[sel], d[sel]
+        s = np.minimum(_ray_segments(oo, dd, a + off, e), _ray_segments(oo, dd, a - off, e))
+        rounded = g > 0
+        s = np.minimum(
+            s, np.minimum(_ray_circles(oo, dd, a, g, rounded), _ray_circles(oo, dd, b, g, rounded))
+        )
+        out[sel] = s
+    sel = np.flatnonzero(kind == POLY)
+    if len(sel):
+        q, g = slot[sel], grow[sel]
+        v, e, ok = table.z["poly_v"][q], table.z["poly_e"][q], table.poly_inv[q] > 0
+        oo, dd = o[sel, None], d[sel, None]
+        s = _ray_segments(oo, dd, v + g[:, None] * table.z["poly_n"][q], e, ok).min(axis=1)
+        r = np.flatnonzero(g > 0)  # only rounded corners need their circles
+        if len(r):
+            s[r] = np.minimum(s[r], _ray_circles(oo[r], dd[r], v[r], g[r, None], ok[r]).min(axis=1))
+        out[sel] = s
+    return out
 
 
-def ray_primitives(table: PartTable) -> _RayPrimitives:
-    """Boundary primitives: a rounded shape is its core's edges pushed out by the radius plus a
-    circle at each corner; a ray from outside meets the surface first on one of them."""
-    circles: list[list[tuple[np.ndarray, float]]] = [[] for _ in range(table.num_parts)]
-    segs: list[list[tuple[np.ndarray, np.ndarray]]] = [[] for _ in range(table.num_parts)]
-    for q, p in enumerate(table.circ):
-        circles[p].append((table.circ_c[q], float(table.radius[p])))
-    for q, p in enumerate(table.cap):
-        a, b, nrm, r = table.cap_a[q], table.cap_b[q], table.cap_n[q], float(table.radius[p])
-        if r > 0:
-            circles[p] += [(a, r), (b, r)]
-            segs[p] += [(a + r * nrm, b + r * nrm), (a - r * nrm, b - r * nrm)]
-        else:
-            segs[p].append((a, b))
-    for q, p in enumerate(table.poly):
-        r = float(table.radius[p])
-        for k in range(table.poly_v.shape[1]):
-            if table.poly_inv[q, k] == 0:
-                continue
-            v0 = table.poly_v[q, k]
-            v1 = v0 + table.poly_e[q, k]
-            off = r * table.poly_n[q, k]
-            segs[p].append((v0 + off, v1 + off))
-            if r > 0:
-                circles[p].append((v0, r))
-    qc = max(1, max((len(c) for c in circles), default=0))
-    qs = max(1, max((len(s) for s in segs), default=0))
-    pnum = table.num_parts
-    cc, cr, cok = np.zeros((pnum, qc, 2)), np.zeros((pnum, qc)), np.zeros((pnum, qc), dtype=bool)
-    sa, sb, sok = np.zeros((pnum, qs, 2)), np.zeros((pnum, qs, 2)), np.zeros((pnum, qs), dtype=bool)
-    for p in range(pnum):
-        for k, (c, r) in enumerate(circles[p]):
-            cc[p, k], cr[p, k], cok[p, k] = c, r, True
-        for k, (a, b) in enumerate(segs[p]):
-            sa[p, k], sb[p, k], sok[p, k] = a, b, True
-    return _RayPrimitives(cc, cr, cok, sa, sb, sok)
+def pair_toi(
+    table: PartTable,
+    part: np.ndarray,
+    origin: np.ndarray,
+    direction: np.ndarray,
+    inflate: np.ndarray | float,
+) -> np.ndarray:
+    """Time of impact of circles swept against parts, in the parts' rest frames.
+
+    A circle of radius ``inflate`` (M,) moves from ``origin`` (M, 2) to ``origin +
+    direction`` (M, 2); the result (M,) is the first fraction s ∈ [0, 1] at which it touches
+    part ``part`` (M,), ``inf`` if it never does, and 0 if it touches already at the start
+    (pymunk's ``Shape.segment_query`` conventions; ``inflate`` = 0 is a ray cast).
+    """
+    inflate = np.broadcast_to(np.asarray(inflate, dtype=np.float64), part.shape)
+    s = _first_contact(table, part, _cx(origin), _cx(direction), table.radius[part] + inflate)
+    inside = pair_query(table, part, origin)[0] <= inflate
+    s = np.where(inside, 0.0, s)
+    return np.where(s <= 1.0, s, np.inf)
 
 
 def ray_cast(
     table: PartTable,
-    prims: _RayPrimitives,
     origin: np.ndarray,
-    direction: np.ndarray,
+    angle0: np.ndarray,
+    step: float,
+    num_rays: int,
     max_range: float,
     disp: np.ndarray | None = None,
+    boxes: tuple[tuple[np.ndarray, np.ndarray], ...] = (),
 ) -> np.ndarray:
-    """Distance along each ray to the first part surface, ``inf`` beyond ``max_range``.
+    """Fraction of ``max_range`` at which each ray first meets a part surface; 1 if none.
 
     Args:
-        origin: (B, N, 2) ray origins (robot centres); direction: (B, N, K, 2) unit vectors.
+        origin: (B, N, 2) ray origins (robot centres).
+        angle0: (B, N) direction [rad] of ray 0; ray k points at ``angle0 + k * step``.
+        num_rays: K; max_range: ray length [length].
         disp: (B, P, 2) part translations or ``None``.
+        boxes: ``(bounds (4,), part ids)`` of static arena walls whose inner faces are the
+            rectangle ``bounds``: from an origin strictly inside it, the walls' first hit is
+            where the ray leaves the rectangle (no per-wall cast needed).
 
-    A ray whose origin lies inside a part reads 0, like pymunk. Only parts whose bounding
-    circle comes within ``max_range`` of the origin are tested.
+    Returns (B, N, K). A ray whose origin lies inside (or on) a part reads 0, like pymunk.
+    Only the rays that point into a part's bounding circle (an angular window per robot
+    and part) are cast exactly.
     """
-    b, n, k = direction.shape[:3]
-    out = np.full((b, n, k), np.inf)
-    pnum = table.num_parts
-    if pnum == 0:
+    b, n, k = origin.shape[0], origin.shape[1], int(num_rays)
+    out = np.ones((b, n, k))
+    if table.num_parts == 0:
         return out
-    rel = origin[:, :, None, :] if disp is None else origin[:, :, None, :] - disp[:, None, :, :]
-    rel = np.broadcast_to(rel, (b, n, pnum, 2))
-    near = np.linalg.norm(rel - table.center, axis=-1) - table.bound < max_range
+    ang = angle0[..., None] + step * np.arange(k)  # (B, N, K)
+    dx, dy = np.cos(ang), np.sin(ang)
+    oz = _cx(origin)  # (B, N)
+    rel = oz[:, :, None] if disp is None else oz[:, :, None] - _cx(disp)[:, None, :]
+    rel = np.broadcast_to(rel, (b, n, table.num_parts))
+    to_c = table.z["center"] - rel  # (B, N, P)
+    dist2 = to_c.real * to_c.real + to_c.imag * to_c.imag
+    near = dist2 < (max_range + table.bound) ** 2
+    with np.errstate(divide="ignore"):
+        for bounds, ids in boxes:
+            x0, y0, x1, y1 = bounds
+            ox, oy = origin[..., 0, None], origin[..., 1, None]
+            inside = (ox > x0) & (ox < x1) & (oy > y0) & (oy < y1)  # (B, N, 1)
+            tx = np.where(dx > 0, (x1 - ox) / dx, np.where(dx < 0, (x0 - ox) / dx, np.inf))
+            ty = np.where(dy > 0, (y1 - oy) / dy, np.where(dy < 0, (y0 - oy) / dy, np.inf))
+            out = np.where(inside, np.minimum(out, np.minimum(tx, ty) / max_range), out)
+            near[..., ids] &= ~inside
     bi, ni, pi = np.nonzero(near)
     if len(bi) == 0:
         return out
-    o = rel[bi, ni, pi][:, None, None, :]  # (C, 1, 1, 2) origin in the part's rest frame
-    dvec = direction[bi, ni][:, :, None, :]  # (C, K, 1, 2)
-    sc = ray_circles(o, dvec, prims.circ_c[pi][:, None], prims.circ_r[pi][:, None], prims.circ_ok[pi][:, None])
-    ss = _ray_segments(o, dvec, prims.seg_a[pi][:, None], prims.seg_b[pi][:, None], prims.seg_ok[pi][:, None])
-    hit = np.minimum(sc.min(axis=-1), ss.min(axis=-1))  # (C, K)
-    # np.nonzero is ordered by (b, n): reduce each robot's candidates in one pass
-    key = bi * n + ni
-    start = np.flatnonzero(np.r_[True, key[1:] != key[:-1]])
-    best = np.minimum.reduceat(hit, start, axis=0)
-    out[bi[start], ni[start]] = best
-    return np.where(out <= max_range, out, np.inf)
+    o_rel = rel[bi, ni, pi]  # (C,)
+    dist = np.sqrt(dist2[bi, ni, pi])
+    enclosed = dist <= table.bound[pi]
+    # a robot inside (or touching) a part sees nothing but it
+    inside = np.zeros(len(bi), dtype=bool)
+    ei = np.flatnonzero(enclosed)
+    inside[ei] = (
+        pair_query(table, pi[ei], np.stack([o_rel[ei].real, o_rel[ei].imag], axis=-1))[0] <= 0.0
+    )
+    out[bi[inside], ni[inside]] = 0.0
+    keep = ~inside
+    bi, ni, pi, o_rel, dist, enclosed = (
+        bi[keep],
+        ni[keep],
+        pi[keep],
+        o_rel[keep],
+        dist[keep],
+        enclosed[keep],
+    )
+    # the rays that point into the bounding circle: an angular window around its direction
+    tc = to_c[bi, ni, pi]
+    half = np.where(
+        enclosed, np.pi, np.arcsin(np.minimum(table.bound[pi] / np.maximum(dist, 1e-300), 1.0))
+    )
+    rel_ang = np.mod(np.angle(tc) - angle0[bi, ni], 2 * np.pi)  # in [0, 2π)
+    pieces = []
+    for shift in (-2 * np.pi, 0.0, 2 * np.pi):
+        lo = np.ceil((rel_ang + shift - half) / step - 1e-9)
+        hi = np.floor((rel_ang + shift + half) / step + 1e-9)
+        lo, hi = np.maximum(lo, 0), np.minimum(hi, k - 1)
+        if shift != 0.0:  # a window enclosing the origin is cast once, on all rays
+            hi = np.where(enclosed, lo - 1, hi)
+        else:
+            lo, hi = np.where(enclosed, 0, lo), np.where(enclosed, k - 1, hi)
+        pieces.append((lo.astype(np.intp), np.maximum(hi - lo + 1, 0).astype(np.intp)))
+    lo = np.concatenate([p[0] for p in pieces])
+    cnt = np.concatenate([p[1] for p in pieces])
+    pair = np.tile(np.arange(len(bi)), 3)
+    total = int(cnt.sum())
+    if total == 0:
+        return out
+    pair = np.repeat(pair, cnt)
+    start = np.repeat(np.cumsum(cnt) - cnt, cnt)
+    ray = np.repeat(lo, cnt) + (np.arange(total) - start)
+    cb, cn, cp = bi[pair], ni[pair], pi[pair]
+    dvec = max_range * (dx[cb, cn, ray] + 1j * dy[cb, cn, ray])
+    s = _first_contact(table, cp, o_rel[pair], dvec, table.radius[cp])
+    np.minimum.at(out.reshape(-1), (cb * n + cn) * k + ray, np.where(s <= 1.0, s, np.inf))
+    return out

@@ -56,7 +56,9 @@ def _vec(owner: str, name: str, value: object, shape: tuple[int | None, ...]) ->
     return arr
 
 
-def _scalar(owner: str, name: str, value: object, *, minimum: float | None = None, strict: bool = False) -> float:
+def _scalar(
+    owner: str, name: str, value: object, *, minimum: float | None = None, strict: bool = False
+) -> float:
     """``value`` as a finite float, optionally ``>= minimum`` (``> minimum`` if ``strict``)."""
     if isinstance(value, bool):
         raise GeometryError(f"{owner}: {name} must be a number, got {value!r}")
@@ -92,7 +94,9 @@ class Motion:
 
     def displacement(self, t: np.ndarray, anchor: np.ndarray) -> np.ndarray:
         """Translation (B, 2) of the obstacle at times ``t`` (B,) [s] from its spec pose."""
-        return self.trajectory(np.asarray(anchor, dtype=np.float64))(np.asarray(t, dtype=np.float64))
+        return self.trajectory(np.asarray(anchor, dtype=np.float64))(
+            np.asarray(t, dtype=np.float64)
+        )
 
     def check_anchor(self, owner: str, anchor: np.ndarray) -> None:
         """Raise GeometryError if this motion cannot start from ``anchor`` (2,)."""
@@ -120,7 +124,9 @@ class ConstantVelocity(Motion):
     kind: ClassVar[str] = "velocity"
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "velocity", _vec("velocity motion", "velocity", self.velocity, (2,)))
+        object.__setattr__(
+            self, "velocity", _vec("velocity motion", "velocity", self.velocity, (2,))
+        )
 
     @property
     def moving(self) -> bool:
@@ -152,8 +158,12 @@ class WaypointPath(Motion):
         if w.shape[0] < 1:
             raise GeometryError("path motion: waypoints must hold at least one point")
         object.__setattr__(self, "waypoints", w)
-        object.__setattr__(self, "speed", _scalar("path motion", "speed", self.speed, minimum=0, strict=True))
-        object.__setattr__(self, "start_time", _scalar("path motion", "start_time", self.start_time))
+        object.__setattr__(
+            self, "speed", _scalar("path motion", "speed", self.speed, minimum=0, strict=True)
+        )
+        object.__setattr__(
+            self, "start_time", _scalar("path motion", "start_time", self.start_time)
+        )
         if not isinstance(self.loop, bool | np.bool_):
             raise GeometryError(f"path motion: loop must be true or false, got {self.loop!r}")
 
@@ -175,7 +185,9 @@ class WaypointPath(Motion):
             raise GeometryError(f"{owner}: {why}")
 
     def trajectory(self, anchor: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
-        path = PolylinePath(self._route(anchor), self.speed, loop=bool(self.loop), start_time=self.start_time)
+        path = PolylinePath(
+            self._route(anchor), self.speed, loop=bool(self.loop), start_time=self.start_time
+        )
         return lambda t: path.position(np.asarray(t, dtype=np.float64)) - anchor
 
 
@@ -188,7 +200,9 @@ MOTION_KINDS: dict[str, type[Motion]] = {
 
 def _check_motion(owner: str, motion: object) -> Motion:
     if not isinstance(motion, Motion):
-        raise GeometryError(f"{owner}: motion must be a Motion (Static, ConstantVelocity, WaypointPath), got {motion!r}")
+        raise GeometryError(
+            f"{owner}: motion must be a Motion (Static, ConstantVelocity, WaypointPath), got {motion!r}"
+        )
     return motion
 
 
@@ -237,7 +251,16 @@ class ObstacleSpec:
 
     def elements(self, index: int) -> tuple[Element, ...]:
         """The distance-field terms of this obstacle (one, except for arena walls)."""
-        return (Element(index, self.kind, f"obstacle {index} ({self.kind})", self.parts(), self.motion, self.anchor),)
+        return (
+            Element(
+                index,
+                self.kind,
+                f"obstacle {index} ({self.kind})",
+                self.parts(),
+                self.motion,
+                self.anchor,
+            ),
+        )
 
     def parts(self) -> tuple[ConvexPart, ...]:
         """Convex parts in the rest pose."""
@@ -259,7 +282,11 @@ class CircleObstacle(ObstacleSpec):
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "center", _vec("circle obstacle", "center", self.center, (2,)))
-        object.__setattr__(self, "radius", _scalar("circle obstacle", "radius", self.radius, minimum=0, strict=True))
+        object.__setattr__(
+            self,
+            "radius",
+            _scalar("circle obstacle", "radius", self.radius, minimum=0, strict=True),
+        )
         self._finish()
 
     @property
@@ -288,10 +315,14 @@ class BoxObstacle(ObstacleSpec):
         object.__setattr__(self, "center", _vec("box obstacle", "center", self.center, (2,)))
         size = _vec("box obstacle", "size", self.size, (2,))
         if np.any(size <= 0):
-            raise GeometryError(f"box obstacle: size must be positive (width, height), got {size.tolist()}")
+            raise GeometryError(
+                f"box obstacle: size must be positive (width, height), got {size.tolist()}"
+            )
         object.__setattr__(self, "size", size)
         object.__setattr__(self, "angle", _scalar("box obstacle", "angle", self.angle))
-        object.__setattr__(self, "radius", _scalar("box obstacle", "radius", self.radius, minimum=0))
+        object.__setattr__(
+            self, "radius", _scalar("box obstacle", "radius", self.radius, minimum=0)
+        )
         self._finish()
 
     @property
@@ -328,13 +359,17 @@ class PolygonObstacle(ObstacleSpec):
         try:
             v = np.array(self.vertices, dtype=np.float64)
         except (TypeError, ValueError):
-            raise GeometryError(f"polygon obstacle: vertices must be numeric, got {self.vertices!r}") from None
+            raise GeometryError(
+                f"polygon obstacle: vertices must be numeric, got {self.vertices!r}"
+            ) from None
         problem = polygon_problem(v)
         if problem is not None:
             raise GeometryError(f"polygon obstacle: {problem}")
         v.setflags(write=False)
         object.__setattr__(self, "vertices", v)
-        object.__setattr__(self, "radius", _scalar("polygon obstacle", "radius", self.radius, minimum=0))
+        object.__setattr__(
+            self, "radius", _scalar("polygon obstacle", "radius", self.radius, minimum=0)
+        )
         self._finish()
 
     @property
@@ -352,7 +387,9 @@ class PolygonObstacle(ObstacleSpec):
         return v if signed_area(v) > 0 else v[::-1].copy()
 
     def parts(self) -> tuple[ConvexPart, ...]:
-        return tuple(ConvexPart("poly", p, self.radius) for p in convex_decomposition(self.ccw_vertices()))
+        return tuple(
+            ConvexPart("poly", p, self.radius) for p in convex_decomposition(self.ccw_vertices())
+        )
 
 
 @dataclass(frozen=True)
@@ -369,10 +406,14 @@ class SegmentObstacle(ObstacleSpec):
         a = _vec("segment obstacle", "a", self.a, (2,))
         b = _vec("segment obstacle", "b", self.b, (2,))
         if np.array_equal(a, b):
-            raise GeometryError(f"segment obstacle: endpoints a and b coincide ({a.tolist()}); use a circle")
+            raise GeometryError(
+                f"segment obstacle: endpoints a and b coincide ({a.tolist()}); use a circle"
+            )
         object.__setattr__(self, "a", a)
         object.__setattr__(self, "b", b)
-        object.__setattr__(self, "thickness", _scalar("segment obstacle", "thickness", self.thickness, minimum=0))
+        object.__setattr__(
+            self, "thickness", _scalar("segment obstacle", "thickness", self.thickness, minimum=0)
+        )
         self._finish()
 
     @property
@@ -404,11 +445,15 @@ class ArenaWalls(ObstacleSpec):
                 f"arena obstacle: bounds must be (xmin, ymin, xmax, ymax) with xmin < xmax and ymin < ymax, got {b.tolist()}"
             )
         object.__setattr__(self, "bounds", b)
-        object.__setattr__(self, "thickness", _scalar("arena obstacle", "thickness", self.thickness, minimum=0))
+        object.__setattr__(
+            self, "thickness", _scalar("arena obstacle", "thickness", self.thickness, minimum=0)
+        )
 
     @property
     def anchor(self) -> np.ndarray:
-        return np.array([0.5 * (self.bounds[0] + self.bounds[2]), 0.5 * (self.bounds[1] + self.bounds[3])])
+        return np.array(
+            [0.5 * (self.bounds[0] + self.bounds[2]), 0.5 * (self.bounds[1] + self.bounds[3])]
+        )
 
     def walls(self) -> tuple[tuple[str, np.ndarray], ...]:
         """(name, (2, 2) capsule axis) for the left, right, bottom and top walls."""
@@ -428,8 +473,14 @@ class ArenaWalls(ObstacleSpec):
 
     def elements(self, index: int) -> tuple[Element, ...]:
         return tuple(
-            Element(index, self.kind, f"obstacle {index} (arena, {name} wall)",
-                    (ConvexPart("segment", axis, 0.5 * self.thickness),), self.motion, self.anchor)
+            Element(
+                index,
+                self.kind,
+                f"obstacle {index} (arena, {name} wall)",
+                (ConvexPart("segment", axis, 0.5 * self.thickness),),
+                self.motion,
+                self.anchor,
+            )
             for name, axis in self.walls()
         )
 
@@ -454,11 +505,15 @@ def motion_from_dict(data: Mapping[str, Any], owner: str = "motion") -> Motion:
     kind = data.get("kind", "static")
     cls = MOTION_KINDS.get(kind)
     if cls is None:
-        raise GeometryError(f"{owner}: unknown motion kind {kind!r}, expected one of {sorted(MOTION_KINDS)}")
+        raise GeometryError(
+            f"{owner}: unknown motion kind {kind!r}, expected one of {sorted(MOTION_KINDS)}"
+        )
     allowed = _init_fields(cls)
     extra = sorted(set(data) - {"kind", *allowed})
     if extra:
-        raise GeometryError(f"{owner}: unknown motion field(s) {extra} for kind {kind!r}, expected {allowed}")
+        raise GeometryError(
+            f"{owner}: unknown motion field(s) {extra} for kind {kind!r}, expected {allowed}"
+        )
     try:
         return cls(**{k: v for k, v in data.items() if k != "kind"})
     except TypeError as exc:
@@ -475,7 +530,9 @@ def obstacle_from_dict(data: Mapping[str, Any], index: int) -> ObstacleSpec:
     kind = data.get("kind")
     cls = OBSTACLE_KINDS.get(kind)  # type: ignore[arg-type]
     if cls is None:
-        raise GeometryError(f"obstacle {index}: unknown kind {kind!r}, expected one of {sorted(OBSTACLE_KINDS)}")
+        raise GeometryError(
+            f"obstacle {index}: unknown kind {kind!r}, expected one of {sorted(OBSTACLE_KINDS)}"
+        )
     owner = f"obstacle {index} ({kind})"
     allowed = _init_fields(cls)
     extra = sorted(set(data) - {"kind", *allowed})
@@ -489,6 +546,8 @@ def obstacle_from_dict(data: Mapping[str, Any], index: int) -> ObstacleSpec:
     except GeometryError as exc:
         msg = str(exc)
         prefix = f"{kind} obstacle: "
-        raise GeometryError(f"{owner}: {msg[len(prefix):] if msg.startswith(prefix) else msg}") from None
+        raise GeometryError(
+            f"{owner}: {msg[len(prefix) :] if msg.startswith(prefix) else msg}"
+        ) from None
     except TypeError as exc:
         raise GeometryError(f"{owner}: {exc}") from None

@@ -32,10 +32,11 @@ from formation_env.world.fast import (
     CIRCLE,
     POLY,
     PartTable,
+    _ray_circles,
+    pair_query,
+    pair_toi,
     part_distances,
     ray_cast,
-    ray_circles,
-    ray_primitives,
 )
 from formation_env.world.shapes import ArenaWalls, Element, ObstacleSpec, obstacle_from_dict
 
@@ -45,7 +46,13 @@ __all__ = ["CAT_MOVING", "CAT_ROBOT", "CAT_STATIC", "Resolution", "World"]
 CAT_STATIC = 0b001
 CAT_MOVING = 0b010
 CAT_ROBOT = 0b100
-_STATIC_ONLY = pymunk.ShapeFilter(mask=CAT_STATIC)
+# Chipmunk's swept query of a Segment (cpSegmentShapeSegmentQuery) tests only the face when the
+# path's line straddles it and then skips the rounded end caps, so a robot passing a segment's
+# end can go undetected (Chipmunk2D issue #138: "segment queries with a radius fail in many edge
+# cases"). Every segment therefore gets two helper circles at its ends, seen by sweeps only.
+CAT_CAP = 0b1000
+_CAT_MOVING_CAP = 0b10000  # only ever queried shape by shape, with the body placed first
+_STATIC_SWEEP = pymunk.ShapeFilter(mask=CAT_STATIC | CAT_CAP)
 _OBSTACLES = pymunk.ShapeFilter(mask=CAT_STATIC | CAT_MOVING)
 
 _BACKENDS = ("fast", "pymunk")
@@ -85,7 +92,9 @@ class Resolution:
 def _group_labels(groups: object, n: int) -> np.ndarray:
     g = np.asarray(groups)
     if g.shape != (n,) or not np.issubdtype(g.dtype, np.integer):
-        raise ShapeError(f"groups: expected an integer label per robot, shape ({n},), got {g.shape} {g.dtype}")
+        raise ShapeError(
+            f"groups: expected an integer label per robot, shape ({n},), got {g.shape} {g.dtype}"
+        )
     return np.unique(g, return_inverse=True)[1].reshape(n)
 
 
@@ -127,7 +136,9 @@ class World:
             if isinstance(o, Mapping):
                 o = obstacle_from_dict(o, i)
             if not isinstance(o, ObstacleSpec):
-                raise GeometryError(f"obstacle {i}: expected an obstacle spec or a config mapping, got {o!r}")
+                raise GeometryError(
+                    f"obstacle {i}: expected an obstacle spec or a config mapping, got {o!r}"
+                )
             specs.append(o)
         self.obstacles: tuple[ObstacleSpec, ...] = tuple(specs)
         radius = as_float_array("robot_radius", robot_radius, (None,))
@@ -148,12 +159,19 @@ class World:
         self.max_bisections = int(max_bisections)
         self.max_push_iterations = int(max_push_iterations)
 
-        self.elements: tuple[Element, ...] = tuple(e for i, s in enumerate(specs) for e in s.elements(i))
+        self.elements: tuple[Element, ...] = tuple(
+            e for i, s in enumerate(specs) for e in s.elements(i)
+        )
         movers = [e for e, el in enumerate(self.elements) if el.motion.moving]
         self._movers = np.asarray(movers, dtype=np.intp)
-        self._trajectories = [self.elements[e].motion.trajectory(self.elements[e].anchor) for e in movers]
+        self._trajectories = [
+            self.elements[e].motion.trajectory(self.elements[e].anchor) for e in movers
+        ]
         self._arenas = [(i, s) for i, s in enumerate(specs) if isinstance(s, ArenaWalls)]
         self._build_spaces()
+        self._arena_boxes = tuple(
+            (s.bounds, np.flatnonzero(self._part_obstacle == i)) for i, s in self._arenas
+        )
 
     # ------------------------------------------------------------------ construction
 
@@ -169,7 +187,9 @@ class World:
             if part.kind == "circle":
                 shape = pymunk.Circle(body, part.radius, tuple(part.vertices[0]))
             elif part.kind == "segment":
-                shape = pymunk.Segment(body, tuple(part.vertices[0]), tuple(part.vertices[1]), part.radius)
+                shape = pymunk.Segment(
+                    body, tuple(part.vertices[0]), tuple(part.vertices[1]), part.radius
+                )
             else:
                 shape = pymunk.Poly(body, [tuple(v) for v in part.vertices], radius=part.radius)
         except Exception as exc:  # pymunk raises assorted types for bad geometry
@@ -190,13 +210,19 @@ class World:
         self._robot_bodies: list[list[pymunk.Body]] = []
         self._robot_shapes: list[list[pymunk.Shape]] = []
         self._shape_part: dict[pymunk.Shape, int] = {}
-        self._robot_filters = [pymunk.ShapeFilter(group=i + 1, mask=CAT_STATIC | CAT_MOVING | CAT_ROBOT)
-                               for i in range(n)]
+        self._sweep_shapes: list[
+            list[list[pymunk.Shape]]
+        ] = []  # per row, per part: shapes a sweep must test
+        self._robot_filters = [
+            pymunk.ShapeFilter(group=i + 1, mask=CAT_STATIC | CAT_MOVING | CAT_ROBOT)
+            for i in range(n)
+        ]
         part_element: list[int] = []
         mover_of_element = {int(e): k for k, e in enumerate(self._movers)}
         for b in range(self.num_envs):
             space = pymunk.Space()
             shapes: list[pymunk.Shape] = []
+            sweep_shapes: list[list[pymunk.Shape]] = []
             bodies: list[pymunk.Body] = []
             for e, el in enumerate(self.elements):
                 if e in mover_of_element:
@@ -209,6 +235,18 @@ class World:
                     shape = self._make_shape(el, k, body)
                     space.add(shape)
                     self._shape_part[shape] = len(shapes)
+                    helpers = [shape]
+                    if isinstance(shape, pymunk.Segment):
+                        for end in (shape.a, shape.b):
+                            cap = pymunk.Circle(body, shape.radius, end)
+                            moving = shape.filter.categories == CAT_MOVING
+                            cap.filter = pymunk.ShapeFilter(
+                                categories=_CAT_MOVING_CAP if moving else CAT_CAP
+                            )
+                            space.add(cap)
+                            self._shape_part[cap] = len(shapes)
+                            helpers.append(cap)
+                    sweep_shapes.append(helpers)
                     shapes.append(shape)
                     if b == 0:
                         part_element.append(e)
@@ -222,18 +260,24 @@ class World:
                 rshapes.append(shape)
             self._spaces.append(space)
             self._part_shapes.append(shapes)
+            self._sweep_shapes.append(sweep_shapes)
             self._mover_bodies.append(bodies)
             self._robot_bodies.append(rbodies)
             self._robot_shapes.append(rshapes)
         self._part_element = np.asarray(part_element, dtype=np.intp)
-        self._part_mover = np.array([mover_of_element.get(int(e), -1) for e in part_element], dtype=np.intp)
-        self._part_obstacle = np.array([self.elements[e].index for e in part_element], dtype=np.intp)
+        self._part_mover = np.array(
+            [mover_of_element.get(int(e), -1) for e in part_element], dtype=np.intp
+        )
+        self._part_obstacle = np.array(
+            [self.elements[e].index for e in part_element], dtype=np.intp
+        )
         self.table = self._table_from_pymunk(self._part_shapes[0] if self.num_envs else [])
-        self._prims = ray_primitives(self.table)
         # element → its parts, padded with -1 (an element may have several convex parts)
         counts = np.bincount(self._part_element, minlength=self.num_elements)
         self._single_part = bool(np.all(counts == 1))
-        self._element_parts = np.full((self.num_elements, max(1, int(counts.max(initial=1)))), -1, dtype=np.intp)
+        self._element_parts = np.full(
+            (self.num_elements, max(1, int(counts.max(initial=1)))), -1, dtype=np.intp
+        )
         for e in range(self.num_elements):
             ids = np.flatnonzero(self._part_element == e)
             self._element_parts[e, : len(ids)] = ids
@@ -292,7 +336,9 @@ class World:
         if arr.ndim == 0:
             return np.full(self.num_envs, float(arr))
         if arr.shape != (self.num_envs,):
-            raise ShapeError(f"{name}: expected a scalar or shape ({self.num_envs},), got {arr.shape}")
+            raise ShapeError(
+                f"{name}: expected a scalar or shape ({self.num_envs},), got {arr.shape}"
+            )
         return arr
 
     # ------------------------------------------------------------------ poses
@@ -331,18 +377,34 @@ class World:
 
     # ------------------------------------------------------------------ distance field
 
-    def _element_reduce(self, dist: np.ndarray, normal: np.ndarray, rho: np.ndarray):
-        """Union of each element's parts: the part nearest the robot (B, N, P) -> (B, N, E)."""
-        if self._single_part:
-            return dist, normal, rho
-        idx = self._element_parts  # (E, K)
-        d = np.where(idx >= 0, dist[..., np.maximum(idx, 0)], np.inf)  # (B, N, E, K)
-        k = np.argmin(d, axis=-1)
-        pick = np.take_along_axis(np.broadcast_to(idx, d.shape), k[..., None], axis=-1)[..., 0]
-        d_e = np.take_along_axis(dist, pick, axis=-1)
-        n_e = np.take_along_axis(normal, pick[..., None], axis=-2)
-        r_e = np.take_along_axis(rho, pick, axis=-1)
-        return d_e, n_e, r_e
+    def _element_min(self, dist: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Union of each element's parts (B, N, P) -> distance (B, N, E) and the nearest part (B, N, E)."""
+        if self._single_part:  # parts are stored in element order
+            return dist, np.broadcast_to(np.arange(self.num_parts), dist.shape)
+        first = self._element_parts[:, 0]
+        d_e = dist[..., first]
+        p_e = np.broadcast_to(first, d_e.shape).copy()
+        for e in np.flatnonzero(self._element_parts[:, 1:].max(axis=1) >= 0):
+            for p in self._element_parts[e, 1:]:
+                if p < 0:
+                    break
+                closer = dist[..., p] < d_e[..., e]
+                d_e[..., e] = np.where(closer, dist[..., p], d_e[..., e])
+                p_e[..., e] = np.where(closer, p, p_e[..., e])
+        return d_e, p_e
+
+    def _details(
+        self,
+        pos: np.ndarray,
+        disp: np.ndarray | None,
+        bi: np.ndarray,
+        ni: np.ndarray,
+        pi: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Unit normal (M, 2) and ρ (M,) of robots (bi, ni) with respect to parts pi (fast path)."""
+        x = pos[bi, ni] if disp is None else pos[bi, ni] - disp[bi, pi]
+        _, g, r = pair_query(self.table, pi, x, normals=True)
+        return g, r
 
     def _pymunk_distances(self, pos: np.ndarray, t: np.ndarray, max_dist: np.ndarray) -> tuple:
         """Per element (B, N, E) distance/normal/ρ from ``Space.point_query``; inf where none within max_dist (B, N)."""
@@ -363,7 +425,9 @@ class World:
             for i in np.flatnonzero(near[b]):
                 x = pos[b, i]
                 md = float(max_dist[b, i])
-                for info in space.point_query((float(x[0]), float(x[1])), md if np.isfinite(md) else float("inf"), _OBSTACLES):
+                for info in space.point_query(
+                    (float(x[0]), float(x[1])), md if np.isfinite(md) else float("inf"), _OBSTACLES
+                ):
                     p = self._shape_part[info.shape]
                     e = int(self._part_element[p])
                     if info.distance >= dist[b, i, e]:
@@ -371,9 +435,13 @@ class World:
                     g = np.array(tuple(info.gradient))
                     r = float(tab.radius[p])
                     shift = 0.0 if disp is None else disp[b, p]
-                    core = np.array(tuple(info.point)) - r * g  # nearest point of the unrounded shape
+                    core = (
+                        np.array(tuple(info.point)) - r * g
+                    )  # nearest point of the unrounded shape
                     if tab.kind[p] == CIRCLE:
-                        rr = float(np.linalg.norm(x - (tab.circ_c[np.searchsorted(tab.circ, p)] + shift)))
+                        rr = float(
+                            np.linalg.norm(x - (tab.circ_c[np.searchsorted(tab.circ, p)] + shift))
+                        )
                     elif info.distance + r < 0:
                         rr = np.inf  # inside a polygon core: the nearest face is flat
                     else:
@@ -385,14 +453,23 @@ class World:
                             corners = tab.poly_v[q] + shift
                         gap = np.linalg.norm(corners - core, axis=1)
                         scale = 1.0 + float(np.max(np.abs(corners)))
-                        rr = float(np.linalg.norm(x - corners[np.argmin(gap)])) if gap.min() <= 1e-9 * scale else np.inf
+                        rr = (
+                            float(np.linalg.norm(x - corners[np.argmin(gap)]))
+                            if gap.min() <= 1e-9 * scale
+                            else np.inf
+                        )
                     dist[b, i, e] = info.distance
                     normal[b, i, e] = g
                     rho[b, i, e] = rr
         return dist, normal, rho
 
     def element_distances(
-        self, pos: np.ndarray, t: np.ndarray | float, *, cutoff: np.ndarray | float | None = None, backend: str | None = None
+        self,
+        pos: np.ndarray,
+        t: np.ndarray | float,
+        *,
+        cutoff: np.ndarray | float | None = None,
+        backend: str | None = None,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Distance, normal and ρ from each robot centre to each element (B, N, E[, 2]).
 
@@ -405,12 +482,34 @@ class World:
         t = self._time("t", t)
         backend = self._backend(backend or self.backend)
         if backend == "pymunk":
-            cut = np.full(pos.shape[:2], np.inf) if cutoff is None else np.broadcast_to(np.asarray(cutoff, dtype=np.float64), pos.shape[:2])
+            cut = (
+                np.full(pos.shape[:2], np.inf)
+                if cutoff is None
+                else np.broadcast_to(np.asarray(cutoff, dtype=np.float64), pos.shape[:2])
+            )
             return self._pymunk_distances(pos, t, cut)
-        d, n, r = part_distances(self.table, pos, self.part_displacement(t), cutoff)
-        return self._element_reduce(d, n, r)
+        disp = self.part_displacement(t)
+        d_e, p_e = self._element_min(part_distances(self.table, pos, disp, cutoff))
+        normal = np.zeros((*d_e.shape, 2))
+        rho = np.full(d_e.shape, np.inf)
+        sel = (
+            np.isfinite(d_e)
+            if cutoff is None
+            else d_e
+            < np.broadcast_to(np.asarray(cutoff, dtype=np.float64), pos.shape[:2])[..., None]
+        )
+        bi, ni, ei = np.nonzero(sel)
+        normal[bi, ni, ei], rho[bi, ni, ei] = self._details(pos, disp, bi, ni, p_e[bi, ni, ei])
+        return d_e, normal, rho
 
-    def geometry(self, pos: np.ndarray, t: np.ndarray | float, influence: float, *, backend: str | None = None) -> ObstacleGeometry:
+    def geometry(
+        self,
+        pos: np.ndarray,
+        t: np.ndarray | float,
+        influence: float,
+        *,
+        backend: str | None = None,
+    ) -> ObstacleGeometry:
         """Every obstacle element whose clearance is below ``influence``, per robot (DESIGN §3).
 
         Args:
@@ -427,29 +526,54 @@ class World:
             One entry per element (a concave polygon reports its nearest convex part), so a
             corridor between two walls gives two entries and its FIRAS terms add.
         """
-        if not (isinstance(influence, int | float | np.floating) and np.isfinite(influence) and influence > 0):
+        if not (
+            isinstance(influence, int | float | np.floating)
+            and np.isfinite(influence)
+            and influence > 0
+        ):
             raise ShapeError(f"influence: must be a positive length, got {influence!r}")
-        cut = float(influence) + self.robot_radius[None, :]
         pos = self._pos("pos", pos)
-        dist, normal, rho = self.element_distances(pos, t, cutoff=np.broadcast_to(cut, pos.shape[:2]), backend=backend)
-        mask = dist - self.robot_radius[None, :, None] < influence
+        t = self._time("t", t)
+        backend = self._backend(backend or self.backend)
+        rr = self.robot_radius[None, :]
+        cut = np.broadcast_to(float(influence) + rr, pos.shape[:2])
+        if backend == "pymunk":
+            dist, normal, rho = self._pymunk_distances(pos, t, cut)
+        else:
+            disp = self.part_displacement(t)
+            dist, p_e = self._element_min(part_distances(self.table, pos, disp, cut))
+        mask = dist - rr[..., None] < influence
+        # keep the listed elements, in element order, in the first K slots of each robot
         k = int(mask.sum(axis=-1).max(initial=0))
-        if k == mask.shape[-1]:
-            return ObstacleGeometry(np.where(mask, dist, np.inf), normal, rho, mask)
-        order = np.argsort(~mask, axis=-1, kind="stable")[..., :k]
-        m = np.take_along_axis(mask, order, axis=-1)
-        d = np.where(m, np.take_along_axis(dist, order, axis=-1), np.inf)
-        nrm = np.take_along_axis(normal, order[..., None], axis=-2)
-        r = np.take_along_axis(rho, order, axis=-1)
-        return ObstacleGeometry(d, np.where(m[..., None], nrm, 0.0), np.where(m, r, np.inf), m)
+        bi, ni, ei = np.nonzero(mask)
+        slot = (np.cumsum(mask, axis=-1) - 1)[bi, ni, ei]
+        shape = (*mask.shape[:2], k)
+        d, r, m = np.full(shape, np.inf), np.full(shape, np.inf), np.zeros(shape, dtype=bool)
+        nrm = np.zeros((*shape, 2))
+        d[bi, ni, slot] = dist[bi, ni, ei]
+        if backend == "pymunk":
+            nrm[bi, ni, slot], r[bi, ni, slot] = normal[bi, ni, ei], rho[bi, ni, ei]
+        else:
+            nrm[bi, ni, slot], r[bi, ni, slot] = self._details(pos, disp, bi, ni, p_e[bi, ni, ei])
+        m[bi, ni, slot] = True
+        return ObstacleGeometry(d, nrm, r, m)
 
-    def geometry_fn(self, influence: float, *, backend: str | None = None) -> Callable[[np.ndarray, np.ndarray], ObstacleGeometry]:
+    def geometry_fn(
+        self, influence: float, *, backend: str | None = None
+    ) -> Callable[[np.ndarray, np.ndarray], ObstacleGeometry]:
         """``(pos, t) -> ObstacleGeometry`` for :func:`formation_env.law.law_step` (``geometry_fn``)."""
         return functools.partial(self.geometry, influence=influence, backend=backend)
 
-    def clearance(self, pos: np.ndarray, t: np.ndarray | float, *, backend: str | None = None) -> np.ndarray:
+    def clearance(
+        self, pos: np.ndarray, t: np.ndarray | float, *, backend: str | None = None
+    ) -> np.ndarray:
         """(B, N) smallest clearance (surface distance − robot radius) of each robot; inf without obstacles."""
-        dist, _, _ = self.element_distances(pos, t, backend=backend)
+        if self._backend(backend or self.backend) == "pymunk":
+            dist = self.element_distances(pos, t, backend="pymunk")[0]
+        else:
+            dist = part_distances(
+                self.table, self._pos("pos", pos), self.part_displacement(self._time("t", t))
+            )
         return np.min(dist, axis=-1, initial=np.inf) - self.robot_radius[None, :]
 
     def check_spawn(self, pos: np.ndarray, t: np.ndarray | float = 0.0) -> None:
@@ -458,7 +582,9 @@ class World:
         The message names the env row, the robot, the obstacle (index and kind) and the clearance.
         """
         pos = self._pos("pos", pos)
-        dist, _, _ = self.element_distances(pos, t)
+        dist = self._element_min(
+            part_distances(self.table, pos, self.part_displacement(self._time("t", t)))
+        )[0]
         clear = dist - self.robot_radius[None, :, None]
         bad = clear < 0
         if np.any(bad):
@@ -504,41 +630,68 @@ class World:
         t = self._time("t", t)
         if isinstance(num_rays, bool) or not isinstance(num_rays, int | np.integer) or num_rays < 1:
             raise ShapeError(f"num_rays: expected a positive integer, got {num_rays!r}")
-        if not (np.isfinite(max_range) and max_range > 0):
+        if not (
+            isinstance(max_range, int | float | np.floating)
+            and np.isfinite(max_range)
+            and max_range > 0
+        ):
             raise ShapeError(f"max_range: must be a positive length, got {max_range!r}")
-        if not (np.isfinite(fov) and 0 < fov <= 2 * np.pi + 1e-12):
+        if not (isinstance(fov, int | float | np.floating) and 0 < fov <= 2 * np.pi + 1e-12):
             raise ShapeError(f"fov: must lie in (0, 2π], got {fov!r}")
         backend = self._backend(backend or self.backend)
         k = int(num_rays)
         if fov >= 2 * np.pi - 1e-12:
-            offsets = 2 * np.pi * np.arange(k) / k
+            first, step = 0.0, 2 * np.pi / k
         elif k == 1:
-            offsets = np.zeros(1)
+            first, step = 0.0, 0.0
         else:
-            offsets = -0.5 * fov + fov * np.arange(k) / (k - 1)
-        ang = heading[..., None] + offsets
+            first, step = -0.5 * fov, fov / (k - 1)
+        angle0 = heading + first
+        ang = angle0[..., None] + step * np.arange(k)
         direction = np.stack([np.cos(ang), np.sin(ang)], axis=-1)  # (B, N, K, 2)
         if backend == "pymunk":
             return self._lidar_pymunk(pos, direction, t, float(max_range), include_robots)
-        disp = self.part_displacement(t)
-        hit = ray_cast(self.table, self._prims, pos, direction, float(max_range), disp)
-        # a ray from inside a shape reads 0 (pymunk's convention); only parts that close matter
-        d_in, _, _ = part_distances(self.table, pos, disp, cutoff=0.0)
-        inside = np.any(d_in <= 0.0, axis=-1) if self.num_parts else np.zeros(pos.shape[:2], dtype=bool)
-        hit = np.where(inside[..., None], 0.0, hit)
-        if include_robots and self.num_robots > 1:
-            o = pos[:, :, None, None, :]  # ray origin (B, N, 1, 1, 2)
-            c = pos[:, None, None, :, :]  # other robot centres (B, 1, 1, N, 2)
-            n = self.num_robots
-            others = ~np.eye(n, dtype=bool)[:, None, :]  # (N, 1, N)
-            s = ray_circles(o, direction[..., None, :], c, self.robot_radius[None, None, None, :], others[None])
-            hit = np.minimum(hit, s.min(axis=-1))
-        return np.clip(np.where(np.isfinite(hit), hit / max_range, 1.0), 0.0, 1.0)
+        # one ray: any positive step gives the same single ray and keeps the angular window finite
+        reading = ray_cast(
+            self.table,
+            pos,
+            angle0,
+            step if step > 0 else 1.0,
+            k,
+            float(max_range),
+            self.part_displacement(t),
+            self._arena_boxes,
+        )
+        n = self.num_robots
+        if include_robots and n > 1:
+            others = ~np.eye(n, dtype=bool)[None, :, None, :]  # (1, N, 1, N): never itself
+            oz = pos[..., 0] + 1j * pos[..., 1]
+            s = _ray_circles(
+                oz[:, :, None, None],
+                max_range * (direction[..., 0] + 1j * direction[..., 1])[..., None],
+                oz[:, None, None, :],
+                self.robot_radius,
+                others,
+            )  # (B, N, K, N)
+            gap = np.abs(oz[:, :, None] - oz[:, None, :])
+            inside = others[:, :, 0, :] & (gap <= self.robot_radius[None, None, :])  # (B, N, N)
+            s = np.where(inside[:, :, None, :], 0.0, s)
+            reading = np.minimum(reading, s.min(axis=-1))
+        return np.clip(reading, 0.0, 1.0)
 
-    def _lidar_pymunk(self, pos: np.ndarray, direction: np.ndarray, t: np.ndarray, max_range: float, include_robots: bool) -> np.ndarray:
+    def _lidar_pymunk(
+        self,
+        pos: np.ndarray,
+        direction: np.ndarray,
+        t: np.ndarray,
+        max_range: float,
+        include_robots: bool,
+    ) -> np.ndarray:
         b_, n_, k_ = direction.shape[:3]
         out = np.ones((b_, n_, k_))
         disp = self.part_displacement(t)
+        ends = (pos[:, :, None, :] + max_range * direction).tolist()
+        starts = pos.tolist()
         for b in range(b_):
             self._place(b, disp)
             if include_robots:
@@ -546,10 +699,9 @@ class World:
             space = self._spaces[b]
             for i in range(n_):
                 flt = self._robot_filters[i] if include_robots else _OBSTACLES
-                o = (float(pos[b, i, 0]), float(pos[b, i, 1]))
+                o = tuple(starts[b][i])
                 for k in range(k_):
-                    end = (o[0] + max_range * float(direction[b, i, k, 0]), o[1] + max_range * float(direction[b, i, k, 1]))
-                    info = space.segment_query_first(o, end, 0.0, flt)
+                    info = space.segment_query_first(o, tuple(ends[b][i][k]), 0.0, flt)
                     if info is not None:
                         out[b, i, k] = info.alpha
         return out
@@ -574,6 +726,56 @@ class World:
 
     # ------------------------------------------------------------------ continuous collision
 
+    def _toi(
+        self,
+        backend: str,
+        rows: np.ndarray,
+        parts: np.ndarray,
+        start: np.ndarray,
+        end: np.ndarray,
+        radius: np.ndarray,
+        disp: np.ndarray | None,
+    ) -> np.ndarray:
+        """Fractions (M,) at which circles of ``radius`` (M,) moving from ``start`` to ``end`` (M, 2)
+        first touch part ``parts`` (M,) of row ``rows`` (M,), the parts held at ``disp``; inf if never."""
+        if len(rows) == 0:
+            return np.zeros(0)
+        if backend == "fast":
+            origin = start if disp is None else start - disp[rows, parts]
+            return pair_toi(self.table, parts, origin, end - start, radius)
+        out = np.full(len(rows), np.inf)
+        a_list, e_list, r_list = start.tolist(), end.tolist(), radius.tolist()
+        placed = -1
+        for m in np.argsort(rows, kind="stable"):
+            b = int(rows[m])
+            if b != placed:
+                self._place(b, disp)
+                placed = b
+            a, e = tuple(a_list[m]), tuple(e_list[m])
+            for shape in self._sweep_shapes[b][int(parts[m])]:  # a segment and its end caps
+                info = shape.segment_query(a, e, r_list[m])
+                if info is not None and info.alpha < out[m]:
+                    out[m] = info.alpha
+        return out
+
+    def _path_lengths(self, delta: np.ndarray, dd: np.ndarray | None) -> np.ndarray:
+        """(B, N, P) length of each robot's path relative to each part (moving parts move too)."""
+        own = np.sqrt(delta[..., 0] ** 2 + delta[..., 1] ** 2)[..., None]
+        length = np.repeat(own, self.num_parts, axis=-1)
+        if dd is not None:
+            mov = np.flatnonzero(self._part_mover >= 0)
+            rx = delta[..., 0, None] - dd[:, None, mov, 0]
+            ry = delta[..., 1, None] - dd[:, None, mov, 1]
+            length[..., mov] = np.sqrt(rx * rx + ry * ry)
+        return length
+
+    def _max_path(self, delta: np.ndarray, dd: np.ndarray | None) -> np.ndarray:
+        """(B, N) an upper bound of the relative path lengths (triangle inequality)."""
+        own = np.sqrt(delta[..., 0] ** 2 + delta[..., 1] ** 2)
+        if dd is None:
+            return own
+        return own + np.sqrt(np.max(dd[..., 0] ** 2 + dd[..., 1] ** 2, axis=-1))[:, None]
+
     def _sweep(
         self,
         start: np.ndarray,
@@ -582,57 +784,67 @@ class World:
         disp1: np.ndarray | None,
         radius: np.ndarray,
         active: np.ndarray,
+        backend: str,
         c_start: np.ndarray | None = None,
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        length: np.ndarray | None = None,
+    ) -> tuple[np.ndarray, np.ndarray]:
         """First contact of circles of ``radius`` (B, N) swept from ``start`` to ``end`` (B, N, 2).
 
         Moving parts are swept in their own frame (relative motion, linear within the step).
         An exact numpy broad phase — distances are 1-Lipschitz, so a path of length L whose
-        ends have clearances c_a, c_b never comes closer than (c_a + c_b − L)/2 — leaves
-        pymunk only the robots that could touch something. Returns ``alpha`` (B, N) (1 = no
-        hit), the hit ``part`` (B, N) (−1) and the end clearances (B, N, P).
+        ends have clearances c_a, c_b never comes closer than (c_a + c_b − L)/2 — leaves the
+        narrow phase (numpy or pymunk) only the robot–part pairs that could touch. Returns
+        ``alpha`` (B, N) (1 = no hit) and the hit ``part`` (B, N).
         """
         tab = self.table
+        b_, n_ = start.shape[:2]
         rr = self.robot_radius[None, :]
-        delta = end - start
         dd = None if disp0 is None else disp1 - disp0
-        rel = delta[:, :, None, :] if dd is None else delta[:, :, None, :] - dd[:, None]
-        length = np.linalg.norm(rel, axis=-1)
-        length = np.broadcast_to(length, (*start.shape[:2], tab.num_parts))
-        cut = rr + length.max(axis=-1, initial=0.0) + 3 * self.skin
+        if length is None:
+            length = self._path_lengths(end - start, dd)
         if c_start is None:
-            c_start = part_distances(tab, start, disp0, cut)[0] - rr[..., None]
-        c_end = part_distances(tab, end, disp1, cut)[0] - rr[..., None]
+            cut = rr + self._max_path(end - start, dd) + 3 * self.skin
+            c_start = part_distances(tab, start, disp0, cut) - rr[..., None]
         margin = radius - rr
-        cand = active[..., None] & (length > 0) & (0.5 * (c_start + c_end - length) <= margin[..., None] + 1e-12)
-        alpha = np.ones(start.shape[:2])
-        part = np.full(start.shape[:2], -1, dtype=np.intp)
-        if not np.any(cand):
-            return alpha, part, c_end
-        moving = self._part_mover >= 0
-        stat = np.any(cand & ~moving, axis=-1)
-        mov = cand & moving
-        rows = np.flatnonzero(np.any(stat, axis=1) | np.any(mov, axis=(1, 2)))
-        for b in rows:
-            space = self._spaces[b]
-            shapes = self._part_shapes[b]
-            for i in np.flatnonzero(stat[b]):
-                a = (float(start[b, i, 0]), float(start[b, i, 1]))
-                e = (float(end[b, i, 0]), float(end[b, i, 1]))
-                info = space.segment_query_first(a, e, float(radius[b, i]), _STATIC_ONLY)
-                if info is not None and info.alpha < alpha[b, i]:
+        alpha = np.ones((b_, n_))
+        part = np.full((b_, n_), -1, dtype=np.intp)
+        # cheap test first (the start alone), then both ends for the pairs that remain
+        bi, ni, pi = np.nonzero(
+            active[..., None] & (length > 0) & (c_start - length <= margin[..., None] + 1e-12)
+        )
+        if len(bi) == 0:
+            return alpha, part
+        end_rest = end[bi, ni] if disp1 is None else end[bi, ni] - disp1[bi, pi]
+        c_end = pair_query(tab, pi, end_rest)[0] - self.robot_radius[ni]
+        keep = 0.5 * (c_start[bi, ni, pi] + c_end - length[bi, ni, pi]) <= margin[bi, ni] + 1e-12
+        bi, ni, pi = bi[keep], ni[keep], pi[keep]
+        if backend == "pymunk" and len(bi):
+            # static parts: one Space.segment_query_first per robot; moving ones pair by pair below
+            moving = self._part_mover[pi] >= 0
+            stat = np.zeros((b_, n_), dtype=bool)
+            stat[bi[~moving], ni[~moving]] = True
+            for b, i in zip(*np.nonzero(stat)):
+                info = self._spaces[b].segment_query_first(
+                    (float(start[b, i, 0]), float(start[b, i, 1])),
+                    (float(end[b, i, 0]), float(end[b, i, 1])),
+                    float(radius[b, i]),
+                    _STATIC_SWEEP,
+                )
+                if info is not None:
                     alpha[b, i] = info.alpha
                     part[b, i] = self._shape_part[info.shape]
-            if np.any(mov[b]):
-                self._place(b, disp0)
-                for i, p in zip(*np.nonzero(mov[b])):
-                    a = (float(start[b, i, 0]), float(start[b, i, 1]))
-                    e = (float(end[b, i, 0] - dd[b, p, 0]), float(end[b, i, 1] - dd[b, p, 1]))
-                    info = shapes[p].segment_query(a, e, float(radius[b, i]))
-                    if info is not None and info.alpha < alpha[b, i]:
-                        alpha[b, i] = info.alpha
-                        part[b, i] = p
-        return alpha, part, c_end
+            bi, ni, pi = bi[moving], ni[moving], pi[moving]
+        if len(bi):
+            rel_end = (
+                end[bi, ni] if dd is None else end[bi, ni] - dd[bi, pi]
+            )  # the part held at its t_old pose
+            a = self._toi(backend, bi, pi, start[bi, ni], rel_end, radius[bi, ni], disp0)
+            key = bi * n_ + ni
+            flat = alpha.reshape(-1)
+            np.minimum.at(flat, key, a)
+            win = np.isfinite(a) & (a <= flat[key])
+            part.reshape(-1)[key[win]] = pi[win]
+        return alpha, part
 
     def resolve(
         self,
@@ -642,6 +854,8 @@ class World:
         t_new: np.ndarray | float,
         groups: np.ndarray | Sequence[int],
         project_fn: Callable[[np.ndarray], Any] | None = None,
+        *,
+        backend: str | None = None,
     ) -> Resolution:
         """Continuous collision of one step (DESIGN §4 step 9): no robot ends inside an obstacle.
 
@@ -653,6 +867,8 @@ class World:
                 :func:`formation_env.law.constraint_groups`) stop together.
             project_fn: ``pos (B', N, 2) -> object with .pos (B', N, 2)``, the projection onto
                 the holonomic constraints (``FormationModel.project``); ``None`` if there are none.
+            backend: narrow phase of the sweeps: ``"fast"`` (analytic numpy time of impact) or
+                ``"pymunk"`` (``Space.segment_query_first`` / ``Shape.segment_query``).
 
         Rules:
             1. Each robot's circle, grown by ``skin``, is swept from its old to its new centre
@@ -664,16 +880,21 @@ class World:
                projected with ``project_fn`` and its straight paths re-swept; if that would
                touch an obstacle the fraction is halved (``max_bisections`` times, then 0).
             3. Moving obstacles: a robot that a moving obstacle overlaps at ``t_new`` (it
-               stopped, or stood, in the obstacle's way) has its whole group translated out —
-               first along the obstacle's motion, else along the contact normal or one of 7
-               other directions — to ``skin`` from every obstacle, without passing through
-               another obstacle, then re-projected. It is reported as a collision (and
-               ``pushed``). If no direction frees it, the group stays and is flagged ``crushed``.
+               stopped, or stood, in the obstacle's way) has its whole group translated out to
+               ``skin`` from every obstacle, then re-projected: along the obstacle's motion if
+               that frees it without crossing another obstacle, else along the contact normal,
+               else along the motion turned by ±45°, ±90°, ±135°, 180° (the last means the
+               obstacle ran over it). It is reported as a collision (and ``pushed``). If no
+               direction frees it, the group stays and is flagged ``crushed``.
+
+        Returns:
+            A :class:`Resolution`.
         """
         old = self._pos("old_pos", old_pos)
         new = self._pos("new_pos", new_pos)
         t0, t1 = self._time("t_old", t_old), self._time("t_new", t_new)
         gl = _group_labels(groups, self.num_robots)
+        backend = self._backend(backend or self.backend)
         b_, n_ = old.shape[:2]
         ng = int(gl.max()) + 1
         skin = self.skin
@@ -688,19 +909,23 @@ class World:
         disp0, disp1 = self.part_displacement(t0), self.part_displacement(t1)
         delta = new - old
         dd = None if disp0 is None else disp1 - disp0
-        rel = delta[:, :, None, :] if dd is None else delta[:, :, None, :] - dd[:, None]
-        length = np.linalg.norm(rel, axis=-1)
-        cut = rr + length.max(axis=-1, initial=0.0) + 3 * skin
-        d0, n0, _ = part_distances(tab, old, disp0, cut)
-        c0p = d0 - rr[..., None]
+        length = self._path_lengths(delta, dd)
+        cut = rr + self._max_path(delta, dd) + 3 * skin
+        c0p = part_distances(tab, old, disp0, cut) - rr[..., None]
         c0 = c0p.min(axis=-1)
         # rule 1, contact zone: the distance to a convex part is convex along a line, so a
         # robot touching a part and not moving into it can only gain clearance from it
-        inward_p = (c0p < _ZONE * skin) & (np.einsum("bnpk,bnpk->bnp", n0, rel) < -1e-9 * length)
+        inward_p = np.zeros(c0p.shape, dtype=bool)
+        zb, zn, zp = np.nonzero(c0p < _ZONE * skin)
+        if len(zb):
+            x_rest = old[zb, zn] if disp0 is None else old[zb, zn] - disp0[zb, zp]
+            _, n0, _ = pair_query(tab, zp, x_rest, normals=True)
+            rel_z = delta[zb, zn] if dd is None else delta[zb, zn] - dd[zb, zp]
+            inward_p[zb, zn, zp] = np.sum(n0 * rel_z, axis=-1) < -1e-9 * length[zb, zn, zp]
         inward = np.any(inward_p, axis=-1)
         margin = np.where(c0 >= _ZONE * skin, skin, c0 - np.maximum(0.5 * np.abs(c0), 1e-12))
         radius = np.maximum(rr + margin, 0.0)
-        alpha, part, c_end = self._sweep(old, new, disp0, disp1, radius, ~inward, c0p)
+        alpha, part = self._sweep(old, new, disp0, disp1, radius, ~inward, backend, c0p, length)
         alpha[inward] = 0.0
         part[inward] = np.argmin(np.where(inward_p, c0p, np.inf), axis=-1)[inward]
         hit = alpha < 1.0
@@ -711,139 +936,235 @@ class World:
         fg = np.ones((b_, ng))
         np.minimum.at(fg, (slice(None), gl), alpha)
         pos = new.copy()
-        final_c = c_end
         if np.any(fg < 1.0):
-            pos, fg = self._stop_groups(old, new, fg, gl, disp0, disp1, radius, project_fn)
-            rows = np.flatnonzero(np.any(fg < 1.0, axis=1))
-            final_c = c_end.copy()
-            final_c[rows] = part_distances(tab, pos[rows], None if disp1 is None else disp1[rows],
-                                           rr + 2 * skin)[0] - rr[..., None]
+            pos, fg = self._stop_groups(old, new, fg, gl, disp0, disp1, radius, project_fn, backend)
         fraction = fg[:, gl]
 
-        # rule 3: moving obstacles push what they reach
-        over = np.min(final_c, axis=-1) < 0.0
-        if np.any(over):
-            for b in np.flatnonzero(np.any(over, axis=1)):
-                for g in np.unique(gl[over[b]]):
-                    members = np.flatnonzero(gl == g)
-                    q, ok, hits = self._push_group(b, members, pos[b], final_c[b, members], disp0, disp1, project_fn)
-                    if ok:
-                        pos[b, members] = q
-                        pushed[b, members] = True
-                        touched = members[hits >= 0]
-                        collided[b, touched] = True
-                        obstacle[b, touched] = self._part_obstacle[hits[hits >= 0]]
-                    else:
-                        crushed[b, members] = True
-                        collided[b, members[hits >= 0]] = True
+        # rule 3: moving obstacles push what they reach. A robot that made its whole relative
+        # sweep ends outside every part; only stopped robots can be overlapped by a moving
+        # part (it kept moving), and robots that started overlapping something (crushed) by any.
+        sb, sn = (
+            np.nonzero((fraction < 1.0) & (c0 >= 0.0))
+            if len(self._movers)
+            else (np.zeros(0, int),) * 2
+        )
+        mov = np.flatnonzero(self._part_mover >= 0)
+        ib, in_ = np.nonzero(c0 < 0.0)
+        cb = np.concatenate([np.repeat(sb, len(mov)), np.repeat(ib, tab.num_parts)]).astype(np.intp)
+        cn = np.concatenate([np.repeat(sn, len(mov)), np.repeat(in_, tab.num_parts)]).astype(
+            np.intp
+        )
+        cp = np.concatenate(
+            [np.tile(mov, len(sb)), np.tile(np.arange(tab.num_parts), len(ib))]
+        ).astype(np.intp)
+        over = np.zeros((b_, n_), dtype=bool)
+        if len(cb):
+            x_rest = pos[cb, cn] if disp1 is None else pos[cb, cn] - disp1[cb, cp]
+            c_fin = pair_query(tab, cp, x_rest)[0] - self.robot_radius[cn]
+            over[cb[c_fin < 0.0], cn[c_fin < 0.0]] = True
+        # a moving part that reached a robot within the step may also have passed it by t_new
+        by_mover = np.where(hit & (self._part_mover[np.maximum(part, 0)] >= 0), part, -1)
+        if np.any(over) or np.any(by_mover >= 0):
+            q, freed, stuck, hits = self._push(
+                pos, over, by_mover, gl, disp0, disp1, project_fn, backend
+            )
+            pos = q
+            pushed |= freed
+            crushed |= stuck
+            touched = hits >= 0
+            collided |= touched
+            obstacle[touched] = self._part_obstacle[hits[touched]]
         return Resolution(pos, collided, fraction, obstacle, pushed, crushed)
 
-    def _stop_groups(self, old, new, fg, gl, disp0, disp1, radius, project_fn):
+    def _stop_groups(self, old, new, fg, gl, disp0, disp1, radius, project_fn, backend):
         """Rule 2 of :meth:`resolve`: stopped groups at their fraction, projected and re-checked."""
         rr = self.robot_radius[None, :]
         margin = radius - rr
         check_radius = np.maximum(rr + margin - 0.5 * np.abs(margin), 0.0)
         delta = new - old
+        pos = new
         for attempt in range(self.max_bisections + 1):
             f = fg[:, gl]
             stopped = f < 1.0
             pos = np.where(stopped[..., None], old + f[..., None] * delta, new)
+            pos = np.where((f == 0.0)[..., None], old, pos)
             rows = np.flatnonzero(np.any(stopped & (f > 0.0), axis=1))
             if project_fn is None or len(rows) == 0:
-                pos = np.where((f == 0.0)[..., None], old, pos)
                 return pos, fg
             interp = pos[rows]
             proj = np.asarray(project_fn(interp).pos, dtype=np.float64)
             take = stopped[rows] & (f[rows] > 0.0)
             sub = np.where(take[..., None], proj, interp)
             pos[rows] = sub
-            pos = np.where((f == 0.0)[..., None], old, pos)
             moved = np.zeros(stopped.shape, dtype=bool)
             moved[rows] = take & np.any(sub != interp, axis=-1)
             if not np.any(moved):
                 return pos, fg
             # a projected path is no longer part of the swept one: sweep it again
-            a, _, _ = self._sweep(old, pos, disp0, disp1, check_radius, moved)
+            a, _ = self._sweep(old, pos, disp0, disp1, check_radius, moved, backend)
             bad = moved & (a < 1.0)
             if not np.any(bad):
                 return pos, fg
             bad_g = np.zeros(fg.shape, dtype=bool)
-            bad_g[np.nonzero(bad)[0], gl[np.nonzero(bad)[1]]] = True
+            bad_b, bad_i = np.nonzero(bad)
+            bad_g[bad_b, gl[bad_i]] = True
             fg = np.where(bad_g, 0.5 * fg if attempt < self.max_bisections - 1 else 0.0, fg)
         f = fg[:, gl]
         return np.where((f == 0.0)[..., None], old, pos), fg
 
-    def _exit_distance(self, b: int, p: int, q: np.ndarray, d: np.ndarray, radius: float, disp: np.ndarray | None) -> float:
-        """How far point ``q`` must move along unit ``d`` to be ``radius`` from part ``p`` (0 if already)."""
-        tab = self.table
-        centre = tab.center[p] + (0.0 if disp is None else disp[b, p])
-        far_len = float(np.linalg.norm(q - centre)) + float(tab.bound[p]) + radius + 1.0
-        far = q + far_len * d
-        # cast back from beyond the part: the first hit is where q's ray leaves the grown part
-        info = self._part_shapes[b][p].segment_query((float(far[0]), float(far[1])), (float(q[0]), float(q[1])), radius)
-        if info is None:
-            return 0.0
-        return far_len * (1.0 - float(info.alpha))
+    def _push(self, pos, over, by_mover, gl, disp0, disp1, project_fn, backend):
+        """Rule 3 of :meth:`resolve`, for every group at once whose member is overlapped at
+        ``t_new`` (``over`` (B, N)) or was reached during the step by moving part ``by_mover``
+        (B, N), −1 if none.
 
-    def _push_group(self, b, members, row_pos, c_over, disp0, disp1, project_fn):
-        """Rule 3 of :meth:`resolve` for group ``members`` of row ``b``: (new member positions, freed?, hit part per member)."""
+        Returns new positions (B, N, 2), pushed and crushed flags (B, N) and the part that
+        touched each robot (B, N) (−1 if none).
+        """
         tab = self.table
         skin = self.skin
-        rr = self.robot_radius[members]
-        p0 = row_pos[members]
-        d1 = None if disp1 is None else disp1[b : b + 1]
-        self._place(b, disp1)
-        over = c_over < 0.0
-        hits = np.where(np.any(over, axis=1), np.argmin(c_over, axis=1), -1)
-        pushers = [set(self._part_element[over[m]].tolist()) for m in range(len(members))]
-        m_star, p_star = np.unravel_index(np.argmin(c_over), c_over.shape)
-        _, n1, _ = part_distances(tab, p0[None], d1)
-        normal = n1[0, m_star, p_star]
-        dirs = []
+        b_, n_ = over.shape
+        out = pos.copy()
+        pushed = np.zeros((b_, n_), dtype=bool)
+        crushed = np.zeros((b_, n_), dtype=bool)
+        hits = np.full((b_, n_), -1, dtype=np.intp)
+        ob, oi = np.nonzero(over | (by_mover >= 0))
+        groups = np.unique(np.stack([ob, gl[oi]], axis=1), axis=0)  # (J, 2): row, group label
+        member_lists = [np.flatnonzero(gl == g) for g in range(int(gl.max()) + 1)]
+        mj = np.concatenate([np.full(len(member_lists[g]), j) for j, (_, g) in enumerate(groups)])
+        mi = np.concatenate([member_lists[g] for _, g in groups])
+        mb = groups[mj, 0]
+        nj = len(groups)
+        rm = self.robot_radius[mi]
+        p0 = pos[mb, mi]
+        d1 = None if disp1 is None else disp1[mb]  # (M, P, 2)
+        c_start = (
+            part_distances(tab, p0[:, None, :], d1, (rm + 2 * skin)[:, None])[:, 0, :] - rm[:, None]
+        )
+        overlap = c_start < 0.0
+        swept = by_mover[mb, mi]  # (M,)
+        hit_m = np.where(
+            swept >= 0, swept, np.where(np.any(overlap, axis=1), np.argmin(c_start, axis=1), -1)
+        )
+        hits[mb, mi] = hit_m
+        pushing = overlap.copy()
+        pushing[np.flatnonzero(swept >= 0), swept[swept >= 0]] = True
+        # a member may pass through the obstacles that push it, never through another
+        same = self._part_element[:, None] == self._part_element[None, :]
+        pusher = (pushing.astype(np.int64) @ same.astype(np.int64)) > 0  # (M, P)
+        # the leading contact of each group (reached by a mover first, else the deepest) and its normal
+        cmin = c_start.min(axis=1)
+        order = np.lexsort((cmin, swept < 0, mj))
+        first = order[np.r_[True, mj[order][1:] != mj[order][:-1]]]  # one member per group
+        p_star = np.where(swept[first] >= 0, swept[first], np.argmin(c_start[first], axis=1))
+        x_star = p0[first] if d1 is None else p0[first] - d1[first, p_star]
+        normal = pair_query(tab, p_star, x_star, normals=True)[1]
+        base = normal.copy()
+        along_motion = np.zeros(nj, dtype=bool)
         if disp0 is not None:
-            move = disp1[b, p_star] - disp0[b, p_star]
-            if np.linalg.norm(move) > 0:
-                dirs.append(move / np.linalg.norm(move))
-        for k in range(8):
+            move = disp1[mb[first], p_star] - disp0[mb[first], p_star]
+            norm = np.linalg.norm(move, axis=1)
+            along_motion = norm > 0
+            base = np.where(
+                along_motion[:, None], move / np.where(along_motion, norm, 1.0)[:, None], normal
+            )
+        # along the obstacle's motion first, then the shortest way out, then ever further from the motion
+        dirs = [base, normal]
+        for k in (1, -1, 2, -2, 3, -3, 4):
             c, s = np.cos(k * np.pi / 4), np.sin(k * np.pi / 4)
-            dirs.append(np.array([c * normal[0] - s * normal[1], s * normal[0] + c * normal[1]]))
-        for d in dirs:
-            shift = 0.0
-            for _ in range(self.max_push_iterations):
-                q = p0 + shift * d
-                c = part_distances(tab, q[None], d1, rr[None] + 2 * skin)[0][0] - rr[:, None]
-                need = np.argwhere(c < 0.5 * skin)
-                if len(need) == 0:
+            dirs.append(
+                np.stack([c * base[:, 0] - s * base[:, 1], s * base[:, 0] + c * base[:, 1]], axis=1)
+            )
+        done = np.zeros(nj, dtype=bool)
+        result = p0.copy()
+        moved = np.zeros(nj, dtype=bool)
+        for k_dir, d_j in enumerate(dirs):
+            live = ~done
+            if not np.any(live):
+                break
+            d_m = d_j[mj]
+            shift = np.zeros(nj)
+            if k_dir == 0:
+                # carried by the obstacle: in front of where its motion takes it, even if it
+                # already passed over the robot by t_new
+                pm, pp = np.nonzero(
+                    pushing & (self._part_mover >= 0) & (live & along_motion)[mj][:, None]
+                )
+                if len(pm):
+                    np.maximum.at(
+                        shift,
+                        mj[pm],
+                        self._exit_along(
+                            backend, mb[pm], pp, p0[pm], d_m[pm], rm[pm] + skin, d1[pm, pp], disp1
+                        ),
+                    )
+            for it in range(self.max_push_iterations + 1):
+                q = p0 + shift[mj][:, None] * d_m
+                c = part_distances(tab, q[:, None, :], d1, (rm + 2 * skin)[:, None])[:, 0, :]
+                c -= rm[:, None]
+                need = (c < 0.5 * skin) & live[mj][:, None]
+                if not np.any(need) or it == self.max_push_iterations:
                     break
-                shift += max(self._exit_distance(b, int(p), q[m], d, float(rr[m]) + skin, disp1) for m, p in need)
-            else:
+                pm, pp = np.nonzero(need)
+                grow = np.zeros(nj)
+                exits = self._exit_along(
+                    backend,
+                    mb[pm],
+                    pp,
+                    q[pm],
+                    d_m[pm],
+                    rm[pm] + skin,
+                    None if d1 is None else d1[pm, pp],
+                    disp1,
+                )
+                np.maximum.at(grow, mj[pm], exits)
+                shift += grow
+            cand = live.copy()
+            cand[np.unique(mj[np.any(need, axis=1)])] = False
+            if not np.any(cand):
                 continue
-            q = p0 + shift * d
+            q = p0 + shift[mj][:, None] * d_m
             if project_fn is not None:
-                full = row_pos.copy()
-                full[members] = q
-                q = np.asarray(project_fn(full[None]).pos, dtype=np.float64)[0, members]
-            c_q = part_distances(tab, q[None], d1)[0][0] - rr[:, None]
-            if np.any(c_q < 0.0):
-                continue
-            if self._push_path_blocked(b, p0, q, rr, pushers, d1):
-                continue
-            return q, True, hits
-        return p0, False, hits
+                sel = np.flatnonzero(cand[mj])
+                rows, inv = np.unique(mb[sel], return_inverse=True)
+                full = pos[rows].copy()
+                full[inv, mi[sel]] = q[sel]
+                proj = np.asarray(project_fn(full).pos, dtype=np.float64)
+                q[sel] = proj[inv, mi[sel]]
+                c = (
+                    part_distances(tab, q[:, None, :], d1, (rm + 2 * skin)[:, None])[:, 0, :]
+                    - rm[:, None]
+                )
+            # clearances beyond the cutoff are lower bounds: exact in sign, conservative below
+            bad = np.any(c < 0.0, axis=1) & cand[mj]
+            bad |= self._push_blocked(q, p0, rm, mb, pusher, c_start, c, disp1, cand[mj], backend)
+            cand[np.unique(mj[bad])] = False
+            ok_m = cand[mj]
+            result[ok_m] = q[ok_m]
+            moved |= cand & (shift > 0)
+            done |= cand
+        out[mb, mi] = result
+        pushed[mb, mi] = moved[mj]
+        crushed[mb, mi] = ~done[mj]
+        return out, pushed, crushed, hits
 
-    def _push_path_blocked(self, b, p0, q, rr, pushers, d1) -> bool:
-        """A pushed member's straight path would cross a part of an obstacle that was not pushing it."""
-        tab = self.table
-        length = np.linalg.norm(q - p0, axis=-1)
-        c_a = part_distances(tab, p0[None], d1)[0][0] - rr[:, None]
-        c_b = part_distances(tab, q[None], d1)[0][0] - rr[:, None]
-        near = 0.5 * (c_a + c_b - length[:, None]) <= 0.0
-        shapes = self._part_shapes[b]
-        for m, p in zip(*np.nonzero(near)):
-            if int(self._part_element[p]) in pushers[m] or length[m] == 0:
-                continue
-            radius = float(rr[m]) + 0.5 * max(float(c_a[m, p]), 0.0)
-            info = shapes[p].segment_query((float(p0[m, 0]), float(p0[m, 1])), (float(q[m, 0]), float(q[m, 1])), radius)
-            if info is not None:
-                return True
-        return False
+    def _exit_along(self, backend, rows, parts, q, d, radius, shift_rest, disp1) -> np.ndarray:
+        """How far points ``q`` (M, 2) must move along unit ``d`` (M, 2) to leave parts ``parts``
+        grown by ``radius`` (M,) at their ``t_new`` pose (0 if the forward ray misses them)."""
+        centre = self.table.center[parts] + (0.0 if shift_rest is None else shift_rest)
+        far_len = np.linalg.norm(q - centre, axis=1) + self.table.bound[parts] + radius + 1.0
+        far = q + far_len[:, None] * d
+        # cast back from beyond the part: the first hit is where the forward ray leaves the grown part
+        a = self._toi(backend, rows, parts, far, q, radius, disp1)
+        return np.where(np.isfinite(a), far_len * (1.0 - a), 0.0)
+
+    def _push_blocked(self, q, p0, rm, mb, pusher, c_a, c_q, disp1, active, backend) -> np.ndarray:
+        """(M,) a pushed member's straight path p0 → q would cross a part of an obstacle not pushing it."""
+        length = np.linalg.norm(q - p0, axis=1)
+        near = active[:, None] & ~pusher & (length > 0)[:, None]
+        near &= 0.5 * (c_a + c_q - length[:, None]) <= 1e-12
+        pm, pp = np.nonzero(near)
+        blocked = np.zeros(len(q), dtype=bool)
+        if len(pm):
+            a = self._toi(backend, mb[pm], pp, p0[pm], q[pm], rm[pm], disp1)
+            blocked[pm[np.isfinite(a)]] = True
+        return blocked

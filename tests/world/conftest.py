@@ -34,10 +34,13 @@ def every_kind() -> dict[str, object]:
         "segment": SegmentObstacle([-1.0, -0.5], [1.2, 0.7], thickness=0.3),
         "thin_segment": SegmentObstacle([-1.0, 0.5], [1.0, -0.4], thickness=0.0),
         "arena": ArenaWalls([-2, -1.5, 2.5, 1.0], thickness=0.2),
-        "moving_box": BoxObstacle([0.0, 0.0], [0.6, 0.9], angle=0.4, radius=0.1,
-                                  motion=ConstantVelocity([0.3, -0.2])),
-        "path_polygon": PolygonObstacle([[x - 1.5, y - 1.5] for x, y in U_SHAPE],
-                                        motion=WaypointPath([[1.0, 0.5], [-0.5, 1.0]], speed=0.8, loop=True)),
+        "moving_box": BoxObstacle(
+            [0.0, 0.0], [0.6, 0.9], angle=0.4, radius=0.1, motion=ConstantVelocity([0.3, -0.2])
+        ),
+        "path_polygon": PolygonObstacle(
+            [[x - 1.5, y - 1.5] for x, y in U_SHAPE],
+            motion=WaypointPath([[1.0, 0.5], [-0.5, 1.0]], speed=0.8, loop=True),
+        ),
     }
 
 

@@ -98,7 +98,9 @@ def test_pymunk_backend_matches_fast_path(kind_name: str) -> None:
     core = np.abs(fast.distance + world.table.radius.max()) > 1e-6
     np.testing.assert_allclose(fast.normal[m & core], slow.normal[m & core], atol=1e-8)
     assert np.array_equal(np.isinf(fast.rho[m]), np.isinf(slow.rho[m]))
-    np.testing.assert_allclose(fast.rho[m & np.isfinite(fast.rho)], slow.rho[m & np.isfinite(slow.rho)], atol=1e-9)
+    np.testing.assert_allclose(
+        fast.rho[m & np.isfinite(fast.rho)], slow.rho[m & np.isfinite(slow.rho)], atol=1e-9
+    )
 
 
 def test_normal_and_curvature_match_finite_differences(kind_name: str) -> None:
@@ -230,9 +232,13 @@ def test_waypoint_path_and_velocity_motion() -> None:
         if expect_loop[tk] is not None:
             np.testing.assert_allclose(disp[k, 0], expect_loop[tk], atol=1e-12)
     s = 6.5 - 4.0  # on the way back along the diagonal (3,2) -> (1,0)
-    np.testing.assert_allclose(disp[3, 0], np.array([3, 2]) - s / np.sqrt(2) - np.array([1, 0]), atol=1e-12)
+    np.testing.assert_allclose(
+        disp[3, 0], np.array([3, 2]) - s / np.sqrt(2) - np.array([1, 0]), atol=1e-12
+    )
     s20 = 20.0 % per - 4.0  # third lap leg, on the diagonal again
     assert 0 < s20 < np.sqrt(8)
-    np.testing.assert_allclose(disp[4, 0], np.array([3, 2]) - s20 / np.sqrt(2) - np.array([1, 0]), atol=1e-9)
+    np.testing.assert_allclose(
+        disp[4, 0], np.array([3, 2]) - s20 / np.sqrt(2) - np.array([1, 0]), atol=1e-9
+    )
     np.testing.assert_allclose(disp[:, 1], [[0, 0], [0, 0], [0, 1], [0, 1], [0, 1]], atol=1e-12)
     np.testing.assert_allclose(disp[:, 2], t[:, None] * np.array([1.0, -2.0]))
