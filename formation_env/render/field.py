@@ -16,6 +16,8 @@ after the first frame.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from formation_env.law import (
@@ -48,6 +50,7 @@ _VIRIDIS = np.array(
 )
 
 
+@functools.lru_cache(maxsize=8)
 def _lut(background: tuple[int, int, int], strength: float) -> np.ndarray:
     """(256, 3) uint8 viridis blended toward ``background``, so robots stay readable over it."""
     x = np.linspace(0.0, 1.0, 256)
@@ -175,6 +178,14 @@ class FieldMap:
         return np.clip(np.log1p(np.maximum(v - low, 0.0)) / span, 0.0, 1.0)
 
 
+@functools.lru_cache(maxsize=16)
+def _lerp_axis(n_px: int, n_cells: int, cell: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per pixel centre along one axis: the two cell indices around it and the weight of the second."""
+    g = np.clip((np.arange(n_px) + 0.5) / cell - 0.5, 0.0, n_cells - 1)
+    i0 = np.floor(g).astype(np.intp)
+    return i0, np.minimum(i0 + 1, n_cells - 1), (g - i0).astype(np.float32)
+
+
 def colorize(
     u: np.ndarray,
     size: tuple[int, int],
@@ -193,28 +204,29 @@ def colorize(
     """
     w, h = size
     rows, cols = u.shape
-
-    def axis(n_px: int, n_cells: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        g = np.clip((np.arange(n_px) + 0.5) / cell - 0.5, 0.0, n_cells - 1)
-        i0 = np.floor(g).astype(np.intp)
-        i1 = np.minimum(i0 + 1, n_cells - 1)
-        return i0, i1, g - i0
-
-    r0, r1, fr = axis(h, rows)
-    c0, c1, fc = axis(w, cols)
-    top = u[r0][:, c0] * (1 - fc) + u[r0][:, c1] * fc
-    bot = u[r1][:, c0] * (1 - fc) + u[r1][:, c1] * fc
-    full = top * (1 - fr[:, None]) + bot * fr[:, None]  # (H, W)
-    if heatmap:
-        img = _lut(background, strength)[np.round(full * 255).astype(np.intp)]
-    else:
-        img = np.empty((h, w, 3), dtype=np.uint8)
-        img[...] = np.asarray(background, dtype=np.uint8)
+    # separable bilinear upsampling: along columns on the small grid first, then along rows
+    c0, c1, fc = _lerp_axis(w, cols, cell)
+    r0, r1, fr = _lerp_axis(h, rows, cell)
+    u32 = u.astype(np.float32)
+    part = u32[:, c0] * (1 - fc) + u32[:, c1] * fc  # (R, W)
+    full = part[r0] * (1 - fr)[:, None] + part[r1] * fr[:, None]  # (H, W)
+    idx = (full * 255 + 0.5).astype(np.intp)
     if contours:
         band = np.floor(full * levels).astype(np.intp)
         edge = np.zeros((h, w), dtype=bool)
         edge[1:, :] |= band[1:, :] != band[:-1, :]
         edge[:, 1:] |= band[:, 1:] != band[:, :-1]
-        edge &= full < 1.0  # no iso-lines inside the saturated peaks around obstacles
-        img[edge] = (img[edge].astype(np.float64) * 0.62).astype(np.uint8)
-    return img
+        edge &= full < 0.999  # no iso-lines inside the saturated peaks around obstacles
+        idx += 256 * edge  # the second half of the table is the darkened colours
+    return np.take(_table(background, strength, heatmap), idx, axis=0)
+
+
+@functools.lru_cache(maxsize=8)
+def _table(background: tuple[int, int, int], strength: float, heatmap: bool) -> np.ndarray:
+    """(512, 3) uint8: 256 colours for u in [0, 1], then the same darkened for iso-lines."""
+    base = (
+        _lut(background, strength)
+        if heatmap
+        else np.tile(np.asarray(background, np.uint8), (256, 1))
+    )
+    return np.concatenate([base, (base * 0.62).astype(np.uint8)])

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import colorsys
 import math
+import sys
 from collections import deque
 from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
@@ -274,6 +275,7 @@ class Renderer:
         self._prepare_scene()
         pg = self.pg
         self._surface = pg.Surface(self.camera.size)
+        self._planes = self._byte_planes(self._surface)
         self._static: Any = None
         self._static_key: bytes | None = None
         self.static_builds = 0  # how often the cached background was (re)drawn
@@ -321,6 +323,15 @@ class Renderer:
             self._mover_paths.append(el.anchor + el.motion.displacement(ts, el.anchor))
         self._goal_path = sc.trajectory.position(ts) if sc.trajectory is not None else None
         self.colors = robot_colors(self.num_robots)
+        # trail chunks fade from old (faint) to new
+        self._trail_colors = [
+            [
+                _blend(c, BACKGROUND, 0.12 + 0.5 * (k + 1) / _TRAIL_CHUNKS)
+                for k in range(_TRAIL_CHUNKS)
+            ]
+            for c in self.colors
+        ]
+        self._chunk_bounds: dict[int, list[int]] = {}
         self._radius = np.asarray(sc.radius, dtype=np.float64)
         # constraints, by how they are drawn
         towing = {
@@ -388,9 +399,37 @@ class Renderer:
 
     # ------------------------------------------------------------------ output
     def _to_array(self, surface: Any) -> np.ndarray:
+        """The surface as a fresh (H, W, 3) uint8 array.
+
+        A 32-bit surface is read through its pixel buffer, one colour plane at a time —
+        about 3× faster than ``pygame.image.tobytes`` — else through ``tobytes``.
+        """
         w, h = self.camera.size
-        buf = self.pg.image.tobytes(surface, "RGB")
-        return np.frombuffer(buf, dtype=np.uint8).reshape(h, w, 3).copy()
+        planes = self._planes
+        if planes is None:
+            buf = self.pg.image.tobytes(surface, "RGB")
+            return np.frombuffer(buf, dtype=np.uint8).reshape(h, w, 3).copy()
+        out = np.empty((h, w, 3), dtype=np.uint8)
+        proxy = surface.get_buffer()  # locks the surface until released below
+        try:
+            raw = np.frombuffer(proxy, dtype=np.uint8).reshape(h, surface.get_pitch())
+            px = raw[:, : 4 * w].reshape(h, w, 4)
+            for c, byte in enumerate(planes):
+                out[..., c] = px[..., byte]
+            del raw, px
+        finally:
+            del proxy
+        return out
+
+    def _byte_planes(self, surface: Any) -> tuple[int, int, int] | None:
+        """Byte offsets of R, G, B within a 32-bit pixel, or None if the format is not byte-aligned."""
+        if surface.get_bitsize() != 32:
+            return None
+        shifts = surface.get_shifts()[:3]
+        if any(sh % 8 for sh in shifts):
+            return None
+        little = sys.byteorder == "little"
+        return tuple(sh // 8 if little else 3 - sh // 8 for sh in shifts)  # type: ignore[return-value]
 
     def _show(self, surface: Any) -> None:
         pg = self.pg
@@ -600,15 +639,15 @@ class Renderer:
             if k < 2:
                 continue
             pts = self.camera.to_pixels(np.asarray(trail))
-            bounds = np.linspace(0, k - 1, _TRAIL_CHUNKS + 1).round().astype(int)
+            bounds = self._chunk_bounds.get(k)
+            if bounds is None:
+                bounds = np.linspace(0, k - 1, _TRAIL_CHUNKS + 1).round().astype(int).tolist()
+                self._chunk_bounds[k] = bounds
+            colors = self._trail_colors[i]
             for c in range(_TRAIL_CHUNKS):
                 lo, hi = bounds[c], bounds[c + 1]
-                if hi <= lo:
-                    continue
-                alpha = 0.12 + 0.5 * (c + 1) / _TRAIL_CHUNKS  # older → fainter
-                pg.draw.lines(
-                    surf, _blend(self.colors[i], BACKGROUND, alpha), False, pts[lo : hi + 1], 2
-                )
+                if hi > lo:
+                    pg.draw.lines(surf, colors[c], False, pts[lo : hi + 1], 2)
 
     def _draw_formation(self, surf: Any, state: Any, pos: np.ndarray) -> None:
         """Formation graph: edges by strain (actual vs slot offset), desired shape around the centroid."""
@@ -682,12 +721,20 @@ class Renderer:
         ends = pos[:, None, :] + (hits * rng)[..., None] * np.stack([np.cos(ang), np.sin(ang)], -1)
         o = self.camera.to_pixels(pos)
         e = self.camera.to_pixels(ends)
+        hit = hits < 1.0
         for i in range(len(o)):
-            for k in range(rays):
-                hit = hits[i, k] < 1.0
-                pg.draw.aaline(surf, LIDAR_HIT if hit else LIDAR_MISS, o[i], e[i, k])
-                if hit:
-                    pg.draw.circle(surf, ALERT, e[i, k], 2)
+            # one polyline per robot and colour, out and back along each ray: few draw calls; not
+            # anti-aliased, because AA costs ~4x per pixel and hundreds of rays would dominate the frame
+            for sel, color in ((~hit[i], LIDAR_MISS), (hit[i], LIDAR_HIT)):
+                k = int(sel.sum())
+                if k == 0:
+                    continue
+                star = np.empty((2 * k + 1, 2))
+                star[0::2] = o[i]
+                star[1::2] = e[i, sel]
+                pg.draw.lines(surf, color, False, star)
+            for p in e[i, hit[i]]:
+                pg.draw.circle(surf, ALERT, p, 2)
 
     def _draw_robots(self, surf: Any, pos: np.ndarray, heading: np.ndarray) -> None:
         pg = self.pg

@@ -141,3 +141,14 @@ def test_renderer_rejects_bad_arguments():
         Renderer(env.core, overlays=["heatmap", "sparkles"])
     with pytest.raises(RenderError, match="mode"):
         Renderer(env.core, mode="ansi")
+
+
+def test_frame_array_matches_pygame_pixels():
+    # the fast buffer read-out gives exactly pygame's own RGB bytes
+    env, states = rollout("swarm", 5)
+    r = Renderer(env.core, overlays="all")
+    surface = r.draw(*states[-1])
+    want = np.frombuffer(r.pg.image.tobytes(surface, "RGB"), np.uint8).reshape(
+        *surface.get_size()[::-1], 3
+    )
+    np.testing.assert_array_equal(r.frame(*states[-1]), want)
