@@ -136,8 +136,8 @@ def raw_pymunk_costs() -> dict[str, float]:
     space = world.space(0, 0.0)
     from formation_env.world.world import _OBSTACLES  # the obstacle-only query filter
 
-    robot = world._robot_shapes[0][0]
     world._place_robots(0, np.array([[[0.2, -0.8], [0.5, -0.8], [3.0, -3.0], [-3.0, 3.0]]]))
+    robot = world._robot_shapes[0][0]
     n = 20000
 
     def per_call(fn) -> float:

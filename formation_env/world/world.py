@@ -51,9 +51,12 @@ CAT_ROBOT = 0b100
 # end can go undetected (Chipmunk2D issue #138: "segment queries with a radius fail in many edge
 # cases"). Every segment therefore gets two helper circles at its ends, seen by sweeps only.
 CAT_CAP = 0b1000
-_CAT_MOVING_CAP = 0b10000  # only ever queried shape by shape, with the body placed first
+_CAT_MOVING_CAP = 0b10000  # kept out of static sweeps, which do not place moving bodies
 _STATIC_SWEEP = pymunk.ShapeFilter(mask=CAT_STATIC | CAT_CAP)
 _OBSTACLES = pymunk.ShapeFilter(mask=CAT_STATIC | CAT_MOVING)
+# rays hit the same end-cap gap (a cap lies inside its capsule, so adding it never adds a false hit)
+_RAYS = CAT_STATIC | CAT_MOVING | CAT_CAP | _CAT_MOVING_CAP
+_OBSTACLE_RAYS = pymunk.ShapeFilter(mask=_RAYS)
 
 _BACKENDS = ("fast", "pymunk")
 _ZONE = 1.001  # start clearance below _ZONE·skin counts as "in contact" (see resolve)
@@ -214,8 +217,7 @@ class World:
             list[list[pymunk.Shape]]
         ] = []  # per row, per part: shapes a sweep must test
         self._robot_filters = [
-            pymunk.ShapeFilter(group=i + 1, mask=CAT_STATIC | CAT_MOVING | CAT_ROBOT)
-            for i in range(n)
+            pymunk.ShapeFilter(group=i + 1, mask=_RAYS | CAT_ROBOT) for i in range(n)
         ]
         part_element: list[int] = []
         mover_of_element = {int(e): k for k, e in enumerate(self._movers)}
@@ -250,20 +252,14 @@ class World:
                     shapes.append(shape)
                     if b == 0:
                         part_element.append(e)
-            rbodies, rshapes = [], []
-            for i in range(n):
-                body = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
-                shape = pymunk.Circle(body, float(self.robot_radius[i]))
-                shape.filter = pymunk.ShapeFilter(group=i + 1, categories=CAT_ROBOT, mask=CAT_ROBOT)
-                space.add(body, shape)
-                rbodies.append(body)
-                rshapes.append(shape)
             self._spaces.append(space)
             self._part_shapes.append(shapes)
             self._sweep_shapes.append(sweep_shapes)
             self._mover_bodies.append(bodies)
-            self._robot_bodies.append(rbodies)
-            self._robot_shapes.append(rshapes)
+            # robot circles are added on first use (robot queries only): big swarms would
+            # otherwise pay for thousands of shapes they never query
+            self._robot_bodies.append([])
+            self._robot_shapes.append([])
         self._part_element = np.asarray(part_element, dtype=np.intp)
         self._part_mover = np.array(
             [mover_of_element.get(int(e), -1) for e in part_element], dtype=np.intp
@@ -370,7 +366,17 @@ class World:
             space.reindex_shapes_for_body(body)
 
     def _place_robots(self, b: int, pos: np.ndarray) -> None:
+        """Put row ``b``'s robot circles at ``pos[b]`` (B, N, 2), creating them the first time."""
         space = self._spaces[b]
+        if not self._robot_bodies[b]:
+            for i in range(self.num_robots):
+                body = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
+                body.position = (float(pos[b, i, 0]), float(pos[b, i, 1]))
+                shape = pymunk.Circle(body, float(self.robot_radius[i]))
+                shape.filter = pymunk.ShapeFilter(group=i + 1, categories=CAT_ROBOT, mask=CAT_ROBOT)
+                space.add(body, shape)
+                self._robot_bodies[b].append(body)
+                self._robot_shapes[b].append(shape)
         for i, body in enumerate(self._robot_bodies[b]):
             body.position = (float(pos[b, i, 0]), float(pos[b, i, 1]))
             space.reindex_shapes_for_body(body)
@@ -698,7 +704,7 @@ class World:
                 self._place_robots(b, pos)
             space = self._spaces[b]
             for i in range(n_):
-                flt = self._robot_filters[i] if include_robots else _OBSTACLES
+                flt = self._robot_filters[i] if include_robots else _OBSTACLE_RAYS
                 o = tuple(starts[b][i])
                 for k in range(k_):
                     info = space.segment_query_first(o, tuple(ends[b][i][k]), 0.0, flt)
