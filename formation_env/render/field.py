@@ -116,22 +116,25 @@ def probe_potential(
 class FieldMap:
     """The probe's φ_ext on a grid of ``cell`` × ``cell`` pixel blocks of ``camera``, cached.
 
+    ``cell`` defaults to 2 px for a static field and 4 px for a moving one.
+
     Attributes:
         computations: how many times the grid has been evaluated (the cache's misses).
         static: True when nothing the field depends on moves within an episode.
     """
 
-    def __init__(self, core: object, camera: Camera, cell: int = 4) -> None:
+    def __init__(self, core: object, camera: Camera, cell: int | None = None) -> None:
         self.core = core
         self.camera = camera
-        self.cell = int(cell)
-        self.points = camera.pixel_centers(self.cell)  # (R, C, 2)
-        self.computations = 0
         world = core.world  # type: ignore[attr-defined]
         sc = core.scenario  # type: ignore[attr-defined]
         self._movers = any(el.motion.moving for el in world.elements)
         self._moving_goal = sc.trajectory is not None and sc.trajectory.moving
         self.static = not (self._movers or self._moving_goal)
+        # a static map is computed once, so it can afford a finer grid
+        self.cell = int(cell) if cell is not None else (2 if self.static else 4)
+        self.points = camera.pixel_centers(self.cell)  # (R, C, 2)
+        self.computations = 0
         self._key: bytes | None = None
         self._values: np.ndarray | None = None
         self._smooth: np.ndarray | None = None

@@ -70,7 +70,7 @@ GOAL_REGION: Color = (250, 236, 198)
 GOAL_PATH: Color = (226, 192, 120)
 CIRCLE_CON: Color = (84, 132, 196)
 BAR: Color = (55, 55, 60)
-TOWING: Color = (214, 110, 20)
+TOWING: Color = (128, 70, 24)
 PURSUIT: Color = (150, 150, 150)
 TEMPLATE: Color = (150, 150, 150)
 EDGE_OK: Color = (120, 170, 120)
@@ -96,8 +96,8 @@ _ROBOT_COLORS: tuple[Color, ...] = (
 )
 
 _TRAIL_CHUNKS = 6  # trails fade in this many steps of colour (one polyline each: cheap)
-_ARROW_TIME = 1.0  # [s] an arrow shows where its velocity would carry the robot in this time
-_ARROW_MAX = 1.5  # [m] arrows longer than this are clipped (h is unbounded far from the goal)
+_ARROW_TIME = 0.5  # [s] an arrow shows where its velocity would carry the robot in this time
+_ARROW_MAX = 1.0  # [m] arrows longer than this are clipped (h is unbounded far from the goal)
 _RESIDUAL_TOL = 1e-6  # [m] constraint residual above which a marker is drawn
 _DEFAULT_LIDAR = (16, 3.0)  # rays, range [m] drawn when the scenario's observation has no lidar
 
@@ -219,7 +219,8 @@ class Renderer:
             ``config.render.bounds``, else :func:`~formation_env.render.scene_bounds`.
         fps: frames per second of the ``human`` window; default ``config.render.fps``.
         row: which batch row of the state to draw.
-        heatmap_cell: the φ_ext grid's cell size [px] (smaller is finer and slower).
+        heatmap_cell: the φ_ext grid's cell size [px]; default 2 for a static field (computed
+            once), 4 when obstacles or the goal move (recomputed every frame).
 
     Frames are ``uint8`` arrays (H, W, 3) with world y up. Missing pygame raises
     :class:`~formation_env.render.MissingDependencyError`; ``human`` mode without a display
@@ -237,7 +238,7 @@ class Renderer:
         bounds: Sequence[float] | None = None,
         fps: float | None = None,
         row: int = 0,
-        heatmap_cell: int = 4,
+        heatmap_cell: int | None = None,
     ) -> None:
         if mode not in RENDER_MODES:
             raise RenderError(f"mode: expected one of {list(RENDER_MODES)}, got {mode!r}")
@@ -256,7 +257,9 @@ class Renderer:
             raise RenderError(f"fps: expected a positive number of frames per second, got {fps!r}")
         if isinstance(row, bool) or not isinstance(row, int) or not 0 <= row < core.num_envs:
             raise RenderError(f"row: expected a batch row in [0, {core.num_envs}), got {row!r}")
-        if isinstance(heatmap_cell, bool) or not isinstance(heatmap_cell, int) or heatmap_cell < 1:
+        if heatmap_cell is not None and (
+            isinstance(heatmap_cell, bool) or not isinstance(heatmap_cell, int) or heatmap_cell < 1
+        ):
             raise RenderError(
                 f"heatmap_cell: expected a positive integer (pixels), got {heatmap_cell!r}"
             )
@@ -326,7 +329,7 @@ class Renderer:
         # trail chunks fade from old (faint) to new
         self._trail_colors = [
             [
-                _blend(c, BACKGROUND, 0.12 + 0.5 * (k + 1) / _TRAIL_CHUNKS)
+                _blend(c, BACKGROUND, 0.25 + 0.6 * (k + 1) / _TRAIL_CHUNKS)
                 for k in range(_TRAIL_CHUNKS)
             ]
             for c in self.colors
@@ -460,12 +463,12 @@ class Renderer:
         goal_now = np.asarray(core.scenario.goal_position(state.goal, law.t)[b], dtype=np.float64)
         out = (last or {}).get("out")
         step = int(state.steps[b])
-        if step <= self._last_step:  # a new episode that nobody announced with reset()
+        if step < self._last_step:  # a new episode that nobody announced with reset()
             self.reset()
-        self._last_step = step
-        if self.trail_length:
+        if self.trail_length and step != self._last_step:  # the same step drawn twice adds no point
             for i in range(self.num_robots):
                 self._trails[i].append(pos[i].copy())
+        self._last_step = step
 
         surf = self._surface
         surf.blit(self._background(goal_now, t), (0, 0))

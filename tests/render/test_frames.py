@@ -152,3 +152,17 @@ def test_frame_array_matches_pygame_pixels():
         *surface.get_size()[::-1], 3
     )
     np.testing.assert_array_equal(r.frame(*states[-1]), want)
+
+
+def test_trails_follow_rendered_steps():
+    env, states = rollout("corridor", 8)
+    r = Renderer(env.core, trail_length=5)
+    for s, last in states:
+        r.render(s, last)
+    assert [len(t) for t in r._trails] == [5] * 4  # capped at trail_length
+    np.testing.assert_array_equal(r._trails[0][-1], states[-1][0].law.pos[0, 0])
+    r.render(*states[-1])  # the same step again (human mode renders in step(), then render())
+    assert len(r._trails[0]) == 5
+    np.testing.assert_array_equal(r._trails[0][-2], states[-2][0].law.pos[0, 0])
+    r.render(*states[0])  # steps went back: a new episode, trails restart
+    assert [len(t) for t in r._trails] == [1] * 4
