@@ -552,7 +552,14 @@ class World:
         # keep the listed elements, in element order, in the first K slots of each robot
         k = int(mask.sum(axis=-1).max(initial=0))
         bi, ni, ei = np.nonzero(mask)
-        slot = (np.cumsum(mask, axis=-1) - 1)[bi, ni, ei]
+        # np.nonzero lists entries robot by robot: an entry's slot is its rank within its robot
+        key = bi * mask.shape[1] + ni
+        run = (
+            np.flatnonzero(np.r_[True, key[1:] != key[:-1]])
+            if len(key)
+            else np.zeros(0, dtype=np.intp)
+        )
+        slot = np.arange(len(key)) - np.repeat(run, np.diff(np.r_[run, len(key)]))
         shape = (*mask.shape[:2], k)
         d, r, m = np.full(shape, np.inf), np.full(shape, np.inf), np.zeros(shape, dtype=bool)
         nrm = np.zeros((*shape, 2))
