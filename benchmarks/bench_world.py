@@ -8,15 +8,19 @@ goal, B ∈ {1, 64, 1024} envs. Each env-step is
     law_step (calls World.geometry once)  +  World.resolve  [+ World.lidar, 16 rays]
 
 rolled out for real (robots move, hit things, get pushed), timing every piece; the table
-shows medians over the steps. "world share" is the fraction of the step spent in world
-queries (geometry + resolve [+ lidar]). Run:
+shows medians over the rollout of the best of a few calls per step (every query is a pure
+function, so repeating it on the same inputs is fair and filters out a busy machine).
+"geom share" is the fraction of the step spent in World.geometry, "world share" in all world
+queries (geometry + resolve [+ lidar]). Rows for the pymunk backend show what the fast path
+saves. Run:
 
-    python benchmarks/bench_world.py [--steps 20] [--batches 1 64 1024]
+    python benchmarks/bench_world.py [--steps 20] [--repeats 3] [--batches 1 64 1024] [--no-pymunk]
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
 import time
 import timeit
 
@@ -85,49 +89,40 @@ def _spawn(world: World, rng: np.random.Generator) -> np.ndarray:
     raise RuntimeError("could not spawn")
 
 
-def _median_ms(samples: list[float]) -> float:
-    return 1e3 * float(np.median(samples))
+def _best(fn, repeats: int) -> tuple[float, object]:
+    """Best wall time [s] of ``repeats`` calls of the pure function ``fn``, and its result."""
+    best, out = np.inf, None
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        out = fn()
+        best = min(best, time.perf_counter() - t0)
+    return best, out
 
 
-def bench_batch(b: int, steps: int, lidar: bool, rng: np.random.Generator) -> dict[str, float]:
-    world = World(OBSTACLES, RADIUS, b)
+def bench_batch(
+    b: int, steps: int, repeats: int, backend: str, rng: np.random.Generator
+) -> dict[str, float]:
+    """Roll B envs out for ``steps`` steps; at every step time each query (best of ``repeats``
+    calls on the same inputs: every query is a pure function) and return the medians [ms]."""
+    world = World(OBSTACLES, RADIUS, b, backend=backend)
     model = _model()
     state = LawState.at_rest(_spawn(world, rng))
     geo_fn = world.geometry_fn(D0)
-    t_geo: list[float] = []
-
-    def timed_geometry(pos: np.ndarray, t: np.ndarray):
-        t0 = time.perf_counter()
-        out = geo_fn(pos, t)
-        t_geo.append(time.perf_counter() - t0)
-        return out
-
-    t_law, t_res, t_lid = [], [], []
+    rows: dict[str, list[float]] = {"geometry": [], "law": [], "resolve": [], "lidar": []}
     for _ in range(steps):
-        t0 = time.perf_counter()
-        new, _ = law_step(model, state, geometry_fn=timed_geometry)
-        t1 = time.perf_counter()
-        res = world.resolve(state.pos, new.pos, state.t, new.t, model.groups, None)
-        t2 = time.perf_counter()
-        if lidar:
-            world.lidar(res.pos, new.heading, new.t, 16, 3.0)
-        t3 = time.perf_counter()
-        t_law.append(t1 - t0)
-        t_res.append(t2 - t1)
-        t_lid.append(t3 - t2)
+        t_geo, _ = _best(functools.partial(geo_fn, state.pos, state.t), repeats)
+        t_law, (new, _) = _best(
+            functools.partial(law_step, model, state, geometry_fn=geo_fn), repeats
+        )
+        resolve = functools.partial(world.resolve, state.pos, new.pos, state.t, new.t, model.groups)
+        t_res, res = _best(resolve, repeats)
+        t_lid, _ = _best(
+            functools.partial(world.lidar, res.pos, new.heading, new.t, 16, 3.0), repeats
+        )
+        for key, val in zip(rows, (t_geo, t_law, t_res, t_lid)):
+            rows[key].append(1e3 * val)
         state = LawState(res.pos, new.heading, new.t, new.vel)
-    geo, law, resolve, lid = (_median_ms(x) for x in (t_geo, t_law, t_res, t_lid))
-    total = law + resolve + (lid if lidar else 0.0)
-    world_ms = geo + resolve + (lid if lidar else 0.0)
-    return {
-        "geometry": geo,
-        "law_rest": law - geo,
-        "resolve": resolve,
-        "lidar": lid if lidar else 0.0,
-        "step": total,
-        "world": world_ms,
-        "share": world_ms / total,
-    }
+    return {key: float(np.median(val)) for key, val in rows.items()}
 
 
 def raw_pymunk_costs() -> dict[str, float]:
@@ -160,26 +155,35 @@ def raw_pymunk_costs() -> dict[str, float]:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=20)
+    ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--batches", type=int, nargs="+", default=[1, 64, 1024])
+    ap.add_argument("--no-pymunk", action="store_true", help="skip the pymunk-backend rows")
     args = ap.parse_args()
-    rng = np.random.default_rng(0)
     print(
         f"N = {N} robots, {len(OBSTACLES)} obstacles ({sum(len(o.elements(0)) for o in OBSTACLES)} "
-        f"distance-field terms), median over {args.steps} steps, times in ms per env-step (whole batch)\n"
+        f"distance-field terms); ms per env-step for the whole batch: median over a {args.steps}-step "
+        f"rollout of the best of {args.repeats} calls.\nstep = law_step (which calls geometry once) + "
+        f"resolve [+ 16-ray lidar]; 'geom share' = geometry / step, 'world share' = (geometry + "
+        f"resolve [+ lidar]) / step\n"
     )
     head = (
-        f"{'B':>5} {'lidar':>5} | {'geometry':>9} {'resolve':>8} {'lidar':>7} {'law rest':>9} | "
-        f"{'step':>8} {'world':>8} {'world share':>11} | {'µs/env':>7}"
+        f"{'backend':>7} {'B':>5} | {'geometry':>8} {'resolve':>8} {'lidar16':>8} {'law rest':>8} | "
+        f"{'step':>7} {'geom share':>10} {'world share':>11} | {'+lidar step':>11} {'world share':>11}"
     )
     print(head)
     print("-" * len(head))
-    for b in args.batches:
-        for lidar in (False, True):
-            r = bench_batch(b, args.steps, lidar, rng)
+    results = {}
+    for backend in ("fast",) if args.no_pymunk else ("fast", "pymunk"):
+        for b in args.batches:
+            r = bench_batch(b, args.steps, args.repeats, backend, np.random.default_rng(0))
+            results[backend, b] = r
+            step = r["law"] + r["resolve"]
+            world_ms = r["geometry"] + r["resolve"]
+            step_l = step + r["lidar"]
             print(
-                f"{b:>5} {'16' if lidar else '-':>5} | {r['geometry']:>9.2f} {r['resolve']:>8.2f} "
-                f"{r['lidar']:>7.2f} {r['law_rest']:>9.2f} | {r['step']:>8.2f} {r['world']:>8.2f} "
-                f"{100 * r['share']:>10.0f}% | {1e3 * r['step'] / b:>7.1f}"
+                f"{backend:>7} {b:>5} | {r['geometry']:>8.2f} {r['resolve']:>8.2f} {r['lidar']:>8.2f} "
+                f"{r['law'] - r['geometry']:>8.2f} | {step:>7.2f} {100 * r['geometry'] / step:>9.0f}% "
+                f"{100 * world_ms / step:>10.0f}% | {step_l:>11.2f} {100 * (world_ms + r['lidar']) / step_l:>10.0f}%"
             )
     print("\nraw pymunk calls (µs per call, same run):")
     for name, us in raw_pymunk_costs().items():

@@ -87,6 +87,16 @@ class PartTable:
         # complex copies (x + iy) of the point and vector tables, for the ray kernels
         for name in ("center", "circ_c", "cap_a", "cap_b", "cap_n", "poly_v", "poly_e", "poly_n"):
             self.z[name] = _cx(getattr(self, name))
+        # circles and capsules share one distance kernel: a circle is a capsule of zero length
+        self.z["round"] = np.concatenate([self.circ, self.cap]).astype(np.intp)
+        self.z["round_a"] = np.concatenate([self.z["circ_c"], self.z["cap_a"]])
+        e = np.concatenate(
+            [np.zeros(len(self.circ), dtype=complex), self.z["cap_b"] - self.z["cap_a"]]
+        )
+        self.z["round_e"] = e
+        self.z["round_inv"] = np.where(
+            np.abs(e) > 0, 1.0 / np.where(np.abs(e) > 0, np.abs(e) ** 2, 1.0), 0.0
+        )
 
     @property
     def num_parts(self) -> int:
@@ -216,23 +226,16 @@ def part_distances(
         """Points in the rest frames of parts ``ids``, (B, N, Q) complex."""
         return z if dz is None else z - dz[:, None, ids]
 
-    if len(table.circ):
-        ids = table.circ
-        c = table.circ_c[:, 0] + 1j * table.circ_c[:, 1]
-        dist[:, :, ids] = np.abs(rest_frame(ids) - c) - table.radius[ids]
-    if len(table.cap):
-        ids = table.cap
-        a = table.cap_a[:, 0] + 1j * table.cap_a[:, 1]
-        e = (table.cap_b[:, 0] - table.cap_a[:, 0]) + 1j * (table.cap_b[:, 1] - table.cap_a[:, 1])
-        w = rest_frame(ids) - a
-        t = np.clip((w * e.conj()).real / (e * e.conj()).real, 0.0, 1.0)
+    ids = table.z["round"]
+    if len(ids):
+        e = table.z["round_e"]
+        w = rest_frame(ids) - table.z["round_a"]
+        t = np.clip((w.real * e.real + w.imag * e.imag) * table.z["round_inv"], 0.0, 1.0)
         dist[:, :, ids] = np.abs(w - t * e) - table.radius[ids]
     if len(table.poly):
         ids = table.poly
         rel = np.broadcast_to(rest_frame(ids), (b, n, len(ids)))
-        sub = (
-            np.abs(rel - (table.center[ids, 0] + 1j * table.center[ids, 1])) - table.bound[ids]
-        )  # lower bound
+        sub = np.abs(rel - table.z["center"][ids]) - table.bound[ids]  # lower bound
         if cutoff is None:
             bi, ni, qi = (a.reshape(-1) for a in np.indices(sub.shape))
         else:
