@@ -186,22 +186,22 @@ class _Shape:
     __slots__ = ("center", "element", "kind", "outline", "radius")
 
     def __init__(self, shape: Any, element: int) -> None:
-        import pymunk  # the world layer already imported it; drawing reads its shapes directly
-
+        # duck-typed on pymunk's Circle / Segment / Poly, so this layer never imports pymunk
+        # (the world is the only place that does)
         self.element = element
         self.radius = float(shape.radius)
-        if isinstance(shape, pymunk.Circle):
+        if hasattr(shape, "get_vertices"):
+            axis = np.array([tuple(p) for p in shape.get_vertices()], dtype=np.float64)
+        elif hasattr(shape, "a") and hasattr(shape, "b"):
+            axis = np.array([tuple(shape.a), tuple(shape.b)], dtype=np.float64)
+        else:
             self.kind = "circle"
             self.center = np.array(tuple(shape.offset), dtype=np.float64)
             self.outline = None
-        else:
-            self.kind = "outline"
-            self.center = None
-            if isinstance(shape, pymunk.Segment):
-                axis = np.array([tuple(shape.a), tuple(shape.b)], dtype=np.float64)
-            else:
-                axis = np.array([tuple(p) for p in shape.get_vertices()], dtype=np.float64)
-            self.outline = _rounded_outline(axis, self.radius)
+            return
+        self.kind = "outline"
+        self.center = None
+        self.outline = _rounded_outline(axis, self.radius)
 
 
 class Renderer:
