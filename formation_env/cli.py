@@ -150,11 +150,245 @@ def run_render(args: argparse.Namespace) -> int:
     return 0
 
 
+# ----------------------------------------------------------------------------- train
+
+
+def add_train_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--scenario",
+        help="scenario name or YAML path (with --mode; default recipe configs/train/<scenario>_<mode>.yaml)",
+    )
+    p.add_argument(
+        "--mode",
+        choices=("lambda", "shaping", "velocity"),
+        default=None,
+        help="control mode (default lambda)",
+    )
+    p.add_argument(
+        "--recipe",
+        help="a training recipe name (configs/train/) or YAML path instead of --scenario/--mode",
+    )
+    p.add_argument(
+        "--timesteps", type=int, default=None, help="total environment transitions (robot steps)"
+    )
+    p.add_argument(
+        "--num-envs", type=int, default=None, help="batched envs (each has N robot sub-envs)"
+    )
+    p.add_argument("--seed", type=int, default=None, help="training seed")
+    p.add_argument("--out", default=None, help="run directory (default runs/<recipe name>)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _resolve_recipe(args: argparse.Namespace):
+    from agents.train import list_recipes, load_recipe
+
+    changes = {"timesteps": args.timesteps, "num_envs": args.num_envs, "seed": args.seed}
+    for name, v in changes.items():
+        if v is not None and v < (0 if name == "seed" else 1):
+            raise ConfigError(f"--{name.replace('_', '-')}: expected a positive integer, got {v}")
+    if args.recipe:
+        if args.mode:
+            changes["mode"] = args.mode
+        return load_recipe(args.recipe, **changes)
+    if not args.scenario:
+        raise ConfigError("train: give --scenario (and --mode) or --recipe")
+    mode = args.mode or "lambda"
+    name = f"{args.scenario}_{mode}"
+    if name in list_recipes():
+        return load_recipe(name, **changes)
+    return load_recipe({"name": name, "scenario": args.scenario, "mode": mode}, **changes)
+
+
+def run_train(args: argparse.Namespace) -> int:
+    """Train PPO with a shared policy (saves the model, logs, resolved config and versions)."""
+    from pathlib import Path
+
+    recipe = _resolve_recipe(args)
+    out = Path(args.out or Path("runs") / recipe.name)
+    from agents.train import train
+
+    print(
+        f"training {recipe.name}: {recipe.timesteps:,} steps on {recipe.scenario} ({recipe.mode}), "
+        f"{recipe.num_envs} envs -> {out}"
+    )
+    best = train(recipe, out, progress_bar=not args.no_progress)
+    print(f"best model: {best}; evaluation log: {out / 'eval.csv'}")
+    return 0
+
+
+# ----------------------------------------------------------------------------- eval
+
+
+def add_eval_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--scenario",
+        default=None,
+        help="scenario name or YAML path (default: the config.yaml saved next to a model --policy)",
+    )
+    p.add_argument(
+        "--policy",
+        default="pure",
+        help="pure | random | heuristic | path to a model .zip (default pure)",
+    )
+    p.add_argument("--episodes", type=int, default=100, help="episodes (default 100)")
+    p.add_argument(
+        "--seed", type=int, default=0, help="episode k uses reset seed SEED + k (default 0)"
+    )
+    p.add_argument("--csv", default=None, help="write per-episode results to this CSV file")
+    p.add_argument("--markdown", default=None, help="write the summary table to this Markdown file")
+    p.add_argument("--video", default=None, help="also write the first episode to this .mp4/.gif")
+    p.add_argument(
+        "--set", action="append", metavar="PATH=VALUE", help="override a config field (repeatable)"
+    )
+
+
+def _eval_scenario(scenario: str | None, policy: str):
+    from pathlib import Path
+
+    if scenario is not None:
+        return scenario
+    saved = Path(policy).parent / "config.yaml"
+    if policy.endswith(".zip") and saved.is_file():
+        return str(saved)
+    raise ConfigError("--scenario: required (no config.yaml next to the policy to take it from)")
+
+
+def run_eval(args: argparse.Namespace) -> int:
+    """Evaluate a policy on seeded episodes: success, collisions, formation error, residuals, time, return."""
+    from pathlib import Path
+
+    from agents.evaluate import evaluate, summarize, summary_table, write_csv
+    from formation_env import load_config
+
+    if args.episodes < 1:
+        raise ConfigError(f"--episodes: expected a positive integer, got {args.episodes}")
+    for flag, path in (("--csv", args.csv), ("--markdown", args.markdown)):
+        if path is not None and not Path(path).resolve().parent.is_dir():
+            raise ConfigError(f"{flag}: directory of {path} does not exist")
+    if args.video is not None:
+        from formation_env.render import check_output_path
+
+        check_output_path(args.video)
+    scenario = _eval_scenario(args.scenario, args.policy)
+    cfg = load_config(scenario, _parse_set(args.set) or None)
+    results = evaluate(cfg, args.policy, episodes=args.episodes, seed=args.seed)
+    label = Path(args.policy).stem if args.policy.endswith(".zip") else args.policy
+    table = summary_table([summarize(results, cfg.name, label)])
+    print(table)
+    if args.csv:
+        write_csv(results, args.csv)
+    if args.markdown:
+        Path(args.markdown).write_text(table + "\n")
+    if args.video:
+        from agents.policies import make_policy
+        from formation_env import parallel_env
+        from formation_env.render import record_episode
+
+        env = parallel_env(cfg)
+        rec = record_episode(
+            env, make_policy(args.policy, seed=args.seed), args.video, seed=args.seed
+        )
+        print(f"wrote {rec.path}")
+    return 0
+
+
+# ----------------------------------------------------------------------------- demo
+
+
+def add_demo_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--recipe", default="demo", help="training recipe (default: demo, a short u_trap run)"
+    )
+    p.add_argument(
+        "--timesteps", type=int, default=None, help="override the recipe's training steps"
+    )
+    p.add_argument(
+        "--episodes", type=int, default=32, help="evaluation episodes per policy (default 32)"
+    )
+    p.add_argument("--out", default="runs/demo", help="run directory (default runs/demo)")
+
+
+def run_demo(args: argparse.Namespace) -> int:
+    """The main job: train a short PPO run, evaluate it against the baselines, print the table, write a video."""
+    import time
+    from pathlib import Path
+
+    from agents.evaluate import evaluate, summarize, summary_table
+    from agents.policies import make_policy
+    from agents.train import load_recipe, train
+    from formation_env import load_config, parallel_env
+    from formation_env.render import check_output_path, record_episode
+
+    out = Path(args.out)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ConfigError(f"--out: cannot create {out} ({exc.strerror})") from None
+    video = check_output_path(out / "episode.mp4")
+    recipe = load_recipe(args.recipe, timesteps=args.timesteps)
+    t0 = time.time()
+    print(
+        f"[1/3] training PPO ({recipe.mode}) on {recipe.scenario} for {recipe.timesteps:,} steps -> {out}",
+        flush=True,
+    )
+    best = train(recipe, out, progress_bar=True)
+    print(f"      trained in {time.time() - t0:.0f} s", flush=True)
+    cfg = load_config(recipe.scenario, recipe.scenario_overrides())
+    rows = []
+    print(f"[2/3] evaluating on {args.episodes} held-out seeded episodes", flush=True)
+    for spec, label in (("pure", "pure law"), ("heuristic", "heuristic"), (str(best), "PPO")):
+        rows.append(
+            summarize(
+                evaluate(cfg, spec, episodes=args.episodes, seed=recipe.eval.seed), cfg.name, label
+            )
+        )
+    table = summary_table(rows)
+    print(table)
+    (out / "results.md").write_text(table + "\n")
+    print("[3/3] recording the learned policy", flush=True)
+    env = parallel_env(cfg)
+    rec = record_episode(env, make_policy(str(best)), video, seed=recipe.eval.seed)
+    print(
+        f"wrote {rec.path} ({rec.num_frames} frames; success {'yes' if rec.success else 'no'}); "
+        f"table in {out / 'results.md'}; total {time.time() - t0:.0f} s"
+    )
+    return 0
+
+
+# ----------------------------------------------------------------------------- bench
+
+
+def add_bench_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "which",
+        choices=("law", "world", "env", "vec", "render"),
+        help="which benchmark script to run",
+    )
+    p.add_argument("rest", nargs=argparse.REMAINDER, help="arguments passed to the script")
+
+
+def run_bench(args: argparse.Namespace) -> int:
+    """Run one of the benchmark scripts in benchmarks/ (a source checkout is needed)."""
+    import runpy
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parent.parent / "benchmarks" / f"bench_{args.which}.py"
+    if not script.is_file():
+        raise ConfigError(f"bench: {script} not found (benchmarks ship with the source checkout)")
+    sys.argv = [str(script), *args.rest]
+    runpy.run_path(str(script), run_name="__main__")
+    return 0
+
+
 # ----------------------------------------------------------------------------- entry point
 
 #: name -> (add_arguments, run). A subcommand's help is the first line of its run's docstring.
 COMMANDS: dict[str, tuple[AddArguments, Run]] = {
     "render": (add_render_arguments, run_render),
+    "train": (add_train_arguments, run_train),
+    "eval": (add_eval_arguments, run_eval),
+    "demo": (add_demo_arguments, run_demo),
+    "bench": (add_bench_arguments, run_bench),
 }
 run_render.__doc__ = "Run one episode and write it as an mp4 or gif."
 

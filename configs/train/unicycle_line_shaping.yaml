@@ -1,12 +1,21 @@
 # PPO with a shared policy on unicycle_line, control mode shaping.
-# formation-env train --recipe unicycle_line_shaping
+#   formation-env train --recipe unicycle_line_shaping
+# The reward is the scenario's with progress measured along the shortest free path
+# (geodesic) and weighted up, no action-energy cost, a light collision cost, and 16 lidar
+# rays in the observation: with the scenario's own straight-line progress reward no random
+# or gSDE rollout ever reached u_trap's goal, so PPO never saw success.
 name: unicycle_line_shaping
 scenario: unicycle_line
 mode: shaping
 overrides:
+  reward.progress_metric: geodesic
+  reward.progress: 5.0
+  reward.formation: 0.02
+  reward.collision: 0.1
   reward.energy: 0.0
+  observation.lidar.rays: 16
 num_envs: 16
-timesteps: 600000
+timesteps: 1000000
 seed: 0
 ppo:
   n_steps: 128
@@ -20,6 +29,6 @@ ppo:
   net_arch: [64, 64]
   log_std_init: 0.0
 eval:
-  every: 50000
+  every: 100000
   episodes: 32
   seed: 100000

@@ -22,8 +22,9 @@ def test_wilson_interval_known_values():
 
 
 def test_evaluation_is_seeded_and_batch_independent():
-    a = evaluate("corridor", "random", episodes=5, seed=7, batch=5)
-    b = evaluate("corridor", "random", episodes=5, seed=7, batch=2)
+    short = {"episode.max_cycles": 40}
+    a = evaluate("corridor", "random", episodes=5, seed=7, batch=5, overrides=short)
+    b = evaluate("corridor", "random", episodes=5, seed=7, batch=2, overrides=short)
     assert [r.seed for r in a] == list(range(7, 12))
     # random actions are drawn per wave, so compare the pure law, which has no action noise
     c = evaluate("corridor", "pure", episodes=4, seed=3, batch=4)
