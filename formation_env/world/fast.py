@@ -421,8 +421,10 @@ def ray_cast(
     out = np.ones((b, n, k))
     if table.num_parts == 0:
         return out
-    ang = angle0[..., None] + step * np.arange(k)  # (B, N, K)
-    dx, dy = np.cos(ang), np.sin(ang)
+    # ray directions by the angle-addition formulas: trigonometry on (B, N) and (K,) only
+    c0, s0 = np.cos(angle0)[..., None], np.sin(angle0)[..., None]
+    ck, sk = np.cos(step * np.arange(k)), np.sin(step * np.arange(k))
+    dx, dy = c0 * ck - s0 * sk, s0 * ck + c0 * sk  # (B, N, K)
     oz = _cx(origin)  # (B, N)
     rel = oz[:, :, None] if disp is None else oz[:, :, None] - _cx(disp)[:, None, :]
     rel = np.broadcast_to(rel, (b, n, table.num_parts))
@@ -434,9 +436,10 @@ def ray_cast(
             x0, y0, x1, y1 = bounds
             ox, oy = origin[..., 0, None], origin[..., 1, None]
             inside = (ox > x0) & (ox < x1) & (oy > y0) & (oy < y1)  # (B, N, 1)
-            tx = np.where(dx > 0, (x1 - ox) / dx, np.where(dx < 0, (x0 - ox) / dx, np.inf))
-            ty = np.where(dy > 0, (y1 - oy) / dy, np.where(dy < 0, (y0 - oy) / dy, np.inf))
-            out = np.where(inside, np.minimum(out, np.minimum(tx, ty) / max_range), out)
+            # distance to the wall ahead on each axis (inf along an axis the ray does not move on)
+            tx = np.where(dx >= 0, x1 - ox, ox - x0) / np.abs(dx)
+            ty = np.where(dy >= 0, y1 - oy, oy - y0) / np.abs(dy)
+            out = np.where(inside, np.minimum(out, np.minimum(tx, ty) * (1.0 / max_range)), out)
             near[..., ids] &= ~inside
     bi, ni, pi = np.nonzero(near)
     if len(bi) == 0:

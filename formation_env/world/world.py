@@ -73,7 +73,7 @@ class Resolution:
       (1 = unobstructed; a stopped group shares one fraction).
     * ``obstacle`` (B, N) int: index (in ``World.obstacles``) of the obstacle the robot
       touched, ``-1`` if none.
-    * ``pushed`` (B, N) bool: the robot's group was pushed out by a moving obstacle.
+    * ``pushed`` (B, N) bool: a moving obstacle moved the robot's group (rule 3 of resolve).
     * ``crushed`` (B, N) bool: a moving obstacle overlaps the robot and no push could free
       its group (trapped against another obstacle, or held by absolute constraints). This
       is the only case in which a robot ends a step overlapping an obstacle.
@@ -112,8 +112,8 @@ class World:
         skin: gap [length] that :meth:`resolve` keeps between a stopped robot and the
             obstacle it ran into, so round-off never reads as penetration (1e-5 by default;
             keep it far below the robot radius and the law's ``min_clearance``).
-        backend: default backend of the distance, lidar and contact queries,
-            ``"fast"`` (numpy) or ``"pymunk"``.
+        backend: default backend of every query (and of :meth:`resolve`'s narrow phase),
+            ``"fast"`` (analytic numpy) or ``"pymunk"``; each call can override it.
         max_bisections: how often :meth:`resolve` halves a stopped group's fraction when
             its re-projection would touch an obstacle, before keeping the group in place.
         max_push_iterations: exit steps per direction when a moving obstacle pushes a group.
@@ -365,6 +365,13 @@ class World:
             # queries would still see the previous pose
             space.reindex_shapes_for_body(body)
 
+    def _place_part(self, b: int, part: int, shift: np.ndarray) -> None:
+        """Move the kinematic body carrying moving ``part`` of row ``b`` to translation ``shift`` (2,)."""
+        k = int(np.searchsorted(self._movers, self._part_element[part]))
+        body = self._mover_bodies[b][k]
+        body.position = (float(shift[0]), float(shift[1]))
+        self._spaces[b].reindex_shapes_for_body(body)
+
     def _place_robots(self, b: int, pos: np.ndarray) -> None:
         """Put row ``b``'s robot circles at ``pos[b]`` (B, N, 2), creating them the first time."""
         space = self._spaces[b]
@@ -441,21 +448,17 @@ class World:
                     g = np.array(tuple(info.gradient))
                     r = float(tab.radius[p])
                     shift = 0.0 if disp is None else disp[b, p]
-                    core = (
-                        np.array(tuple(info.point)) - r * g
-                    )  # nearest point of the unrounded shape
+                    # nearest point of the unrounded shape, to tell corners from faces
+                    core = np.array(tuple(info.point)) - r * g
+                    q = tab.slot[p]
                     if tab.kind[p] == CIRCLE:
-                        rr = float(
-                            np.linalg.norm(x - (tab.circ_c[np.searchsorted(tab.circ, p)] + shift))
-                        )
+                        rr = float(np.linalg.norm(x - (tab.circ_c[q] + shift)))
                     elif info.distance + r < 0:
                         rr = np.inf  # inside a polygon core: the nearest face is flat
                     else:
                         if tab.kind[p] == CAPSULE:
-                            q = np.searchsorted(tab.cap, p)
                             corners = np.stack([tab.cap_a[q], tab.cap_b[q]]) + shift
                         else:
-                            q = np.searchsorted(tab.poly, p)
                             corners = tab.poly_v[q] + shift
                         gap = np.linalg.norm(corners - core, axis=1)
                         scale = 1.0 + float(np.max(np.abs(corners)))
@@ -750,18 +753,25 @@ class World:
         disp: np.ndarray | None,
     ) -> np.ndarray:
         """Fractions (M,) at which circles of ``radius`` (M,) moving from ``start`` to ``end`` (M, 2)
-        first touch part ``parts`` (M,) of row ``rows`` (M,), the parts held at ``disp``; inf if never."""
+        first touch part ``parts`` (M,) of row ``rows`` (M,), the parts held at ``disp`` —
+        (B, P, 2) per row and part, or (M, 2) per pair; inf if never."""
         if len(rows) == 0:
             return np.zeros(0)
+        per_pair = disp is not None and disp.ndim == 2  # (M, 2): each pair's own part pose
         if backend == "fast":
-            origin = start if disp is None else start - disp[rows, parts]
+            if disp is None:
+                origin = start
+            else:
+                origin = start - (disp if per_pair else disp[rows, parts])
             return pair_toi(self.table, parts, origin, end - start, radius)
         out = np.full(len(rows), np.inf)
         a_list, e_list, r_list = start.tolist(), end.tolist(), radius.tolist()
         placed = -1
         for m in np.argsort(rows, kind="stable"):
             b = int(rows[m])
-            if b != placed:
+            if per_pair:
+                self._place_part(b, int(parts[m]), disp[m])
+            elif b != placed:
                 self._place(b, disp)
                 placed = b
             a, e = tuple(a_list[m]), tuple(e_list[m])
@@ -954,29 +964,33 @@ class World:
         fraction = fg[:, gl]
 
         # rule 3: moving obstacles push what they reach. A robot that made its whole relative
-        # sweep ends outside every part; only stopped robots can be overlapped by a moving
-        # part (it kept moving), and robots that started overlapping something (crushed) by any.
-        sb, sn = (
-            np.nonzero((fraction < 1.0) & (c0 >= 0.0))
-            if len(self._movers)
-            else (np.zeros(0, int),) * 2
-        )
+        # sweep ends outside every part. A moving part reached the robot within the step if
+        # the robot's own sweep hit it first, or if the robot stopped (at fraction f) and the
+        # part, moving on from its pose at f, sweeps over the robot's final position.
+        by_mover = np.where(hit & (self._part_mover[np.maximum(part, 0)] >= 0), part, -1)
         mov = np.flatnonzero(self._part_mover >= 0)
-        ib, in_ = np.nonzero(c0 < 0.0)
-        cb = np.concatenate([np.repeat(sb, len(mov)), np.repeat(ib, tab.num_parts)]).astype(np.intp)
-        cn = np.concatenate([np.repeat(sn, len(mov)), np.repeat(in_, tab.num_parts)]).astype(
-            np.intp
-        )
-        cp = np.concatenate(
-            [np.tile(mov, len(sb)), np.tile(np.arange(tab.num_parts), len(ib))]
-        ).astype(np.intp)
+        sb, sn = np.nonzero((fraction < 1.0) & (c0 >= 0.0) & (by_mover < 0))
+        if len(mov) and len(sb):
+            mb, mn, mp = np.repeat(sb, len(mov)), np.repeat(sn, len(mov)), np.tile(mov, len(sb))
+            f = fraction[mb, mn, None]
+            at_f = disp0[mb, mp] + f * (disp1[mb, mp] - disp0[mb, mp])
+            x = pos[mb, mn]
+            a = self._toi(
+                backend, mb, mp, x, x - (disp1[mb, mp] - at_f), self.robot_radius[mn], at_f
+            )
+            first = np.full((b_, n_), np.inf)
+            np.minimum.at(first, (mb, mn), a)
+            win = np.isfinite(a) & (a <= first[mb, mn])
+            by_mover[mb[win], mn[win]] = mp[win]
+        # robots that started overlapping something (crushed before) are freed if possible
         over = np.zeros((b_, n_), dtype=bool)
-        if len(cb):
+        ib, in_ = np.nonzero(c0 < 0.0)
+        if len(ib):
+            cb, cn = np.repeat(ib, tab.num_parts), np.repeat(in_, tab.num_parts)
+            cp = np.tile(np.arange(tab.num_parts), len(ib))
             x_rest = pos[cb, cn] if disp1 is None else pos[cb, cn] - disp1[cb, cp]
             c_fin = pair_query(tab, cp, x_rest)[0] - self.robot_radius[cn]
             over[cb[c_fin < 0.0], cn[c_fin < 0.0]] = True
-        # a moving part that reached a robot within the step may also have passed it by t_new
-        by_mover = np.where(hit & (self._part_mover[np.maximum(part, 0)] >= 0), part, -1)
         if np.any(over) or np.any(by_mover >= 0):
             q, freed, stuck, hits = self._push(
                 pos, over, by_mover, gl, disp0, disp1, project_fn, backend

@@ -329,3 +329,20 @@ def test_no_obstacles_and_static_robots() -> None:
     res = world.resolve(still, still, 0.0, 1.0, [0])
     np.testing.assert_array_equal(res.pos, still)
     assert not res.collided.any()
+
+
+@pytest.mark.parametrize("backend", ["fast", "pymunk"])
+def test_a_moving_wall_cannot_pass_over_a_robot_stopped_by_a_static_one(backend: str) -> None:
+    """The robot stops at a static wall early in the step; a thin wall moving down then sweeps
+    over where it stopped. It must be carried in front of the moving wall, not passed through."""
+    static = SegmentObstacle([0.5, -0.3], [0.5, 0.3], thickness=0.0)
+    moving = SegmentObstacle(
+        [-1.0, 1.0], [1.0, 1.0], thickness=0.0, motion=ConstantVelocity([0.0, -2.0])
+    )
+    world = World([static, moving], [0.1], 1, backend=backend)
+    res = world.resolve(np.zeros((1, 1, 2)), np.array([[[2.0, 0.0]]]), 0.0, 1.0, [0])
+    assert res.collided[0, 0] and res.pushed[0, 0] and res.obstacle[0, 0] == 1
+    np.testing.assert_allclose(
+        res.pos[0, 0], [0.4 - world.skin, -1.0 - 0.1 - world.skin], atol=1e-9
+    )
+    assert world.clearance(res.pos, 1.0).min() >= CLEAR_TOL
