@@ -49,8 +49,9 @@ class CoreState:
     mu: np.ndarray  # (B, m) modal spectrum at ``law.pos``
     local_curv: np.ndarray  # (B, N, 2) eigenvalues of M_i⁻¹ J_ii at ``law.pos``
     diag: Diagnosis | None  # fields, tangent space and span at ``law.pos``, reused by the next step
-    success: np.ndarray  # (B,) bool
+    success: np.ndarray  # (B,) bool: at the goal and in formation now
     episode_return: np.ndarray  # (B,) team return so far
+    reached: np.ndarray | None = None  # (B,) bool: succeeded at some step of this episode
 
 
 @dataclass(frozen=True)
@@ -89,6 +90,15 @@ def observation_layout(cfg: ScenarioConfig, num_robots: int) -> list[tuple[str, 
     if cfg.observation.spectrum:
         blocks += [("span_direction", 2), ("local_curvature", 2), ("min_mode", 1)]
     return [(name, size) for name, size in blocks if size > 0]
+
+
+def _eig2(m: np.ndarray) -> np.ndarray:
+    """Ascending eigenvalues (..., 2) of symmetric 2×2 matrices (..., 2, 2), in closed form."""
+    a, c = m[..., 0, 0], m[..., 1, 1]
+    off = 0.5 * (m[..., 0, 1] + m[..., 1, 0])
+    mid = 0.5 * (a + c)
+    rad = np.hypot(0.5 * (a - c), off)
+    return np.stack([mid - rad, mid + rad], -1)
 
 
 def _signed_log(x: np.ndarray) -> np.ndarray:
@@ -224,7 +234,7 @@ class FormationCore:
         hb = d.fields.hess.reshape(b, n, 2, n, 2)[:, np.arange(n), :, np.arange(n), :].transpose(
             1, 0, 2, 3
         )
-        curv = np.linalg.eigvalsh(hb / self.model.mass[None, :, None, None])
+        curv = _eig2(hb / self.model.mass[None, :, None, None])
         return d.h, d.mu, curv, d
 
     def targets(self, state: CoreState) -> np.ndarray:
@@ -345,8 +355,11 @@ class FormationCore:
         )
         distance = np.where(rows[:, None], distance, state.distance)
         success = np.where(keep, state.success, False)
+        reached = np.where(keep, state.reached if state.reached is not None else False, False)
         ret = np.where(keep, state.episode_return, 0.0)
-        return CoreState(law, goal, steps, distance, shift, stiff, h, mu, curv, geo, success, ret)
+        return CoreState(
+            law, goal, steps, distance, shift, stiff, h, mu, curv, geo, success, ret, reached
+        )
 
     # ------------------------------------------------------------------ step
     def decode(self, actions: np.ndarray) -> dict[str, Any]:
@@ -411,6 +424,8 @@ class FormationCore:
             else np.ones(self.num_envs, bool)
         )
         success = at_goal & in_form
+        before = state.reached if state.reached is not None else np.zeros(self.num_envs, bool)
+        first_success = success & ~before  # the bonus is paid once per episode
         rw = cfg.reward
         energy = np.sum(np.clip(actions, -1, 1) ** 2, axis=-1)
         pdist = self._progress_distance(pos, goal_now, shift, dist)
@@ -422,7 +437,8 @@ class FormationCore:
             "residual": -rw.residual
             * np.repeat((hol_res + info.velocity_residual)[:, None], self.num_robots, 1),
             "energy": -rw.energy * energy,
-            "success": rw.success * np.repeat(success[:, None].astype(float), self.num_robots, 1),
+            "success": rw.success
+            * np.repeat(first_success[:, None].astype(float), self.num_robots, 1),
         }
         if rw.shared:
             n_goal = max(int(g.sum()), 1)
@@ -446,7 +462,19 @@ class FormationCore:
         truncated = (steps >= self.max_cycles) & ~terminated
         ret = state.episode_return + reward.mean(axis=1)
         new_state = CoreState(
-            law, state.goal, steps, pdist, shift, stiff, h, mu, curv, geo, success, ret
+            law,
+            state.goal,
+            steps,
+            pdist,
+            shift,
+            stiff,
+            h,
+            mu,
+            curv,
+            geo,
+            success,
+            ret,
+            before | success,
         )
         out = StepOutput(
             reward=reward,

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import contextlib
 import contextvars
+import functools
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 
@@ -140,25 +141,45 @@ def _block_diag(blocks: np.ndarray) -> np.ndarray:
     return out.reshape(b, 2 * n_rob, 2 * n_rob)
 
 
+@functools.lru_cache(maxsize=256)
+def _incidence(i_bytes: bytes, j_bytes: bytes, n_rob: int) -> tuple[np.ndarray, np.ndarray, bool]:
+    """Signed (j: +1, i: −1) and unsigned incidence matrices (N, E) of an edge list, and whether
+    its unordered pairs are unique (then each off-diagonal block belongs to one edge)."""
+    i = np.frombuffer(i_bytes, dtype=np.intp)
+    j = np.frombuffer(j_bytes, dtype=np.intp)
+    e = np.arange(i.size)
+    signed = np.zeros((n_rob, i.size))
+    np.add.at(signed, (j, e), 1.0)
+    np.add.at(signed, (i, e), -1.0)
+    unsigned = np.zeros((n_rob, i.size))
+    np.add.at(unsigned, (i, e), 1.0)
+    np.add.at(unsigned, (j, e), 1.0)
+    pairs = np.sort(np.stack([i, j], 1), axis=1)
+    unique = len(np.unique(pairs, axis=0)) == len(pairs) if len(pairs) else True
+    return signed, unsigned, unique
+
+
 def _pair_hessian(i: np.ndarray, j: np.ndarray, k: np.ndarray, n_rob: int) -> np.ndarray:
     """Hessian of Σ_e ψ_e(x_j − x_i) given the per-edge 2×2 Hessians ``k`` (B, E, 2, 2)."""
     b = k.shape[0]
-    h = np.zeros((b, n_rob * n_rob, 2, 2))
-    flat = np.concatenate([i * n_rob + i, j * n_rob + j, i * n_rob + j, j * n_rob + i])
-    vals = np.concatenate([k, k, -k, -k], axis=1)
-    np.add.at(h, (slice(None), flat), vals)
-    return (
-        h.reshape(b, n_rob, n_rob, 2, 2).transpose(0, 1, 3, 2, 4).reshape(b, 2 * n_rob, 2 * n_rob)
-    )
+    _, unsigned, unique = _incidence(i.tobytes(), j.tobytes(), n_rob)
+    h = np.zeros((b, n_rob, n_rob, 2, 2))
+    ar = np.arange(n_rob)
+    h[:, ar, ar] = np.einsum("ne,bexy->bnxy", unsigned, k)
+    if unique:
+        h[:, i, j] = -k
+        h[:, j, i] = -k
+    else:
+        np.add.at(h, (slice(None), i, j), -k)
+        np.add.at(h, (slice(None), j, i), -k)
+    return h.transpose(0, 1, 3, 2, 4).reshape(b, 2 * n_rob, 2 * n_rob)
 
 
 def _pair_grad(i: np.ndarray, j: np.ndarray, ge: np.ndarray, n_rob: int) -> np.ndarray:
     """Gradient of Σ_e ψ_e(x_j − x_i) given ∂ψ_e/∂e (B, E, 2): +ge on j, −ge on i."""
     b = ge.shape[0]
-    g = np.zeros((b, n_rob, 2))
-    np.add.at(g, (slice(None), j), ge)
-    np.add.at(g, (slice(None), i), -ge)
-    return g.reshape(b, 2 * n_rob)
+    signed, _, _ = _incidence(i.tobytes(), j.tobytes(), n_rob)
+    return np.einsum("ne,bed->bnd", signed, ge).reshape(b, 2 * n_rob)
 
 
 def _edges(name: str, edges: object, n_rob: int | None = None) -> np.ndarray:

@@ -90,3 +90,16 @@ def test_lidar_observation_block():
     assert np.all((ranges >= 0) & (ranges <= 1))
     # in front of the U's back wall, the forward ray (ray 0, along the heading = +x) sees it within range
     assert np.all(ranges[:, 0] < 1.0) and np.any(ranges == 1.0)
+
+
+def test_success_bonus_is_paid_once_per_episode():
+    # moving_goal keeps running after success: the bonus must not be paid again at every step
+    env = formation_env.parallel_env("moving_goal", max_cycles=600)
+    env.reset(seed=0)
+    bonus, successes = 0.0, 0
+    while env.agents:
+        _, _, _, _, infos = env.step({a: np.zeros(2, np.float32) for a in env.agents})
+        bonus += infos["robot_0"]["reward_terms"]["success"]
+        successes += infos["robot_0"]["success"]
+    assert successes > 10  # the team does track the goal within tolerance for many steps
+    assert bonus == env.config.reward.success  # ... but is paid once
