@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from formation_env import __version__
 from formation_env.config import _format_errors, load_config
@@ -43,6 +43,9 @@ class PPOConfig(BaseModel):
     sde_sample_freq: int = -1
     net_arch: list[Annotated[int, Field(ge=1)]] = [64, 64]
     log_std_init: float = 0.0
+    # tanh-squashed actions (gSDE only): without it the Gaussian mean drifts past the Box bounds,
+    # where clipping hides the gradient, and the policy freezes at a saturated action
+    squash_output: bool = False
 
 
 class EvalConfig(BaseModel):
@@ -65,6 +68,12 @@ class TrainRecipe(BaseModel):
     seed: int = 0
     ppo: PPOConfig = PPOConfig()
     eval: EvalConfig = EvalConfig()
+
+    @model_validator(mode="after")
+    def _squash_needs_sde(self) -> TrainRecipe:
+        if self.ppo.squash_output and not self.ppo.use_sde:
+            raise ValueError("ppo.squash_output: needs ppo.use_sde: true (SB3 squashes only gSDE policies)")
+        return self
 
     def scenario_overrides(self) -> dict[str, Any]:
         return {**self.overrides, "control.mode": self.mode}
@@ -147,7 +156,11 @@ def train(
         max_grad_norm=p.max_grad_norm,
         use_sde=p.use_sde,
         sde_sample_freq=p.sde_sample_freq,
-        policy_kwargs={"net_arch": list(p.net_arch), "log_std_init": p.log_std_init},
+        policy_kwargs={
+            "net_arch": list(p.net_arch),
+            "log_std_init": p.log_std_init,
+            "squash_output": p.squash_output,
+        },
         seed=recipe.seed,
         device="cpu",
         verbose=verbose,

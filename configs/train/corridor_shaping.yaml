@@ -28,6 +28,7 @@ ppo:
   sde_sample_freq: -1
   net_arch: [64, 64]
   log_std_init: 0.0
+  squash_output: true
 eval:
   every: 100000
   episodes: 32
