@@ -214,15 +214,22 @@ def test_cli_unknown_scenario(capsys):
     assert "unknown scenario" in capsys.readouterr().err
 
 
-@pytest.mark.skipif(
-    getattr(__import__("os"), "geteuid", lambda: 1)() == 0, reason="root can write anywhere"
-)
 def test_read_only_output_is_refused(tmp_path):
-    ro = tmp_path / "ro"
-    ro.mkdir()
-    ro.chmod(0o500)
+    import os
+    import sys
+
+    if hasattr(os, "geteuid") and os.geteuid() == 0:
+        # root ignores permission bits; /proc refuses new files even to root
+        if not sys.platform.startswith("linux"):
+            pytest.fail("running as root outside Linux: no read-only location to test with")
+        target = "/proc/formation_env_test.mp4"
+    else:
+        ro = tmp_path / "ro"
+        ro.mkdir()
+        ro.chmod(0o500)
+        target = ro / "e.mp4"
     with pytest.raises(RenderError, match="not writable"):
-        record_episode("corridor", "pure", ro / "e.mp4", max_steps=1)
+        record_episode("corridor", "pure", target, max_steps=1)
 
 
 def test_record_episode_bad_arguments(tmp_path):
