@@ -288,7 +288,9 @@ def _check_geometry_output(geo: object, b: int, n_rob: int) -> None:
             f"(B, N, K, 2), got {np.shape(geo.distance)}, {np.shape(geo.rho)}, {np.shape(geo.mask)}, {np.shape(geo.normal)}"
         )
     m = np.asarray(geo.mask, dtype=bool)
-    bad = m & ~(np.isfinite(geo.distance) & np.all(np.isfinite(geo.normal), axis=-1) & ~np.isnan(geo.rho))
+    bad = m & ~(
+        np.isfinite(geo.distance) & np.all(np.isfinite(geo.normal), axis=-1) & ~np.isnan(geo.rho)
+    )
     if np.any(bad):
         first = tuple(int(i) for i in np.argwhere(bad)[0])
         raise NonFiniteError(
