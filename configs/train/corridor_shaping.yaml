@@ -13,6 +13,7 @@ overrides:
   reward.formation: 0.02
   reward.collision: 0.1
   reward.energy: 0.0
+  reward.success: 30.0
   observation.lidar.rays: 16
 num_envs: 16
 timesteps: 1000000
@@ -27,7 +28,7 @@ ppo:
   use_sde: true
   sde_sample_freq: -1
   net_arch: [64, 64]
-  log_std_init: 0.0
+  log_std_init: -1.0
   squash_output: true
 eval:
   every: 100000
