@@ -62,6 +62,10 @@ class PartTable:
       by repeating the last one; ``poly_e`` edges v[k+1] − v[k]; ``poly_inv`` 1/|e|² (0 on
       padding); ``poly_n`` outward unit edge normals (0 on padding).
     * ``slot`` (P,): each part's row in its type's arrays.
+    * ``boxes``: ``(bounds (4,), part ids (4,))`` of static arena walls — capsules of the
+      left, right, bottom and top walls whose inner faces are the rectangle ``bounds``.
+      From a point strictly inside it their distances are plain coordinate differences,
+      and a ray leaves through the rectangle's side.
     """
 
     kind: np.ndarray
@@ -81,18 +85,30 @@ class PartTable:
     poly_inv: np.ndarray
     poly_n: np.ndarray
     slot: np.ndarray
+    boxes: tuple[tuple[np.ndarray, np.ndarray], ...] = ()
     z: dict = field(default_factory=dict, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         # complex copies (x + iy) of the point and vector tables, for the ray kernels
         for name in ("center", "circ_c", "cap_a", "cap_b", "cap_n", "poly_v", "poly_e", "poly_n"):
             self.z[name] = _cx(getattr(self, name))
-        # circles and capsules share one distance kernel: a circle is a capsule of zero length
-        self.z["round"] = np.concatenate([self.circ, self.cap]).astype(np.intp)
-        self.z["round_a"] = np.concatenate([self.z["circ_c"], self.z["cap_a"]])
+        v, e, n = self.poly_v, self.poly_e, self.poly_n
+        self.z["poly_pack"] = np.stack(
+            [v[..., 0], v[..., 1], e[..., 0], e[..., 1], n[..., 0], n[..., 1], self.poly_inv],
+            axis=1,
+        )
+        # circles and capsules share one distance kernel: a circle is a capsule of zero length;
+        # arena walls (``boxes``) have their own, cheaper one
+        boxed = {int(p) for _, ids in self.boxes for p in ids}
+        ids = np.concatenate([self.circ, self.cap]).astype(np.intp)
+        a = np.concatenate([self.z["circ_c"], self.z["cap_a"]])
         e = np.concatenate(
             [np.zeros(len(self.circ), dtype=complex), self.z["cap_b"] - self.z["cap_a"]]
         )
+        keep = np.array([int(p) not in boxed for p in ids], dtype=bool)
+        ids, a, e = ids[keep], a[keep], e[keep]
+        self.z["round"] = ids
+        self.z["round_a"] = a
         self.z["round_e"] = e
         self.z["round_inv"] = np.where(
             np.abs(e) > 0, 1.0 / np.where(np.abs(e) > 0, np.abs(e) ** 2, 1.0), 0.0
@@ -104,9 +120,35 @@ class PartTable:
 
     @staticmethod
     def build(
-        kinds: list[int], vertices: list[np.ndarray], radii: list[float], element: list[int]
+        kinds: list[int],
+        vertices: list[np.ndarray],
+        radii: list[float],
+        element: list[int],
+        boxes: tuple[tuple[np.ndarray, np.ndarray], ...] = (),
     ) -> PartTable:
-        """Tables from per-part kind, rest-pose vertices ((1|2|V), 2), radius and owning element."""
+        """Tables from per-part kind, rest-pose vertices ((1|2|V), 2), radius and owning element.
+
+        ``boxes`` lists arena walls (see the class docstring); each is checked against the
+        capsules it names and dropped if they do not bound exactly that rectangle.
+        """
+        checked = []
+        for bounds, ids in boxes:
+            x0, y0, x1, y1 = (float(v) for v in bounds)
+            # (axis of the face, its coordinate, side of the wall's axis) for left, right, bottom, top
+            sides = ((0, x0, -1.0), (0, x1, 1.0), (1, y0, -1.0), (1, y1, 1.0))
+            exact = len(ids) == 4
+            for p, (ax, face, side) in zip(ids, sides) if exact else ():
+                v, r = vertices[int(p)], float(radii[int(p)])
+                span = v[:, 1 - ax]
+                lo, hi = (y0, y1) if ax == 0 else (x0, x1)
+                exact &= bool(
+                    kinds[int(p)] == CAPSULE
+                    and np.allclose(v[:, ax] - side * r, face, rtol=0.0, atol=1e-12)
+                    and span.min() <= lo
+                    and span.max() >= hi
+                )
+            if exact:
+                checked.append((np.array([x0, y0, x1, y1]), np.asarray(ids, dtype=np.intp)))
         kind = np.asarray(kinds, dtype=np.int8).reshape(-1)
         radius = np.asarray(radii, dtype=np.float64).reshape(-1)
         center = np.zeros((len(kinds), 2))
@@ -162,35 +204,31 @@ class PartTable:
             poly_inv,
             poly_n,
             slot,
+            tuple(checked),
         )
 
 
 def _poly_query(x: np.ndarray, part_slot: np.ndarray, table: PartTable, normals: bool):
     """Distance (and normal, ρ) of points x (C, 2), rest frame, to rounded convex polygons (pymunk's algorithm)."""
-    v, e, inv, nrm = (
-        table.poly_v[part_slot],
-        table.poly_e[part_slot],
-        table.poly_inv[part_slot],
-        table.poly_n[part_slot],
-    )
+    # one gather of the packed per-edge table: vx, vy, ex, ey, nx, ny, 1/|e|² (C, 7, V)
+    vx, vy, ex, ey, nx, ny, inv = table.z["poly_pack"][part_slot].transpose(1, 0, 2)
     r = table.radius[table.poly[part_slot]]
-    wx = x[:, None, 0] - v[..., 0]  # (C, V)
-    wy = x[:, None, 1] - v[..., 1]
-    ex, ey = e[..., 0], e[..., 1]
+    wx = x[:, 0, None] - vx  # (C, V)
+    wy = x[:, 1, None] - vy
     t = np.clip((wx * ex + wy * ey) * inv, 0.0, 1.0)
     qx, qy = wx - t * ex, wy - t * ey
     d2 = qx * qx + qy * qy
     k = np.argmin(d2, axis=1)
     ar = np.arange(x.shape[0])
     dcore = np.sqrt(d2[ar, k])
-    inside = np.all(wx * nrm[..., 0] + wy * nrm[..., 1] <= 0.0, axis=1)
+    inside = np.all(wx * nx + wy * ny <= 0.0, axis=1)
     signed = np.where(inside, -dcore, dcore)
     if not normals:
         return signed - r, None, None
     small = dcore <= _TINY
     den = np.where(small, 1.0, signed)
     g = np.stack([qx[ar, k] / den, qy[ar, k] / den], axis=-1)
-    g = np.where(small[:, None], nrm[ar, k], g)
+    g = np.where(small[:, None], np.stack([nx[ar, k], ny[ar, k]], axis=-1), g)
     tk = t[ar, k]
     vertex = (tk <= 0.0) | (tk >= 1.0)
     rho = np.where(inside | ~vertex, np.inf, dcore)
@@ -216,8 +254,22 @@ def part_distances(
 
     Normals and curvature radii, needed only for a few pairs, come from :func:`pair_query`.
     """
+    return _part_distances(table, points, disp, cutoff, details=False)[0]
+
+
+def _part_distances(
+    table: PartTable,
+    points: np.ndarray,
+    disp: np.ndarray | None,
+    cutoff: np.ndarray | float | None,
+    details: bool,
+):
+    """:func:`part_distances`; with ``details`` also each evaluated polygon pair's normal and ρ:
+    returns ``(dist, lookup (B, N, Pp) int (−1 if not evaluated), normal (C, 2), rho (C,))``."""
     b, n = points.shape[:2]
     dist = np.empty((b, n, table.num_parts))
+    lookup = np.full((b, n, len(table.poly)), -1, dtype=np.intp) if details else None
+    poly_normal, poly_rho = np.zeros((0, 2)), np.zeros(0)
     # complex coordinates halve the number of array operations on these (B, N, Q) blocks
     z = (points[..., 0] + 1j * points[..., 1])[..., None]  # (B, N, 1)
     dz = None if disp is None else disp[..., 0] + 1j * disp[..., 1]  # (B, P)
@@ -232,6 +284,16 @@ def part_distances(
         w = rest_frame(ids) - table.z["round_a"]
         t = np.clip((w.real * e.real + w.imag * e.imag) * table.z["round_inv"], 0.0, 1.0)
         dist[:, :, ids] = np.abs(w - t * e) - table.radius[ids]
+    for (x0, y0, x1, y1), ids in table.boxes:
+        x, y = points[..., 0], points[..., 1]
+        dist[:, :, ids[0]] = x - x0
+        dist[:, :, ids[1]] = x1 - x
+        dist[:, :, ids[2]] = y - y0
+        dist[:, :, ids[3]] = y1 - y
+        bo, no = np.nonzero(~((x > x0) & (x < x1) & (y > y0) & (y < y1)))
+        if len(bo):  # outside the rectangle: the walls' own capsule distances
+            pb, pn, pp = np.repeat(bo, 4), np.repeat(no, 4), np.tile(ids, len(bo))
+            dist[pb, pn, pp] = pair_query(table, pp, points[pb, pn])[0]
     if len(table.poly):
         ids = table.poly
         rel = np.broadcast_to(rest_frame(ids), (b, n, len(ids)))
@@ -243,11 +305,14 @@ def part_distances(
             bi, ni, qi = np.nonzero(sub < (cut[..., None] if cut.ndim == 2 else cut))
         if len(bi):
             zr = rel[bi, ni, qi]
-            sub[bi, ni, qi] = _poly_query(np.stack([zr.real, zr.imag], axis=-1), qi, table, False)[
-                0
-            ]
+            dd, poly_normal, poly_rho = _poly_query(
+                np.stack([zr.real, zr.imag], axis=-1), qi, table, details
+            )
+            sub[bi, ni, qi] = dd
+            if details:
+                lookup[bi, ni, qi] = np.arange(len(bi))
         dist[:, :, ids] = sub
-    return dist
+    return dist, lookup, poly_normal, poly_rho
 
 
 def pair_query(table: PartTable, part: np.ndarray, x: np.ndarray, normals: bool = False):
@@ -400,7 +465,6 @@ def ray_cast(
     num_rays: int,
     max_range: float,
     disp: np.ndarray | None = None,
-    boxes: tuple[tuple[np.ndarray, np.ndarray], ...] = (),
 ) -> np.ndarray:
     """Fraction of ``max_range`` at which each ray first meets a part surface; 1 if none.
 
@@ -409,9 +473,6 @@ def ray_cast(
         angle0: (B, N) direction [rad] of ray 0; ray k points at ``angle0 + k * step``.
         num_rays: K; max_range: ray length [length].
         disp: (B, P, 2) part translations or ``None``.
-        boxes: ``(bounds (4,), part ids)`` of static arena walls whose inner faces are the
-            rectangle ``bounds``: from an origin strictly inside it, the walls' first hit is
-            where the ray leaves the rectangle (no per-wall cast needed).
 
     Returns (B, N, K). A ray whose origin lies inside (or on) a part reads 0, like pymunk.
     Only the rays that point into a part's bounding circle (an angular window per robot
@@ -432,7 +493,7 @@ def ray_cast(
     dist2 = to_c.real * to_c.real + to_c.imag * to_c.imag
     near = dist2 < (max_range + table.bound) ** 2
     with np.errstate(divide="ignore"):
-        for bounds, ids in boxes:
+        for bounds, ids in table.boxes:  # from inside an arena a ray leaves through its side
             x0, y0, x1, y1 = bounds
             ox, oy = origin[..., 0, None], origin[..., 1, None]
             inside = (ox > x0) & (ox < x1) & (oy > y0) & (oy < y1)  # (B, N, 1)

@@ -32,6 +32,7 @@ from formation_env.world.fast import (
     CIRCLE,
     POLY,
     PartTable,
+    _part_distances,
     _ray_circles,
     pair_query,
     pair_toi,
@@ -172,9 +173,6 @@ class World:
         ]
         self._arenas = [(i, s) for i, s in enumerate(specs) if isinstance(s, ArenaWalls)]
         self._build_spaces()
-        self._arena_boxes = tuple(
-            (s.bounds, np.flatnonzero(self._part_obstacle == i)) for i, s in self._arenas
-        )
 
     # ------------------------------------------------------------------ construction
 
@@ -267,7 +265,7 @@ class World:
         self._part_obstacle = np.array(
             [self.elements[e].index for e in part_element], dtype=np.intp
         )
-        self.table = self._table_from_pymunk(self._part_shapes[0] if self.num_envs else [])
+        self.table = self._table_from_pymunk(self._part_shapes[0])
         # element → its parts, padded with -1 (an element may have several convex parts)
         counts = np.bincount(self._part_element, minlength=self.num_elements)
         self._single_part = bool(np.all(counts == 1))
@@ -292,7 +290,11 @@ class World:
                 kinds.append(POLY)
                 verts.append(np.array([tuple(v) for v in shape.get_vertices()], dtype=np.float64))
             radii.append(float(shape.radius))
-        return PartTable.build(kinds, verts, radii, list(self._part_element))
+        # arena walls (left, right, bottom, top parts of one obstacle) get the box shortcut
+        boxes = tuple(
+            (arena.bounds, np.flatnonzero(self._part_obstacle == i)) for i, arena in self._arenas
+        )
+        return PartTable.build(kinds, verts, radii, list(self._part_element), boxes)
 
     # ------------------------------------------------------------------ basic properties
 
@@ -351,7 +353,13 @@ class World:
         """(B, P, 2) translation of every convex part at ``t``, or ``None`` when nothing moves."""
         if len(self._movers) == 0:
             return None
-        return self.element_displacement(t)[:, self._part_element]
+        t = self._time("t", t)
+        out = np.zeros((self.num_envs, self.num_parts, 2))
+        for k, e in enumerate(self._movers):
+            out[:, self._element_parts[e][self._element_parts[e] >= 0]] = self._trajectories[k](t)[
+                :, None, :
+            ]
+        return out
 
     def _place(self, b: int, disp: np.ndarray | None) -> None:
         """Move row ``b``'s kinematic obstacle bodies to ``disp`` (B, P, 2) and refresh pymunk's caches."""
@@ -550,7 +558,10 @@ class World:
             dist, normal, rho = self._pymunk_distances(pos, t, cut)
         else:
             disp = self.part_displacement(t)
-            dist, p_e = self._element_min(part_distances(self.table, pos, disp, cut))
+            d_p, lookup, poly_n, poly_rho = _part_distances(
+                self.table, pos, disp, cut, details=True
+            )
+            dist, p_e = self._element_min(d_p)
         mask = dist - rr[..., None] < influence
         # keep the listed elements, in element order, in the first K slots of each robot
         k = int(mask.sum(axis=-1).max(initial=0))
@@ -570,7 +581,15 @@ class World:
         if backend == "pymunk":
             nrm[bi, ni, slot], r[bi, ni, slot] = normal[bi, ni, ei], rho[bi, ni, ei]
         else:
-            nrm[bi, ni, slot], r[bi, ni, slot] = self._details(pos, disp, bi, ni, p_e[bi, ni, ei])
+            pi = p_e[bi, ni, ei]
+            # polygons: their normals and ρ came with the distances; the rest by pair queries
+            is_poly = self.table.kind[pi] == POLY
+            rows = lookup[bi[is_poly], ni[is_poly], self.table.slot[pi[is_poly]]]
+            g, rr_ = np.zeros((len(pi), 2)), np.zeros(len(pi))
+            g[is_poly], rr_[is_poly] = poly_n[rows], poly_rho[rows]
+            o = ~is_poly
+            g[o], rr_[o] = self._details(pos, disp, bi[o], ni[o], pi[o])
+            nrm[bi, ni, slot], r[bi, ni, slot] = g, rr_
         m[bi, ni, slot] = True
         return ObstacleGeometry(d, nrm, r, m)
 
@@ -676,7 +695,6 @@ class World:
             k,
             float(max_range),
             self.part_displacement(t),
-            self._arena_boxes,
         )
         n = self.num_robots
         if include_robots and n > 1:
@@ -935,22 +953,28 @@ class World:
         length = self._path_lengths(delta, dd)
         cut = rr + self._max_path(delta, dd) + 3 * skin
         c0p = part_distances(tab, old, disp0, cut) - rr[..., None]
-        c0 = c0p.min(axis=-1)
         # rule 1, contact zone: the distance to a convex part is convex along a line, so a
-        # robot touching a part and not moving into it can only gain clearance from it
-        inward_p = np.zeros(c0p.shape, dtype=bool)
+        # robot touching a part and not moving into it can only gain clearance from it.
+        # Only the (few) pairs in the zone are looked at: everywhere else the margin is the skin.
         zb, zn, zp = np.nonzero(c0p < _ZONE * skin)
+        c0 = np.full((b_, n_), np.inf)  # the smallest clearance, where it is below the zone
+        np.minimum.at(c0, (zb, zn), c0p[zb, zn, zp])
+        inward = np.zeros((b_, n_), dtype=bool)
+        part_in = np.full((b_, n_), -1, dtype=np.intp)
         if len(zb):
             x_rest = old[zb, zn] if disp0 is None else old[zb, zn] - disp0[zb, zp]
             _, n0, _ = pair_query(tab, zp, x_rest, normals=True)
             rel_z = delta[zb, zn] if dd is None else delta[zb, zn] - dd[zb, zp]
-            inward_p[zb, zn, zp] = np.sum(n0 * rel_z, axis=-1) < -1e-9 * length[zb, zn, zp]
-        inward = np.any(inward_p, axis=-1)
-        margin = np.where(c0 >= _ZONE * skin, skin, c0 - np.maximum(0.5 * np.abs(c0), 1e-12))
+            into = np.sum(n0 * rel_z, axis=-1) < -1e-9 * length[zb, zn, zp]
+            inward[zb[into], zn[into]] = True
+            part_in[zb[into], zn[into]] = zp[into]
+        margin = np.full((b_, n_), skin)
+        close = c0 < _ZONE * skin
+        margin[close] = c0[close] - np.maximum(0.5 * np.abs(c0[close]), 1e-12)
         radius = np.maximum(rr + margin, 0.0)
         alpha, part = self._sweep(old, new, disp0, disp1, radius, ~inward, backend, c0p, length)
         alpha[inward] = 0.0
-        part[inward] = np.argmin(np.where(inward_p, c0p, np.inf), axis=-1)[inward]
+        part[inward] = part_in[inward]
         hit = alpha < 1.0
         collided |= hit
         obstacle[hit] = self._part_obstacle[part[hit]]
