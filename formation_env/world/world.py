@@ -1079,10 +1079,18 @@ class World:
         crushed = np.zeros((b_, n_), dtype=bool)
         hits = np.full((b_, n_), -1, dtype=np.intp)
         ob, oi = np.nonzero(over | (by_mover >= 0))
-        groups = np.unique(np.stack([ob, gl[oi]], axis=1), axis=0)  # (J, 2): row, group label
-        member_lists = [np.flatnonzero(gl == g) for g in range(int(gl.max()) + 1)]
-        mj = np.concatenate([np.full(len(member_lists[g]), j) for j, (_, g) in enumerate(groups)])
-        mi = np.concatenate([member_lists[g] for _, g in groups])
+        ng = int(gl.max()) + 1
+        key = np.unique(ob * ng + gl[oi])
+        groups = np.stack([key // ng, key % ng], axis=1)  # (J, 2): row, group label
+        order = np.argsort(gl, kind="stable")  # robots grouped by label, in index order
+        start = np.searchsorted(gl[order], np.arange(ng + 1))
+        size = np.diff(start)[groups[:, 1]]
+        mj = np.repeat(np.arange(len(groups)), size)
+        mi = order[
+            np.repeat(start[groups[:, 1]], size)
+            + np.arange(len(mj))
+            - np.repeat(np.cumsum(size) - size, size)
+        ]
         mb = groups[mj, 0]
         nj = len(groups)
         rm = self.robot_radius[mi]
