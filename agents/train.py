@@ -190,7 +190,7 @@ def train(
             fh.write(
                 f"{model.num_timesteps},{s.success_rate[0]:.4f},{s.collision_rate[0]:.4f},{s.episode_return[0]:.4f}\n"
             )
-        if s.success_rate[0] > best["success"]:
+        if s.success_rate[0] >= best["success"]:  # ties go to the later, longer-trained model
             best["success"] = s.success_rate[0]
             tmp.replace(out / "best_model.zip")
         else:

@@ -66,6 +66,25 @@ def curves(scenario: str, out: Path) -> Path | None:
     return path
 
 
+def policy_still(scenario: str, out: Path) -> Path | None:
+    """The last frame of a PPO λ episode (trails show its path), if a model is shipped."""
+    model = model_path(scenario, "lambda")
+    if not model.is_file():
+        return None
+    import imageio.v3 as iio
+
+    from agents.policies import make_policy
+    from formation_env import parallel_env
+    from formation_env.render import record_episode
+
+    cfg = load_config(scenario, load_recipe(f"{scenario}_lambda").scenario_overrides())
+    frames = record_episode(parallel_env(cfg), make_policy(str(model)), None, seed=1000, trail_length=400,
+                            overlays=["markers", "text"])
+    path = out / f"still_{scenario}_ppo_lambda.png"
+    iio.imwrite(path, frames[-1])
+    return path
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--episodes", type=int, default=100)
@@ -109,8 +128,13 @@ def main() -> None:
     ]
     for scenario, table, curve in sections:
         lines += [f"## {scenario}", "", table, ""]
+        still = policy_still(scenario, out)
+        pics = [f"![{scenario}, pure law](stills/{scenario}.png)"]
+        if still is not None:
+            pics.append(f"![{scenario}, PPO λ]({still.relative_to(ROOT / 'docs').as_posix()})")
         if curve is not None:
-            lines += [f"![learning curves]({curve.relative_to(ROOT / 'docs').as_posix()})", ""]
+            pics.append(f"![learning curves]({curve.relative_to(ROOT / 'docs').as_posix()})")
+        lines += [" ".join(pics), ""]
     (ROOT / "docs" / "results.md").write_text("\n".join(lines))
     print("wrote docs/results.md")
 

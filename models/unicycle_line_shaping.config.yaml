@@ -1,0 +1,133 @@
+name: unicycle_line
+description: 'Three unicycles held in a rigid line (holonomic bar constraints between
+  non-holonomic vehicles) drive through a gap in a wall; each vehicle turns toward
+  the motion the formation allows, with bounded turn rate.
+
+  '
+robots:
+  count: 3
+  radius: 0.15
+  mass: 1.0
+  vehicle: unicycle
+  limits:
+    omega_max: 2.0
+    wheel_speed_max: 1.0
+    track_width: 0.2
+    steer_max: 0.6
+    wheelbase: 0.3
+  spawn:
+    center:
+    - 0.0
+    - 0.0
+    angle: 0.0
+    center_jitter:
+    - 0.2
+    - 0.3
+    jitter: 0.0
+    heading: goal
+    heading_jitter: 0.6
+    positions: null
+formation:
+  shape: line
+  spacing: 0.6
+  radius: null
+  offsets: null
+  graph: complete
+  knn: 4
+  kind: none
+  stiffness: 1.0
+constraints:
+- type: rigid
+  robots:
+  - 0
+  - 1
+  - 2
+  pairs: complete
+obstacles:
+- motion: null
+  type: box
+  center:
+  - 5.0
+  - 2.45
+  size:
+  - 0.4
+  - 3.0
+  angle: 0.0
+- motion: null
+  type: box
+  center:
+  - 5.0
+  - -2.45
+  size:
+  - 0.4
+  - 3.0
+  angle: 0.0
+goal:
+  type: point
+  point:
+  - 9.0
+  - 0.0
+  region: null
+  path: null
+  target: slots
+  robots: all
+  stiffness: 1.0
+  huber_radius: 1.0
+  tolerance: 0.3
+  formation_angle: 0.0
+fields:
+  obstacle:
+    eta: 0.2
+    d0: 0.7
+    min_clearance: 0.01
+  robot_repulsion: null
+  uniform: null
+law:
+  dt: 0.05
+  substeps: 1
+  integrator: euler
+  tau: 0.5
+  mu_floor: 0.05
+  v_max: 1.0
+control:
+  mode: shaping
+  sigma_max: 2.0
+  alpha_max: 1.4
+  offset_max: 1.0
+  log_stiffness_max: 1.0
+observation:
+  neighbours: all
+  clip: 10000.0
+  lidar:
+    rays: 16
+    range: 3.0
+    fov: 6.283185307179586
+    include_robots: false
+  spectrum: true
+reward:
+  progress: 5.0
+  progress_metric: geodesic
+  geodesic_resolution: 0.05
+  formation: 0.02
+  collision: 0.1
+  residual: 0.0
+  energy: 0.0
+  success: 30.0
+  shared: true
+episode:
+  max_cycles: 500
+  terminate_on_success: true
+  terminate_on_collision: false
+  formation_tolerance: 0.3
+render:
+  fps: 20
+  bounds:
+  - -1.5
+  - -4.0
+  - 10.5
+  - 4.0
+  size:
+  - 768
+  - 512
+world:
+  skin: 1.0e-05

@@ -1,0 +1,36 @@
+"""The shipped PPO models reproduce the committed results table on their first seeds."""
+
+import csv
+import math
+from pathlib import Path
+
+import pytest
+
+from agents.evaluate import evaluate
+from agents.train import load_recipe
+from formation_env import load_config
+
+ROOT = Path(__file__).resolve().parents[2]
+MODELS = sorted((ROOT / "models").glob("*.zip"))
+FIRST = 6  # episodes re-run per model (the committed CSVs hold all of them)
+
+
+def test_models_are_shipped():
+    names = {p.stem for p in MODELS}
+    assert {"u_trap_lambda"} <= names, "the u_trap λ model is part of the results"
+
+
+@pytest.mark.parametrize("model", MODELS, ids=[p.stem for p in MODELS])
+def test_eval_reproduces_committed_rows(model):
+    scenario, mode = model.stem.rsplit("_", 1)
+    label = f"PPO_{mode}"
+    table = ROOT / "docs" / "results" / f"{scenario}__{label}.csv"
+    rows = list(csv.DictReader(table.open()))
+    seed = int(rows[0]["seed"])
+    cfg = load_config(scenario, load_recipe(f"{scenario}_{mode}").scenario_overrides())
+    res = evaluate(cfg, str(model), episodes=FIRST, seed=seed)
+    for r, row in zip(res, rows[:FIRST]):
+        assert r.seed == int(row["seed"])
+        assert r.success == (row["success"] == "True")
+        assert r.steps == int(row["steps"])
+        assert math.isclose(r.episode_return, float(row["episode_return"]), rel_tol=1e-6, abs_tol=1e-6)
