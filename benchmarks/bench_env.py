@@ -50,7 +50,7 @@ def main() -> None:
     try:
         from mpe2 import simple_spread_v3
 
-        for n in (3, 10):
+        for n in (3, 10, 20):
             mpe[n] = _throughput(
                 lambda n=n: simple_spread_v3.parallel_env(N=n, max_cycles=25, continuous_actions=True),
                 args.steps, args.repeats,
@@ -58,7 +58,7 @@ def main() -> None:
             rows.append(["mpe2 simple_spread", n, f"{mpe[n]:,.0f}", "1.00"])
     except ImportError:
         pass
-    for name, n, ref in (("corridor", 4, 3), ("paper_circle", 3, 3), ("unicycle_line", 3, 3), ("swarm", 20, 10)):
+    for name, n, ref in (("corridor", 4, 3), ("paper_circle", 3, 3), ("unicycle_line", 3, 3), ("swarm", 20, 20)):
         rate = _throughput(lambda name=name: formation_env.parallel_env(name), args.steps, args.repeats)
         ratio = f"{rate / mpe[ref]:.2f} (vs {ref})" if ref in mpe else "n/a"
         rows.append([f"formation_env {name}", n, f"{rate:,.0f}", ratio])

@@ -3,8 +3,8 @@
     python benchmarks/bench_vec.py [--quick]
 
 1. ``make_vec_env`` env-steps/s (one env-step = every robot of one env acting once) for 4
-   robots (corridor) at B ∈ {1, 64, 1024} and 10 robots (corridor with robots.count=10,
-   a wedge of ten) at B = 1024, with random actions. The reference in the issue is VMAS
+   robots (corridor) at B ∈ {1, 64, 1024} and 10 robots (swarm with robots.count=10) at
+   B = 1024, with random actions. The reference in the issue is VMAS
    navigation, 4 agents, CPU, B = 1024: 50k env-steps/s measured on this kind of machine.
 2. SB3 PPO training transitions/s on corridor (B = 16 envs × 4 robots) beside SB3 PPO on
    MPE2 ``simple_spread`` (N = 4, 16 envs via SuperSuit) with the same network and rollout
@@ -68,8 +68,7 @@ def main() -> None:
     rows = []
     for b in (1, 64, 1024):
         rows.append(["corridor", 4, b, f"{vec_rate('corridor', b, steps[b]):,.0f}"])
-    rows.append(["corridor, 10 robots", 10, 1024,
-                 f"{vec_rate('corridor', 1024, steps[1024], {'robots.count': 10}):,.0f}"])
+    rows.append(["swarm, 10 robots", 10, 1024, f"{vec_rate('swarm', 1024, steps[1024], {'robots.count': 10}):,.0f}"])
     rows.append(["VMAS navigation (reference, not run here)", 4, 1024, "50,000"])
     print("make_vec_env env-steps/s (random actions):\n")
     print_table(["scenario", "robots", "B", "env-steps/s"], rows)
