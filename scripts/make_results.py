@@ -123,7 +123,9 @@ def main() -> None:
         "For `u_trap`, `corridor` and `unicycle_line` every policy runs on the training recipe's config "
         "(`configs/train/<scenario>_lambda.yaml`: 16 lidar rays in the observation, geodesic progress reward), "
         "so returns compare within a table; the PPO shaping models use their own recipe's config. "
-        "Returns of different scenarios do not compare.",
+        "Returns of different scenarios do not compare. `moving_goal` does not end on success: its success "
+        "column counts episodes that end within tolerance of the moving goal. No model was trained for the "
+        "other five scenarios; their rows are the three baselines.",
         "",
     ]
     for scenario, table, curve in sections:

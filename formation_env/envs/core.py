@@ -12,7 +12,7 @@ end (§7).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -32,6 +32,7 @@ from formation_env.scenario import Scenario, obstacle_specs
 
 __all__ = ["CoreState", "FormationCore", "StepOutput", "observation_layout"]
 
+#: names of the reward terms, in the order ``StepOutput.terms`` and ``infos["reward_terms"]`` list them
 REWARD_TERMS = ("progress", "formation", "collision", "residual", "energy", "success")
 
 
@@ -549,6 +550,3 @@ class FormationCore:
         ]
         c = self.config.observation.clip
         return np.clip(np.concatenate(parts, axis=-1), -c, c).astype(np.float32)
-
-    def with_rows(self, state: CoreState, **arrays: Any) -> CoreState:
-        return replace(state, **arrays)
