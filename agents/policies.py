@@ -13,7 +13,15 @@ import numpy as np
 from formation_env.envs.core import FormationCore
 from formation_env.errors import ConfigError
 
-__all__ = ["HeuristicPolicy", "Policy", "PurePolicy", "RandomPolicy", "SB3Policy", "make_policy"]
+__all__ = [
+    "HeuristicPolicy",
+    "Policy",
+    "PurePolicy",
+    "RandomPolicy",
+    "SB3Policy",
+    "make_policy",
+    "saved_config",
+]
 
 
 class Policy:
@@ -106,6 +114,9 @@ class SB3Policy(Policy):
                 "policy: loading a model needs stable-baselines3: pip install 'formation_env[train]'"
             ) from exc
         self.model = PPO.load(str(p), device="cpu")
+        #: the resolved scenario config saved beside the model (``<stem>.config.yaml`` or a run's
+        #: ``config.yaml``), if there is one
+        self.config_path = saved_config(p)
         self.deterministic = deterministic
         self.name = p.stem
 
@@ -116,13 +127,23 @@ class SB3Policy(Policy):
             raise ConfigError(
                 f"policy: model {self.name} expects observations {want} and actions {self.model.action_space.shape}, "
                 f"scenario {core.config.name!r} has ({core.obs_dim},) and ({core.action_dim},) "
-                f"(control mode {core.config.control.mode!r})"
+                f"(control mode {core.config.control.mode!r}); evaluate it on the config it was trained on"
+                + (f": {self.config_path}" if self.config_path else "")
             )
         return self
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         act, _ = self.model.predict(obs, deterministic=self.deterministic)
         return np.asarray(act, np.float32)
+
+
+def saved_config(model: str | Path) -> Path | None:
+    """The config a model was trained on: ``<stem>.config.yaml`` beside it, or its run's ``config.yaml``."""
+    p = Path(model)
+    for cand in (p.with_name(f"{p.stem}.config.yaml"), p.parent / "config.yaml"):
+        if cand.is_file():
+            return cand
+    return None
 
 
 def make_policy(spec: str | Policy, *, seed: int = 0) -> Policy:

@@ -243,14 +243,14 @@ def add_eval_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _eval_scenario(scenario: str | None, policy: str):
-    from pathlib import Path
-
     if scenario is not None:
         return scenario
-    saved = Path(policy).parent / "config.yaml"
-    if policy.endswith(".zip") and saved.is_file():
+    from agents.policies import saved_config
+
+    saved = saved_config(policy) if policy.endswith(".zip") else None
+    if saved is not None:
         return str(saved)
-    raise ConfigError("--scenario: required (no config.yaml next to the policy to take it from)")
+    raise ConfigError("--scenario: required (no config saved next to the policy to take it from)")
 
 
 def run_eval(args: argparse.Namespace) -> int:
