@@ -119,7 +119,11 @@ def evaluate(
                 agg["clear"][b] = min(agg["clear"][b], float(out.clearance[b].min()))
                 if dones[b * n]:
                     inf = infos[b * n]
-                    final[b] = (bool(inf["success"]), int(inf["episode_length"]), float(inf["episode_return"]))
+                    final[b] = (
+                        bool(inf["success"]),
+                        int(inf["episode_length"]),
+                        float(inf["episode_return"]),
+                    )
                     live[b] = False
         for b in range(rows):
             ok, steps, ret = final[b]

@@ -72,7 +72,9 @@ class TrainRecipe(BaseModel):
     @model_validator(mode="after")
     def _squash_needs_sde(self) -> TrainRecipe:
         if self.ppo.squash_output and not self.ppo.use_sde:
-            raise ValueError("ppo.squash_output: needs ppo.use_sde: true (SB3 squashes only gSDE policies)")
+            raise ValueError(
+                "ppo.squash_output: needs ppo.use_sde: true (SB3 squashes only gSDE policies)"
+            )
         return self
 
     def scenario_overrides(self) -> dict[str, Any]:
