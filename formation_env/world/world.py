@@ -741,7 +741,11 @@ class World:
         return out
 
     def robot_contacts(self, pos: np.ndarray, *, backend: str | None = None) -> np.ndarray:
-        """(B, N) int: how many other robots each robot's circle overlaps (pymunk ``shape_query``)."""
+        """(B, N) int: how many other robots each robot's circle overlaps.
+
+        ``pymunk`` backend: ``Space.shape_query``; ``fast``: the same circle-overlap test in numpy
+        (checked equal to pymunk's in ``tests/world/test_world_lidar.py``).
+        """
         pos = self._pos("pos", pos)
         backend = self._backend(backend or self.backend)
         n = self.num_robots
