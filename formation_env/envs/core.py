@@ -12,6 +12,7 @@ end (§7).
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import Any
 
@@ -208,11 +209,14 @@ class FormationCore:
         return self.world.geometry(pos, t, self._obstacle_reach)
 
     def _geometry_fn(self):
-        return (
-            (lambda pos, t: self.world.geometry(pos, t, self._obstacle_reach))
-            if self._needs_geometry
-            else None
-        )
+        if not self._needs_geometry:
+            return None
+        fn = self.__dict__.get("_geo_fn")
+        if fn is None:
+            fn = functools.partial(self.world.geometry, influence=self._obstacle_reach)
+            fn.trusted_output = True  # the world's own answer: the law need not re-check it
+            self._geo_fn = fn
+        return fn
 
     def _fields(self, goal: np.ndarray, shift: np.ndarray, stiffness: np.ndarray):
         if self.mode == "shaping":

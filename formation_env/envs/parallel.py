@@ -153,7 +153,14 @@ class FormationParallelEnv(ParallelEnv):
         shape = (self.core.action_dim,)
         arr = np.zeros((1, self.core.num_robots, self.core.action_dim))
         for a in self.agents:
-            arr[0, self._index[a]] = check_action_array(a, actions[a], shape)
+            v = actions[a]
+            if type(v) is np.ndarray and v.dtype.kind == "f" and v.shape == shape:
+                arr[0, self._index[a]] = v  # the common case; finiteness is checked below at once
+            else:
+                arr[0, self._index[a]] = check_action_array(a, v, shape)
+        if not np.isfinite(arr).all():
+            for a in self.agents:  # raises, naming the first agent with a bad action
+                check_action_array(a, actions[a], shape)
         return arr
 
     def step(self, actions: Mapping[str, Any]):
@@ -163,11 +170,13 @@ class FormationParallelEnv(ParallelEnv):
         term = bool(out.terminated[0])
         trunc = bool(out.truncated[0])
         agents = self.agents
-        observations = {a: obs[self._index[a]] for a in agents}
-        rewards = {a: float(out.reward[0, self._index[a]]) for a in agents}
+        index = [self._index[a] for a in agents]
+        observations = {a: obs[i] for a, i in zip(agents, index)}
+        reward = out.reward[0].tolist()
+        rewards = {a: reward[i] for a, i in zip(agents, index)}
         terminations = {a: term for a in agents}
         truncations = {a: trunc for a in agents}
-        infos = {a: self._info(out, self._index[a]) for a in agents}
+        infos = self._infos(out, agents, index)
         self._last = {"out": out, "actions": arr}
         if term or trunc:
             self.agents = []
@@ -176,16 +185,28 @@ class FormationParallelEnv(ParallelEnv):
             self.render()
         return observations, rewards, terminations, truncations, infos
 
-    def _info(self, out, i: int) -> dict[str, Any]:
+    def _infos(self, out, agents: list[str], index: list[int]) -> dict[str, dict[str, Any]]:
+        """Per-agent infos (the keys of :meth:`_info`), read from ``out`` with one conversion per array."""
+        terms = {k: v[0].tolist() for k, v in out.terms.items()}
+        clear = out.clearance[0].tolist()
+        coll = out.collisions[0].tolist()
+        sat = out.saturation[0].tolist()
+        ferr = out.formation_error[0].tolist()
+        hres = float(out.holonomic_residual[0])
+        vres = float(out.velocity_residual[0])
+        success = bool(self._state.success[0])
         return {
-            "reward_terms": {k: float(v[0, i]) for k, v in out.terms.items()},
-            "holonomic_residual": float(out.holonomic_residual[0]),
-            "velocity_residual": float(out.velocity_residual[0]),
-            "clearance": float(out.clearance[0, i]),
-            "collisions": int(out.collisions[0, i]),
-            "saturation": float(out.saturation[0, i]),
-            "formation_error": float(out.formation_error[0, i]),
-            "success": bool(self._state.success[0]),
+            a: {
+                "reward_terms": {k: v[i] for k, v in terms.items()},
+                "holonomic_residual": hres,
+                "velocity_residual": vres,
+                "clearance": clear[i],
+                "collisions": int(coll[i]),
+                "saturation": sat[i],
+                "formation_error": ferr[i],
+                "success": success,
+            }
+            for a, i in zip(agents, index)
         }
 
     # ------------------------------------------------------------------ extras

@@ -25,7 +25,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from formation_env import _jit
 from formation_env.errors import NonFiniteError, ShapeError
+from formation_env.law import _kernels
 from formation_env.law._checks import as_float_array, check_indices, check_positive
 
 __all__ = [
@@ -109,18 +111,60 @@ class FieldContext:
     obstacles: ObstacleGeometry | None = None
 
 
+class _Accumulator:
+    """Running sums of value, gradient, Hessian and ∂g/∂t that compiled terms add into."""
+
+    def __init__(self, b: int, n: int) -> None:
+        self.val = np.zeros(b)
+        self.grad = np.zeros((b, n))
+        self.hess = np.zeros((b, n, n))
+        self._grad_t: np.ndarray | None = None
+
+    @property
+    def grad_t(self) -> np.ndarray:
+        if self._grad_t is None:
+            self._grad_t = np.zeros_like(self.grad)
+        return self._grad_t
+
+    def add(self, fe: FieldEval) -> None:
+        self.val += fe.value
+        self.grad += fe.grad
+        self.hess += fe.hess
+        if fe.grad_t is not None:
+            self.grad_t[...] += fe.grad_t
+
+    def result(self) -> FieldEval:
+        return FieldEval(self.val, self.grad, self.hess, self._grad_t)
+
+
 class FieldTerm:
-    """Base class of field terms. Subclasses implement :meth:`evaluate`."""
+    """Base class of field terms. Subclasses implement :meth:`evaluate`.
+
+    Terms with a compiled kernel also override :meth:`accumulate`, which adds the same
+    value, gradient and Hessian into running sums without building per-term arrays.
+    """
 
     def evaluate(self, pos: np.ndarray, ctx: FieldContext) -> FieldEval:
         raise NotImplementedError
 
+    def accumulate(self, pos: np.ndarray, ctx: FieldContext, acc: _Accumulator) -> None:
+        acc.add(self.evaluate(pos, ctx))
+
 
 def evaluate_fields(terms: Sequence[FieldTerm], pos: np.ndarray, ctx: FieldContext) -> FieldEval:
-    """Sum of the terms (paper eq. 14): φ = φ_ext + φ_int, its gradient and Hessian J(φ)."""
+    """Sum of the terms (paper eq. 14): φ = φ_ext + φ_int, its gradient and Hessian J(φ).
+
+    With the compiled kernels on (:func:`formation_env._jit.enabled`) the terms add into
+    shared sums; otherwise each term's numpy :meth:`FieldTerm.evaluate` is summed.
+    """
     pos = _check_pos(pos, None, "evaluate_fields")
     b, n_rob = pos.shape[0], pos.shape[1]
     n = 2 * n_rob
+    if _jit.enabled():
+        acc = _Accumulator(b, n)
+        for term in terms:
+            term.accumulate(pos, ctx, acc)
+        return acc.result()
     total = FieldEval(np.zeros(b), np.zeros((b, n)), np.zeros((b, n, n)), None)
     for term in terms:
         total = total + term.evaluate(pos, ctx)
@@ -488,6 +532,21 @@ class GoalAttraction(FieldTerm):
             grad_t = -np.einsum("bnij,bj->bni", hess, vel).reshape(b, -1)
         return FieldEval(val, grad.reshape(b, -1), _block_diag(hess), grad_t)
 
+    def accumulate(self, pos: np.ndarray, ctx: FieldContext, acc: _Accumulator) -> None:
+        n_rob = self.offsets.shape[-2]
+        pos = _check_pos(pos, n_rob, "GoalAttraction")
+        b = pos.shape[0]
+        t = _check_t(ctx, b, "GoalAttraction")
+        slots = self.slot_targets(t)
+        w = self.stiffness * (np.ones(n_rob) if self.weights is None else self.weights)
+        r = -1.0 if self.huber_radius is None else float(self.huber_radius)
+        moving = self.target.moving
+        vel = self.target.velocity(t) if moving else slots[:, 0]
+        gt = acc.grad_t if moving else acc.grad
+        _jit.pick(_kernels.goal_kernel, b)(
+            pos, slots, w, r, vel, moving, acc.val, acc.grad, acc.hess, gt
+        )
+
 
 @dataclass(frozen=True)
 class CentroidGoal(FieldTerm):
@@ -529,6 +588,30 @@ class CentroidGoal(FieldTerm):
             grad_t = (wgt[None, :, None] * gt[:, None, :]).reshape(b, -1)
         return FieldEval(
             k * val, grad.reshape(b, -1), hess.reshape(b, 2 * n_rob, 2 * n_rob), grad_t
+        )
+
+    def accumulate(self, pos: np.ndarray, ctx: FieldContext, acc: _Accumulator) -> None:
+        n_rob = self.mass.shape[0]
+        pos = _check_pos(pos, n_rob, "CentroidGoal")
+        b = pos.shape[0]
+        t = _check_t(ctx, b, "CentroidGoal")
+        target = np.ascontiguousarray(self.target.position(t))
+        moving = self.target.moving
+        vel = self.target.velocity(t) if moving else target
+        r = -1.0 if self.huber_radius is None else float(self.huber_radius)
+        gt = acc.grad_t if moving else acc.grad
+        _jit.pick(_kernels.centroid_kernel, b)(
+            pos,
+            self.mass / self.mass.sum(),
+            target,
+            float(self.stiffness),
+            r,
+            vel,
+            moving,
+            acc.val,
+            acc.grad,
+            acc.hess,
+            gt,
         )
 
 
@@ -607,6 +690,30 @@ class ObstacleRepulsion(FieldTerm):
         val = p0.sum(axis=(1, 2))
         grad = np.sum(p1[..., None] * u, axis=2)  # (B, N, 2)
         return FieldEval(val, grad.reshape(b, -1), _block_diag(blocks.sum(axis=2)))
+
+    def accumulate(self, pos: np.ndarray, ctx: FieldContext, acc: _Accumulator) -> None:
+        n_rob = self.radius.shape[0]
+        pos = _check_pos(pos, n_rob, "ObstacleRepulsion")
+        b = pos.shape[0]
+        geo = ctx.obstacles
+        if geo is None:
+            return
+        dist, u, rho, m = _check_geometry(geo, b, n_rob)
+        if dist.shape[-1] == 0:
+            return
+        _jit.pick(_kernels.obstacle_kernel, b)(
+            dist,
+            u,
+            rho,
+            np.asarray(m, dtype=bool),
+            self.radius,
+            float(self.eta),
+            float(self.d0),
+            float(self.min_clearance),
+            acc.val,
+            acc.grad,
+            acc.hess,
+        )
 
 
 @dataclass(frozen=True)
@@ -688,6 +795,21 @@ class DisplacementFormation(FieldTerm):
         ke = w[..., None, None] * _I2
         return FieldEval(val, _pair_grad(i, j, ge, n_rob), _pair_hessian(i, j, ke, n_rob))
 
+    def accumulate(self, pos: np.ndarray, ctx: FieldContext, acc: _Accumulator) -> None:
+        pos = _check_pos(pos, self.num_robots, "DisplacementFormation")
+        b, ne = pos.shape[0], self.edges.shape[0]
+        _jit.pick(_kernels.displacement_kernel, b)(
+            pos,
+            self.edges,
+            _bcast("DisplacementFormation.offsets", self.offsets, (b, ne, 2)),
+            _bcast("DisplacementFormation.weights", self.weights, (b, ne)),
+            _bcast("DisplacementFormation.scale", self.scale, (b,)),
+            _bcast("DisplacementFormation.rotation", self.rotation, (b,)),
+            acc.val,
+            acc.grad,
+            acc.hess,
+        )
+
 
 @dataclass(frozen=True)
 class DistanceFormation(FieldTerm):
@@ -722,6 +844,19 @@ class DistanceFormation(FieldTerm):
             q[..., None, None] * _I2 + 2.0 * e[..., :, None] * e[..., None, :]
         )
         return FieldEval(val, _pair_grad(i, j, ge, n_rob), _pair_hessian(i, j, ke, n_rob))
+
+    def accumulate(self, pos: np.ndarray, ctx: FieldContext, acc: _Accumulator) -> None:
+        pos = _check_pos(pos, self.num_robots, "DistanceFormation")
+        b, ne = pos.shape[0], self.edges.shape[0]
+        _jit.pick(_kernels.distance_kernel, b)(
+            pos,
+            self.edges,
+            _bcast("DistanceFormation.distances", self.distances, (b, ne)),
+            _bcast("DistanceFormation.weights", self.weights, (b, ne)),
+            acc.val,
+            acc.grad,
+            acc.hess,
+        )
 
 
 @dataclass(frozen=True)
@@ -769,3 +904,17 @@ class RobotRepulsion(FieldTerm):
         ke = p2[..., None, None] * uu + (p1 / safe)[..., None, None] * (_I2 - uu)
         ge = p1[..., None] * u
         return FieldEval(p0.sum(-1), _pair_grad(i, j, ge, n_rob), _pair_hessian(i, j, ke, n_rob))
+
+    def accumulate(self, pos: np.ndarray, ctx: FieldContext, acc: _Accumulator) -> None:
+        pos = _check_pos(pos, self.radius.shape[0], "RobotRepulsion")
+        _jit.pick(_kernels.repulsion_kernel, pos.shape[0])(
+            pos,
+            self.pairs,
+            self.radius,
+            float(self.eta),
+            float(self.d0),
+            float(self.min_clearance),
+            acc.val,
+            acc.grad,
+            acc.hess,
+        )

@@ -69,8 +69,12 @@ def project_velocity(
     (and is frozen, so results never depend on the batch) once its max residual is under ``gn_tol``.
     """
     b, n = vel_des.shape
-    inv_sqrt_m = np.broadcast_to(1.0 / np.sqrt(mass_coord), (b, n))
     k_lin = linear_rows.shape[1]
+    if k_lin == 0 and not nonlinear:  # nothing to meet: the desired velocity as it is
+        return VelocityProjection(
+            vel_des, np.zeros((b, 0)), np.zeros(b), np.zeros(b, dtype=np.int64)
+        )
+    inv_sqrt_m = np.broadcast_to(1.0 / np.sqrt(mass_coord), (b, n))
     vel = vel_des
     nu = np.zeros((b, k_lin))
     if k_lin:

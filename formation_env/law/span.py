@@ -16,7 +16,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from formation_env import _jit
 from formation_env.errors import ShapeError
+from formation_env.law import _kernels
 from formation_env.law._checks import as_float_array, check_positive
 
 __all__ = ["span_direction", "tangent_basis"]
@@ -48,6 +50,18 @@ def _coord_mass(mass: np.ndarray, b: int, n: int) -> np.ndarray:
         )
     check_positive("span_direction: mass", m)
     return np.repeat(m, 2, axis=-1)
+
+
+def _span_compiled(grad, hess, mc, mu_floor, tau, grad_t):
+    """The T = I case of :func:`span_direction` by the compiled kernel (inputs already checked)."""
+    b, n = grad.shape
+    h = np.empty((b, n))
+    mu = np.empty((b, n))
+    gt = grad if grad_t is None else grad_t
+    _jit.pick(_kernels.span_kernel, b)(
+        grad, hess, mc, float(mu_floor), float(tau), gt, grad_t is not None, h, mu
+    )
+    return h, mu
 
 
 def span_direction(
@@ -98,6 +112,8 @@ def span_direction(
     b, n = grad.shape
     mc = _coord_mass(mass, b, n)
     q = grad / tau if grad_t is None else grad / tau + grad_t
+    if tangent is None and _jit.enabled():
+        return _span_compiled(grad, hess, mc, mu_floor, tau, grad_t)
     if tangent is None:
         s = 1.0 / np.sqrt(mc)
         c = s[:, :, None] * hess * s[:, None, :]

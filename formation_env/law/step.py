@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from formation_env import _jit
 from formation_env.errors import InfeasibleConstraintsError, NonFiniteError, ShapeError
 from formation_env.law._checks import as_float_array, check_positive
 from formation_env.law.constraints import HolonomicConstraint, VelocityConstraint, stack_holonomic
@@ -26,7 +27,7 @@ from formation_env.law.fields import (
     trusted_inputs,
 )
 from formation_env.law.projection import project_positions, project_velocity
-from formation_env.law.span import span_direction, tangent_basis
+from formation_env.law.span import _span_compiled, span_direction, tangent_basis
 from formation_env.law.vehicles import VehicleSpec, speed_limits, turn_rate
 
 __all__ = [
@@ -144,8 +145,13 @@ class FormationModel:
 
     @property
     def mass_coord(self) -> np.ndarray:
-        """Diagonal of M, (2N,)."""
-        return np.repeat(self.mass, 2)
+        """Diagonal of M, (2N,) (read-only, computed once)."""
+        mc = self.__dict__.get("_mass_coord")
+        if mc is None:
+            mc = np.repeat(self.mass, 2)
+            mc.setflags(write=False)
+            object.__setattr__(self, "_mass_coord", mc)
+        return mc
 
     def project(self, pos: np.ndarray):
         """Project ``pos`` (B, N, 2) onto the holonomic constraints; see :func:`project_positions`."""
@@ -223,8 +229,15 @@ class StepInfo:
 
 def lambda_blocks(gain: np.ndarray, angle: np.ndarray) -> np.ndarray:
     """λ_i = σ_i R(α_i) (DESIGN §4 step 4): gains and angles (B, N) -> blocks (B, N, 2, 2)."""
-    c, s = np.cos(angle), np.sin(angle)
-    return gain[..., None, None] * np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)
+    gain = np.asarray(gain, dtype=np.float64)
+    angle = np.asarray(angle, dtype=np.float64)
+    c, s = gain * np.cos(angle), gain * np.sin(angle)
+    out = np.empty((*c.shape, 2, 2))
+    out[..., 0, 0] = c
+    out[..., 0, 1] = -s
+    out[..., 1, 0] = s
+    out[..., 1, 1] = c
+    return out
 
 
 @dataclass(frozen=True)
@@ -255,20 +268,28 @@ def _diagnose(
     geo = None
     if geometry_fn is not None:
         geo = geometry_fn(pos, t)
-        _check_geometry_output(geo, b, n_rob)
+        if not getattr(geometry_fn, "trusted_output", False):
+            _check_geometry_output(geo, b, n_rob)
     fe = evaluate_fields(fields, pos, FieldContext(t, geo))  # step 1
-    _, jac_h = stack_holonomic(model.holonomic, pos)
-    tangent = tangent_basis(jac_h, rank_tol=p.rank_tol)  # step 2, eq. (19.a)
-    h, mu = span_direction(
-        fe.grad,
-        fe.hess,
-        model.mass,
-        tangent=tangent,
-        mu_floor=p.mu_floor,
-        tau=p.tau,
-        grad_t=fe.grad_t,
-        check=False,
-    )  # step 3, eq. (18)
+    if model.holonomic:
+        _, jac_h = stack_holonomic(model.holonomic, pos)
+        tangent = tangent_basis(jac_h, rank_tol=p.rank_tol)  # step 2, eq. (19.a)
+    else:
+        jac_h, tangent = np.zeros((b, 0, 2 * n_rob)), None
+    if tangent is None and _jit.enabled():
+        mc = np.broadcast_to(model.mass_coord, (b, 2 * n_rob))
+        h, mu = _span_compiled(fe.grad, fe.hess, mc, p.mu_floor, p.tau, fe.grad_t)
+    else:
+        h, mu = span_direction(
+            fe.grad,
+            fe.hess,
+            model.mass,
+            tangent=tangent,
+            mu_floor=p.mu_floor,
+            tau=p.tau,
+            grad_t=fe.grad_t,
+            check=False,
+        )  # step 3, eq. (18)
     return Diagnosis(fe, geo, jac_h, tangent, h.reshape(b, n_rob, 2), mu)
 
 
@@ -332,9 +353,16 @@ class _Stage:
     vres: np.ndarray
 
 
-def _group_saturation(speed: np.ndarray, limit: np.ndarray, groups: np.ndarray) -> np.ndarray:
-    """One factor s = min(1, min_i∈g limit_i/|v_i|) per constrained group, broadcast to robots."""
+def _group_saturation(
+    speed: np.ndarray, limit: np.ndarray, groups: np.ndarray, singletons: bool = False
+) -> np.ndarray:
+    """One factor s = min(1, min_i∈g limit_i/|v_i|) per constrained group, broadcast to robots.
+
+    ``singletons``: every robot is its own group (then s is the robot's own factor).
+    """
     ratio = np.where(speed > limit, limit / np.where(speed > 0, speed, 1.0), 1.0)
+    if singletons:
+        return ratio
     num_groups = int(groups.max()) + 1
     per_group = np.ones((speed.shape[0], num_groups))
     np.minimum.at(per_group, (slice(None), groups), ratio)
@@ -390,7 +418,9 @@ def _stage(
     force = (mc * (proj.vel - vd)).reshape(b, n_rob, 2)
     # step 6: one saturation factor per constrained group (keeps every homogeneous row)
     speed = np.linalg.norm(vel, axis=-1)
-    sat = _group_saturation(speed, speed_limits(omega, veh), model.groups)
+    sat = _group_saturation(
+        speed, speed_limits(omega, veh), model.groups, model.groups.max() + 1 == n_rob
+    )
     vel = vel * sat[..., None]
     return _Stage(
         vel,

@@ -124,8 +124,20 @@ class VehicleSpec:
         """(N,) bool: robots with a no-slip constraint."""
         return self.kind != HOLONOMIC
 
+    @property
+    def has_diff_drive(self) -> bool:
+        cached = self.__dict__.get("_has_dd")
+        if cached is None:
+            cached = bool(np.any(self.kind == DIFF_DRIVE))
+            object.__setattr__(self, "_has_dd", cached)
+        return cached
+
     def no_slip_constraints(self) -> tuple[NoSlipConstraint, ...]:
-        return tuple(NoSlipConstraint(int(i)) for i in np.flatnonzero(self.nonholonomic))
+        cached = self.__dict__.get("_no_slip")
+        if cached is None:  # the spec is frozen: build the rows once
+            cached = tuple(NoSlipConstraint(int(i)) for i in np.flatnonzero(self.nonholonomic))
+            object.__setattr__(self, "_no_slip", cached)
+        return cached
 
 
 def _wrap(a: np.ndarray) -> np.ndarray:
@@ -171,8 +183,10 @@ def turn_rate(
 
 def speed_limits(omega: np.ndarray, spec: VehicleSpec) -> np.ndarray:
     """Per-robot speed limit (B, N): v_max, and for differential drive w_max − |ω| b/2 (≥ 0)."""
-    lim = np.broadcast_to(spec.v_max, omega.shape).copy()
+    if not spec.has_diff_drive:
+        return np.broadcast_to(spec.v_max, omega.shape)
     dd = spec.kind == DIFF_DRIVE
+    lim = np.broadcast_to(spec.v_max, omega.shape).copy()
     if np.any(dd):
         wheel = np.maximum(spec.wheel_speed_max - 0.5 * np.abs(omega) * spec.track_width, 0.0)
         lim = np.where(dd, np.minimum(lim, wheel), lim)

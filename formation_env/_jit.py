@@ -1,0 +1,53 @@
+"""Compiled kernels (numba) for the hot loops of the law, with the numpy code as reference.
+
+The numpy implementations in :mod:`formation_env.law` are the definition; the kernels here
+compute the same quantities row by row (one batch row per loop iteration, so a batch of k
+rows equals k runs of one, bit for bit) and the tests compare the two on random inputs.
+Set ``FORMATION_ENV_JIT=0`` to run the numpy reference everywhere (for example to debug,
+or where numba is not installed; then it is used automatically).
+
+Each kernel exists in a serial and a parallel (``prange`` over rows, numba's thread pool)
+build; :func:`pick` chooses the parallel one from :data:`PARALLEL_MIN_ROWS` rows up, where
+waking the threads pays. Both builds run the same per-row code without fast-math, so their
+results agree bit for bit.
+"""
+
+from __future__ import annotations
+
+import os
+
+try:  # numba is a dependency; the guard keeps the package importable without it
+    import numba as _nb
+except ImportError:  # pragma: no cover - exercised only where numba is missing
+    _nb = None
+
+PARALLEL_MIN_ROWS = 64
+
+
+def enabled() -> bool:
+    """True when the compiled kernels are used (numba importable and FORMATION_ENV_JIT != 0)."""
+    return _nb is not None and os.environ.get("FORMATION_ENV_JIT", "1") != "0"
+
+
+def kernel(fn):
+    """Compile ``fn`` (an outer loop written with :func:`prange`) as a (serial, parallel) pair."""
+    if _nb is None:  # pragma: no cover
+        return (fn, fn)
+    return (
+        _nb.njit(cache=True, nogil=True)(fn),
+        _nb.njit(cache=True, nogil=True, parallel=True)(fn),
+    )
+
+
+def inline(fn):
+    """Compile a per-row helper called from kernels."""
+    if _nb is None:  # pragma: no cover
+        return fn
+    return _nb.njit(cache=True, nogil=True, inline="never")(fn)
+
+
+def pick(pair, rows: int):
+    return pair[1] if rows >= PARALLEL_MIN_ROWS else pair[0]
+
+
+prange = _nb.prange if _nb is not None else range

@@ -1,0 +1,207 @@
+"""The compiled kernels (numba) against the numpy reference of every field term and the span.
+
+The numpy code in :mod:`formation_env.law` is the definition, checked by finite differences
+in ``test_fields_fd.py``; here every kernel must reproduce it to rounding on random
+batches (moving targets, Huber and quadratic goals, per-env parameters, obstacles with
+curved, flat and masked entries), the serial and parallel builds must agree bit for bit,
+and ``FORMATION_ENV_JIT=0`` must switch back to the reference.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from formation_env import _jit
+from formation_env.law import (
+    CentroidGoal,
+    CirclePath,
+    DisplacementFormation,
+    DistanceFormation,
+    FieldContext,
+    GoalAttraction,
+    ObstacleGeometry,
+    ObstacleRepulsion,
+    PolylinePath,
+    RobotRepulsion,
+    StaticTarget,
+    UniformField,
+    _kernels,
+    evaluate_fields,
+    span_direction,
+)
+
+pytestmark = pytest.mark.skipif(not _jit.enabled(), reason="numba kernels switched off")
+
+B, N = 70, 5  # B above PARALLEL_MIN_ROWS: the parallel build runs
+RNG = np.random.default_rng(7)
+
+
+def _geometry(b: int, n: int, k: int = 3) -> ObstacleGeometry:
+    ang = RNG.uniform(0, 2 * np.pi, (b, n, k))
+    rho = RNG.uniform(0.2, 3.0, (b, n, k))
+    rho[..., 1] = np.inf  # flat faces
+    mask = RNG.uniform(size=(b, n, k)) < 0.8
+    dist = RNG.uniform(0.05, 1.2, (b, n, k))
+    dist[~mask] = np.nan  # padding may hold anything
+    return ObstacleGeometry(dist, np.stack([np.cos(ang), np.sin(ang)], -1), rho, mask)
+
+
+def _terms(b: int, n: int):
+    radius = RNG.uniform(0.1, 0.2, n)
+    edges = np.array([(i, j) for i in range(n) for j in range(i + 1, n)])
+    e = len(edges)
+    return [
+        GoalAttraction(1.3, StaticTarget(RNG.normal(size=(b, 2))), RNG.normal(size=(n, 2))),
+        GoalAttraction(
+            0.7,
+            CirclePath(np.array([0.5, -0.2]), 2.0, 0.3),
+            RNG.normal(size=(b, n, 2)),
+            weights=RNG.uniform(0, 1, n),
+            huber_radius=0.8,
+        ),
+        CentroidGoal(
+            2.0, PolylinePath(np.array([[0.0, 0], [3, 1], [4, 4]]), 0.5), RNG.uniform(1, 2, n), 1.5
+        ),
+        CentroidGoal(0.4, StaticTarget(np.array([1.0, 2.0])), RNG.uniform(1, 2, n)),
+        ObstacleRepulsion(0.3, 0.8, radius),
+        DisplacementFormation(
+            n,
+            edges,
+            RNG.normal(size=(b, e, 2)),
+            RNG.uniform(0.5, 2, (b, e)),
+            RNG.uniform(0.5, 1.5, b),
+            RNG.uniform(-1, 1, b),
+        ),
+        DisplacementFormation(n, edges, RNG.normal(size=(e, 2))),
+        DistanceFormation(n, edges, RNG.uniform(0.5, 1.5, e), RNG.uniform(0.5, 2, e)),
+        RobotRepulsion(radius, 0.05, 0.6),
+        UniformField(np.array([0.1, -0.3]), np.ones(n)),
+    ]
+
+
+def _compare(monkeypatch, terms, pos, ctx):
+    got = evaluate_fields(terms, pos, ctx)
+    monkeypatch.setenv("FORMATION_ENV_JIT", "0")
+    want = evaluate_fields(terms, pos, ctx)
+    monkeypatch.delenv("FORMATION_ENV_JIT")
+    scale = 1.0 + np.abs(want.hess).max()
+    np.testing.assert_allclose(got.value, want.value, rtol=1e-12, atol=1e-12 * scale)
+    np.testing.assert_allclose(got.grad, want.grad, rtol=1e-12, atol=1e-12 * scale)
+    np.testing.assert_allclose(got.hess, want.hess, rtol=1e-12, atol=1e-12 * scale)
+    assert (got.grad_t is None) == (want.grad_t is None)
+    if want.grad_t is not None:
+        np.testing.assert_allclose(got.grad_t, want.grad_t, rtol=1e-12, atol=1e-12 * scale)
+
+
+@pytest.mark.parametrize("b", [1, B])
+@pytest.mark.parametrize("index", range(10))
+def test_each_term_matches_numpy(monkeypatch, b, index):
+    term = _terms(b, N)[index]
+    pos = RNG.normal(scale=1.5, size=(b, N, 2))
+    ctx = FieldContext(RNG.uniform(0, 20, b), _geometry(b, N))
+    _compare(monkeypatch, [term], pos, ctx)
+
+
+def test_sum_of_all_terms_matches_numpy(monkeypatch):
+    pos = RNG.normal(scale=1.5, size=(B, N, 2))
+    ctx = FieldContext(RNG.uniform(0, 20, B), _geometry(B, N))
+    _compare(monkeypatch, _terms(B, N), pos, ctx)
+
+
+def test_contact_and_coincident_robots(monkeypatch):
+    """FIRAS below min_clearance (Taylor branch) and two robots at the same point."""
+    pos = RNG.normal(size=(4, N, 2))
+    pos[:, 1] = pos[:, 0]
+    geo = _geometry(4, N)
+    geo.distance[geo.mask] = 1e-4
+    ctx = FieldContext(np.zeros(4), geo)
+    r = np.full(N, 0.0)
+    _compare(
+        monkeypatch, [ObstacleRepulsion(0.3, 0.8, r), RobotRepulsion(r + 0.1, 0.05, 0.6)], pos, ctx
+    )
+
+
+def _random_pencil(b, n, definite):
+    a = RNG.normal(size=(b, n, n))
+    h = a @ a.transpose(0, 2, 1) if definite else a + a.transpose(0, 2, 1)
+    return RNG.normal(size=(b, n)), h, RNG.uniform(0.5, 3.0, (b, n // 2))
+
+
+@pytest.mark.parametrize("definite", [True, False])
+@pytest.mark.parametrize("b", [1, B])
+def test_span_matches_numpy(monkeypatch, definite, b):
+    g, h, m = _random_pencil(b, 2 * N, definite)
+    gt = RNG.normal(size=g.shape)
+    for grad_t in (None, gt):
+        got = span_direction(g, h, m, mu_floor=0.05, tau=0.7, grad_t=grad_t)
+        monkeypatch.setenv("FORMATION_ENV_JIT", "0")
+        want = span_direction(g, h, m, mu_floor=0.05, tau=0.7, grad_t=grad_t)
+        monkeypatch.delenv("FORMATION_ENV_JIT")
+        np.testing.assert_allclose(got[1], want[1], rtol=1e-11, atol=1e-11)
+        scale = np.abs(want[0]).max(axis=1, keepdims=True)
+        assert np.all(np.abs(got[0] - want[0]) <= 1e-9 * scale)
+
+
+def test_span_degenerate_spectrum(monkeypatch):
+    """A complete-graph Laplacian ⊗ I2: repeated eigenvalues and a 2-D null space (floored)."""
+    lap = N * np.eye(N) - np.ones((N, N))
+    h = np.broadcast_to(np.kron(lap, np.eye(2)), (3, 2 * N, 2 * N)).copy()
+    g = RNG.normal(size=(3, 2 * N))
+    got = span_direction(g, h, np.ones(N))
+    monkeypatch.setenv("FORMATION_ENV_JIT", "0")
+    want = span_direction(g, h, np.ones(N))
+    np.testing.assert_allclose(got[0], want[0], rtol=1e-10, atol=1e-10)
+    np.testing.assert_allclose(got[1], want[1], atol=1e-12)
+
+
+def test_serial_and_parallel_builds_agree_bit_for_bit():
+    g, h, m = _random_pencil(B, 2 * N, False)
+    mc = np.repeat(m, 2, axis=1)
+    outs = []
+    for build in _kernels.span_kernel:
+        hh, mu = np.empty_like(g), np.empty_like(g)
+        build(g, h, mc, 0.01, 0.5, g, False, hh, mu)
+        outs.append((hh, mu))
+    assert np.array_equal(outs[0][0], outs[1][0]) and np.array_equal(outs[0][1], outs[1][1])
+    pos = RNG.normal(size=(B, N, 2))
+    edges = np.array([(0, 1), (1, 2), (2, 3), (3, 4), (0, 4)])
+    res = []
+    for build in _kernels.repulsion_kernel:
+        acc = (np.zeros(B), np.zeros((B, 2 * N)), np.zeros((B, 2 * N, 2 * N)))
+        build(pos, edges, np.full(N, 0.2), 0.05, 3.0, 1e-3, *acc)
+        res.append(acc)
+    assert all(np.array_equal(a, b) for a, b in zip(*res))
+
+
+def test_batch_rows_equal_single_rows():
+    """One row of a batch equals that row alone, bit for bit (the kernels loop row by row)."""
+    pos = RNG.normal(scale=1.5, size=(B, N, 2))
+    ctx = FieldContext(RNG.uniform(0, 20, B), _geometry(B, N))
+    terms = [
+        t for t in _terms(B, N) if not isinstance(t, DisplacementFormation) or t.offsets.ndim == 2
+    ]
+    terms = [t for t in terms if not (isinstance(t, GoalAttraction) and t.offsets.ndim == 3)]
+    terms = [
+        t
+        for t in terms
+        if not isinstance(t.target if hasattr(t, "target") else None, StaticTarget)
+        or t.target.point.ndim == 1
+    ]
+    full = evaluate_fields(terms, pos, ctx)
+    for b in (0, 33, B - 1):
+        geo = ObstacleGeometry(
+            *(
+                a[b : b + 1]
+                for a in (
+                    ctx.obstacles.distance,
+                    ctx.obstacles.normal,
+                    ctx.obstacles.rho,
+                    ctx.obstacles.mask,
+                )
+            )
+        )
+        one = evaluate_fields(terms, pos[b : b + 1], FieldContext(ctx.t[b : b + 1], geo))
+        assert np.array_equal(one.hess[0], full.hess[b]) and np.array_equal(
+            one.grad[0], full.grad[b]
+        )
