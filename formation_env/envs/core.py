@@ -18,7 +18,9 @@ from typing import Any
 
 import numpy as np
 
+from formation_env import _jit
 from formation_env.config import ScenarioConfig
+from formation_env.envs import _kernels as _env_kernels
 from formation_env.errors import ConfigError, FormationError
 from formation_env.law import (
     Diagnosis,
@@ -28,6 +30,7 @@ from formation_env.law import (
     lambda_blocks,
     law_step,
 )
+from formation_env.law import _kernels as _law_kernels
 from formation_env.law.constraints import stack_holonomic
 from formation_env.scenario import Scenario, obstacle_specs
 
@@ -236,6 +239,10 @@ class FormationCore:
             geometry_fn=self._geometry_fn(),
         )
         b, n = law.pos.shape[:2]
+        if _jit.enabled():
+            curv = np.empty((b, n, 2))
+            _jit.pick(_law_kernels.block_curvature_kernel, b)(d.fields.hess, self.model.mass, curv)
+            return d.h, d.mu, curv, d
         hb = d.fields.hess.reshape(b, n, 2, n, 2)[:, np.arange(n), :, np.arange(n), :].transpose(
             1, 0, 2, 3
         )
@@ -258,6 +265,12 @@ class FormationCore:
 
     def formation_error(self, pos: np.ndarray, shift: np.ndarray) -> np.ndarray:
         """(B, N, 2) each robot's offset from its slot in the formation centred on the team's centroid."""
+        if self.mode != "shaping":  # no slot offsets: the centred slots are a constant
+            dev = self.__dict__.get("_slot_dev")
+            if dev is None:
+                slots = self.scenario.slots
+                dev = self._slot_dev = slots - slots.mean(axis=0, keepdims=True)
+            return (pos - pos.mean(axis=1, keepdims=True)) - dev
         slots = self.scenario.slots[None] + shift
         return (pos - pos.mean(axis=1, keepdims=True)) - (slots - slots.mean(axis=1, keepdims=True))
 
@@ -420,45 +433,12 @@ class FormationCore:
         dist = self._distance(pos, goal_now, shift)
         ferr = np.linalg.norm(self.formation_error(pos, shift), axis=-1)
         clearance = self.world.clearance(pos, law.t)
-        # success: attracted robots at their targets and, where a formation field holds the shape, in formation
-        g = sc.goal_robots > 0
-        at_goal = np.max(np.where(g[None], dist, 0.0), axis=1) < cfg.goal.tolerance
-        in_form = (
-            np.max(ferr, axis=1) < cfg.episode.formation_tolerance
-            if sc.has_formation_field
-            else np.ones(self.num_envs, bool)
-        )
-        success = at_goal & in_form
         before = state.reached if state.reached is not None else np.zeros(self.num_envs, bool)
-        first_success = success & ~before  # the bonus is paid once per episode
-        rw = cfg.reward
-        energy = np.sum(np.clip(actions, -1, 1) ** 2, axis=-1)
         pdist = self._progress_distance(pos, goal_now, shift, dist)
-        prog_i = np.where(g[None], state.distance - pdist, 0.0)
-        terms_i = {
-            "progress": rw.progress * prog_i,
-            "formation": -rw.formation * ferr,
-            "collision": -rw.collision * collisions,
-            "residual": -rw.residual
-            * np.repeat((hol_res + info.velocity_residual)[:, None], self.num_robots, 1),
-            "energy": -rw.energy * energy,
-            "success": rw.success
-            * np.repeat(first_success[:, None].astype(float), self.num_robots, 1),
-        }
-        if rw.shared:
-            n_goal = max(int(g.sum()), 1)
-            team = {}
-            for k, v in terms_i.items():
-                if k == "progress":
-                    team[k] = v.sum(axis=1) / n_goal
-                elif k in ("residual", "success"):
-                    team[k] = v[:, 0]
-                else:
-                    team[k] = v.mean(axis=1)
-            terms = {k: np.repeat(v[:, None], self.num_robots, 1) for k, v in team.items()}
-        else:
-            terms = terms_i
-        reward = sum(terms.values())
+        hol_vel = hol_res + info.velocity_residual
+        terms, reward, success = self._rewards(
+            dist, pdist, state.distance, ferr, collisions, hol_vel, actions, before
+        )
         steps = state.steps + 1
         collided_any = np.any(collisions > 0, axis=1)
         terminated = (success & cfg.episode.terminate_on_success) | (
@@ -496,6 +476,69 @@ class FormationCore:
         )
         return new_state, out
 
+    def _rewards(self, dist, pdist, prev, ferr, collisions, hol_vel, actions, before):
+        """Weighted reward terms (dict of (B, N)), their sum (B, N) and success (B,) (DESIGN §7).
+
+        Success: the attracted robots within ``goal.tolerance`` of their targets and, where a
+        formation field holds the shape, the formation error below its tolerance. The success
+        bonus is paid once per episode (``before``: reached at an earlier step).
+        """
+        if not _jit.enabled():
+            return self._rewards_numpy(dist, pdist, prev, ferr, collisions, hol_vel, actions, before)
+        cfg, rw = self.config, self.config.reward
+        b, n = dist.shape
+        terms = np.empty((len(REWARD_TERMS), b, n))
+        reward = np.empty((b, n))
+        success = np.empty(b, dtype=bool)
+        first = np.empty(b, dtype=bool)
+        w = np.array([rw.progress, rw.formation, rw.collision, rw.residual, rw.energy, rw.success])
+        g = self.scenario.goal_robots > 0
+        _jit.pick(_env_kernels.reward_kernel, b)(
+            dist, pdist, prev, g, ferr, collisions.astype(np.float64), hol_vel, actions, before,
+            float(cfg.goal.tolerance), float(cfg.episode.formation_tolerance),
+            bool(self.scenario.has_formation_field), w, bool(rw.shared), float(max(int(g.sum()), 1)),
+            terms, reward, success, first,
+        )
+        return dict(zip(REWARD_TERMS, terms)), reward, success
+
+    def _rewards_numpy(self, dist, pdist, prev, ferr, collisions, hol_vel, actions, before):
+        """The numpy reference of :meth:`_rewards`."""
+        cfg, sc, rw = self.config, self.scenario, self.config.reward
+        g = sc.goal_robots > 0
+        at_goal = np.max(np.where(g[None], dist, 0.0), axis=1) < cfg.goal.tolerance
+        in_form = (
+            np.max(ferr, axis=1) < cfg.episode.formation_tolerance
+            if sc.has_formation_field
+            else np.ones(self.num_envs, bool)
+        )
+        success = at_goal & in_form
+        first_success = success & ~before  # the bonus is paid once per episode
+        energy = np.sum(np.clip(actions, -1, 1) ** 2, axis=-1)
+        prog_i = np.where(g[None], prev - pdist, 0.0)
+        terms_i = {
+            "progress": rw.progress * prog_i,
+            "formation": -rw.formation * ferr,
+            "collision": -rw.collision * collisions,
+            "residual": -rw.residual * np.repeat(hol_vel[:, None], self.num_robots, 1),
+            "energy": -rw.energy * energy,
+            "success": rw.success
+            * np.repeat(first_success[:, None].astype(float), self.num_robots, 1),
+        }
+        if rw.shared:
+            n_goal = max(int(g.sum()), 1)
+            team = {}
+            for k, v in terms_i.items():
+                if k == "progress":
+                    team[k] = v.sum(axis=1) / n_goal
+                elif k in ("residual", "success"):
+                    team[k] = v[:, 0]
+                else:
+                    team[k] = v.mean(axis=1)
+            terms = {k: np.repeat(v[:, None], self.num_robots, 1) for k, v in team.items()}
+        else:
+            terms = terms_i
+        return terms, sum(terms.values()), success
+
     # ------------------------------------------------------------------ observations
     def observe(self, state: CoreState) -> np.ndarray:
         """Observations (B, N, obs_dim) float32; the layout is :func:`observation_layout`."""
@@ -504,39 +547,42 @@ class FormationCore:
         pos = law.pos
         b, n = pos.shape[:2]
         goal_now = self.scenario.goal_position(state.goal, law.t)
-        parts = [
-            pos - self.targets(state),
-            pos - goal_now[:, None, :],
-            law.vel,
-            np.stack([np.cos(law.heading), np.sin(law.heading)], -1),
-            self.formation_error(pos, state.shift),
-        ]
+        out = np.empty((b, n, self.obs_dim))
+        out[..., 0:2] = pos - self.targets(state)
+        out[..., 2:4] = pos - goal_now[:, None, :]
+        out[..., 4:6] = law.vel
+        out[..., 6] = np.cos(law.heading)
+        out[..., 7] = np.sin(law.heading)
+        out[..., 8:10] = self.formation_error(pos, state.shift)
+        col = 10
         k = self._k_neigh
         if k > 0:
             rel = pos[:, None, :, :] - pos[:, :, None, :]  # rel[b, i, j] = x_j − x_i
-            off = ~np.eye(n, dtype=bool)
+            off = self.__dict__.get("_off_diag")
+            if off is None:
+                off = self._off_diag = ~np.eye(n, dtype=bool)
             rel = rel[:, off].reshape(b, n, n - 1, 2)
             if cfg.observation.neighbours != "all":
                 d = np.linalg.norm(rel, axis=-1)
                 order = np.argsort(d, axis=-1, kind="stable")[..., :k]
                 rel = np.take_along_axis(rel, order[..., None], axis=2)
-            parts.append(rel.reshape(b, n, 2 * k))
+            out[..., col : col + 2 * k] = rel.reshape(b, n, 2 * k)
+            col += 2 * k
         lid = cfg.observation.lidar
         if lid.rays > 0:
-            parts.append(
-                self.world.lidar(
-                    pos, law.heading, law.t, lid.rays, lid.range, lid.fov, lid.include_robots
-                )
+            out[..., col : col + lid.rays] = self.world.lidar(
+                pos, law.heading, law.t, lid.rays, lid.range, lid.fov, lid.include_robots
             )
+            col += lid.rays
         if cfg.observation.spectrum:
-            mu_min = state.mu[:, :1] if state.mu.shape[1] else np.zeros((b, 1))
-            parts += [
-                state.h,
-                _signed_log(state.local_curv),
-                np.repeat(_signed_log(mu_min)[:, None, :], n, 1),
-            ]
+            out[..., col : col + 2] = state.h
+            out[..., col + 2 : col + 4] = _signed_log(state.local_curv)
+            mu_min = state.mu[:, 0] if state.mu.shape[1] else np.zeros(b)
+            out[..., col + 4] = _signed_log(mu_min)[:, None]
+            col += 5
+        assert col == self.obs_dim
         c = cfg.observation.clip
-        return np.clip(np.concatenate(parts, axis=-1), -c, c).astype(np.float32)
+        return np.clip(out, -c, c, out=out).astype(np.float32)
 
     def global_state(self, state: CoreState) -> np.ndarray:
         """Global state (B, state_dim) float32 for centralised critics."""

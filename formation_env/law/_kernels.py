@@ -241,9 +241,10 @@ def _span(grad, hess, mc, mu_floor, tau, grad_t, has_gt, h, mu):
     """h = −V diag(1/max(|μ|, floor)) Vᵀ q for the pencil (J, M), V M-orthonormal (T = I)."""
     nb, n = grad.shape[0], grad.shape[1]
     for b in prange(nb):
+        mb = b if mc.shape[0] > 1 else 0  # masses per env, or one row for all
         s = np.empty(n)
         for a in range(n):
-            s[a] = 1.0 / np.sqrt(mc[b, a])
+            s[a] = 1.0 / np.sqrt(mc[mb, a])
         c = np.empty((n, n))
         for a in range(n):
             for k in range(n):
@@ -269,3 +270,20 @@ def _span(grad, hess, mc, mu_floor, tau, grad_t, has_gt, h, mu):
 
 
 span_kernel = kernel(_span)
+
+
+def _block_curvature(hess, mass, out):
+    """Ascending eigenvalues (B, N, 2) of each robot's own block M_i⁻¹ J_ii (closed form)."""
+    nb, n = out.shape[0], out.shape[1]
+    for b in prange(nb):
+        for i in range(n):
+            a = hess[b, 2 * i, 2 * i] / mass[i]
+            c = hess[b, 2 * i + 1, 2 * i + 1] / mass[i]
+            off = 0.5 * (hess[b, 2 * i, 2 * i + 1] / mass[i] + hess[b, 2 * i + 1, 2 * i] / mass[i])
+            mid = 0.5 * (a + c)
+            rad = np.hypot(0.5 * (a - c), off)
+            out[b, i, 0] = mid - rad
+            out[b, i, 1] = mid + rad
+
+
+block_curvature_kernel = kernel(_block_curvature)

@@ -307,6 +307,18 @@ def _bcast(name: str, value: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
         ) from None
 
 
+def _cached(term: FieldTerm, key: object, make, *args):
+    """``make(*args)`` computed once per frozen ``term`` and ``key`` (read-only results)."""
+    cache = term.__dict__.setdefault("_jit_cache", {})
+    if key not in cache:
+        value = make(*args)
+        for v in value if isinstance(value, tuple) else (value,):
+            if isinstance(v, np.ndarray) and v.flags.writeable:
+                v.setflags(write=False)
+        cache[key] = value
+    return cache[key]
+
+
 def _rot(alpha: np.ndarray) -> np.ndarray:
     c, s = np.cos(alpha), np.sin(alpha)
     return np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)
@@ -537,10 +549,15 @@ class GoalAttraction(FieldTerm):
         pos = _check_pos(pos, n_rob, "GoalAttraction")
         b = pos.shape[0]
         t = _check_t(ctx, b, "GoalAttraction")
-        slots = self.slot_targets(t)
-        w = self.stiffness * (np.ones(n_rob) if self.weights is None else self.weights)
-        r = -1.0 if self.huber_radius is None else float(self.huber_radius)
         moving = self.target.moving
+        # the term is frozen: a static target's slots (per batch size) are computed once
+        slots = self.slot_targets(t) if moving else _cached(self, ("slots", b), self.slot_targets, t)
+        w = _cached(
+            self,
+            "w",
+            lambda: self.stiffness * (np.ones(n_rob) if self.weights is None else self.weights),
+        )
+        r = -1.0 if self.huber_radius is None else float(self.huber_radius)
         vel = self.target.velocity(t) if moving else slots[:, 0]
         gt = acc.grad_t if moving else acc.grad
         _jit.pick(_kernels.goal_kernel, b)(
@@ -798,16 +815,18 @@ class DisplacementFormation(FieldTerm):
     def accumulate(self, pos: np.ndarray, ctx: FieldContext, acc: _Accumulator) -> None:
         pos = _check_pos(pos, self.num_robots, "DisplacementFormation")
         b, ne = pos.shape[0], self.edges.shape[0]
+        params = _cached(
+            self,
+            ("bcast", b),
+            lambda: (
+                _bcast("DisplacementFormation.offsets", self.offsets, (b, ne, 2)),
+                _bcast("DisplacementFormation.weights", self.weights, (b, ne)),
+                _bcast("DisplacementFormation.scale", self.scale, (b,)),
+                _bcast("DisplacementFormation.rotation", self.rotation, (b,)),
+            ),
+        )
         _jit.pick(_kernels.displacement_kernel, b)(
-            pos,
-            self.edges,
-            _bcast("DisplacementFormation.offsets", self.offsets, (b, ne, 2)),
-            _bcast("DisplacementFormation.weights", self.weights, (b, ne)),
-            _bcast("DisplacementFormation.scale", self.scale, (b,)),
-            _bcast("DisplacementFormation.rotation", self.rotation, (b,)),
-            acc.val,
-            acc.grad,
-            acc.hess,
+            pos, self.edges, *params, acc.val, acc.grad, acc.hess
         )
 
 
@@ -848,14 +867,16 @@ class DistanceFormation(FieldTerm):
     def accumulate(self, pos: np.ndarray, ctx: FieldContext, acc: _Accumulator) -> None:
         pos = _check_pos(pos, self.num_robots, "DistanceFormation")
         b, ne = pos.shape[0], self.edges.shape[0]
+        params = _cached(
+            self,
+            ("bcast", b),
+            lambda: (
+                _bcast("DistanceFormation.distances", self.distances, (b, ne)),
+                _bcast("DistanceFormation.weights", self.weights, (b, ne)),
+            ),
+        )
         _jit.pick(_kernels.distance_kernel, b)(
-            pos,
-            self.edges,
-            _bcast("DistanceFormation.distances", self.distances, (b, ne)),
-            _bcast("DistanceFormation.weights", self.weights, (b, ne)),
-            acc.val,
-            acc.grad,
-            acc.hess,
+            pos, self.edges, *params, acc.val, acc.grad, acc.hess
         )
 
 

@@ -277,7 +277,7 @@ def _diagnose(
     else:
         jac_h, tangent = np.zeros((b, 0, 2 * n_rob)), None
     if tangent is None and _jit.enabled():
-        mc = np.broadcast_to(model.mass_coord, (b, 2 * n_rob))
+        mc = model.mass_coord[None]  # one row, shared by every env
         h, mu = _span_compiled(fe.grad, fe.hess, mc, p.mu_floor, p.tau, fe.grad_t)
     else:
         h, mu = span_direction(

@@ -182,9 +182,10 @@ def turn_rate(
 
 
 def speed_limits(omega: np.ndarray, spec: VehicleSpec) -> np.ndarray:
-    """Per-robot speed limit (B, N): v_max, and for differential drive w_max − |ω| b/2 (≥ 0)."""
+    """Per-robot speed limit (B, N), or (N,) when it does not depend on ω: v_max, and for
+    differential drive w_max − |ω| b/2 (≥ 0)."""
     if not spec.has_diff_drive:
-        return np.broadcast_to(spec.v_max, omega.shape)
+        return spec.v_max  # (N,): broadcasts against (B, N)
     dd = spec.kind == DIFF_DRIVE
     lim = np.broadcast_to(spec.v_max, omega.shape).copy()
     if np.any(dd):

@@ -205,3 +205,15 @@ def test_batch_rows_equal_single_rows():
         assert np.array_equal(one.hess[0], full.hess[b]) and np.array_equal(
             one.grad[0], full.grad[b]
         )
+
+
+def test_block_curvature_matches_closed_form():
+    from formation_env.envs.core import _eig2
+
+    _, h, m = _random_pencil(B, 2 * N, False)
+    out = np.empty((B, N, 2))
+    _jit.pick(_kernels.block_curvature_kernel, B)(h, m[0], out)
+    blocks = h.reshape(B, N, 2, N, 2)[:, np.arange(N), :, np.arange(N), :].transpose(1, 0, 2, 3)
+    np.testing.assert_allclose(out, _eig2(blocks / m[0][None, :, None, None]), rtol=1e-13, atol=1e-13)
+    want = np.linalg.eigvalsh(0.5 * (blocks + blocks.transpose(0, 1, 3, 2)) / m[0][None, :, None, None])
+    np.testing.assert_allclose(out, want, rtol=1e-10, atol=1e-10)

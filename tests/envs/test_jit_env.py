@@ -1,0 +1,72 @@
+"""The environment with compiled kernels against its numpy reference (FORMATION_ENV_JIT=0).
+
+The reward kernel must reproduce the numpy bookkeeping on random inputs (shared and
+per-robot rewards, goal subsets, the once-per-episode bonus), and whole rollouts of every
+scenario must agree with the reference to rounding over their first steps (the dynamics
+are chaotic over long horizons, so later steps are compared elsewhere only bit for bit
+within one backend).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import formation_env
+from formation_env import _jit
+from formation_env.envs.core import REWARD_TERMS, FormationCore
+
+pytestmark = pytest.mark.skipif(not _jit.enabled(), reason="numba kernels switched off")
+
+
+@pytest.mark.parametrize("shared", [True, False])
+@pytest.mark.parametrize("scenario", ["corridor", "towing_chain", "moving_goal"])
+@pytest.mark.parametrize("b", [1, 80])
+def test_reward_kernel_matches_numpy(monkeypatch, scenario, shared, b):
+    cfg = formation_env.load_config(scenario, {"reward.shared": shared, "reward.energy": 0.3})
+    core = FormationCore(cfg, b)
+    n, a = core.num_robots, core.action_dim
+    rng = np.random.default_rng(3)
+    tol = cfg.goal.tolerance
+    dist = rng.uniform(0, 3 * tol, (b, n))
+    dist[: b // 2] *= 0.2  # some rows at the goal
+    args = (
+        dist,
+        rng.uniform(0, 2, (b, n)),
+        rng.uniform(0, 2, (b, n)),
+        rng.uniform(0, 2 * cfg.episode.formation_tolerance, (b, n)) * (rng.uniform(size=(b, 1)) < 0.5),
+        rng.integers(0, 3, (b, n)),
+        rng.uniform(0, 1e-6, b),
+        rng.uniform(-1.5, 1.5, (b, n, a)),
+        rng.uniform(size=b) < 0.3,
+    )
+    terms, reward, success = core._rewards(*args)
+    ref_terms, ref_reward, ref_success = core._rewards_numpy(*args)
+    assert list(terms) == list(REWARD_TERMS) == list(ref_terms)
+    assert np.array_equal(success, ref_success)
+    for k in REWARD_TERMS:
+        np.testing.assert_allclose(terms[k], ref_terms[k], rtol=1e-12, atol=1e-12, err_msg=k)
+    np.testing.assert_allclose(reward, ref_reward, rtol=1e-12, atol=1e-12)
+    if b > 1:  # the inputs reach both outcomes
+        assert success.any() and not success.all()
+
+
+@pytest.mark.parametrize("scenario", formation_env.list_scenarios())
+def test_rollout_matches_numpy_reference(monkeypatch, scenario):
+    def rollout():
+        env = formation_env.parallel_env(scenario)
+        obs, _ = env.reset(seed=4)
+        rng = np.random.default_rng(4)
+        out = [np.stack([obs[a] for a in env.possible_agents])]
+        for _ in range(15):
+            act = {a: rng.uniform(-1, 1, env.action_space(a).shape).astype(np.float32) for a in env.agents}
+            obs, rew, *_ = env.step(act)
+            out.append(np.stack([obs[a] for a in env.possible_agents]))
+            out.append(np.array([rew[a] for a in env.possible_agents])[:, None])
+        return out
+
+    fast = rollout()
+    monkeypatch.setenv("FORMATION_ENV_JIT", "0")
+    ref = rollout()
+    for k, (x, y) in enumerate(zip(fast, ref)):
+        np.testing.assert_allclose(x, y, rtol=1e-5, atol=1e-5, err_msg=f"item {k}")
