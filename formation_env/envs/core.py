@@ -26,12 +26,13 @@ from formation_env.law import (
     Diagnosis,
     LawState,
     ObstacleGeometry,
-    diagnose,
     lambda_blocks,
-    law_step,
 )
 from formation_env.law import _kernels as _law_kernels
 from formation_env.law.constraints import stack_holonomic
+from formation_env.law.fields import FieldEval, trusted_inputs
+from formation_env.law.step import _diagnose as _law_diagnose
+from formation_env.law.step import _law_step
 from formation_env.scenario import Scenario, obstacle_specs
 
 __all__ = ["CoreState", "FormationCore", "StepOutput", "observation_layout"]
@@ -104,6 +105,57 @@ def _eig2(m: np.ndarray) -> np.ndarray:
     mid = 0.5 * (a + c)
     rad = np.hypot(0.5 * (a - c), off)
     return np.stack([mid - rad, mid + rad], -1)
+
+
+def _put_rows(full: np.ndarray | None, sub: np.ndarray | None, idx: np.ndarray, fill=0.0):
+    """``full`` with rows ``idx`` replaced by ``sub``; trailing axis 2 (K) padded to the larger size."""
+    if full is None or sub is None:
+        return None if full is None and sub is None else _missing_rows(full, sub, idx)
+    if full.ndim >= 3 and full.shape[2] != sub.shape[2]:
+        k = max(full.shape[2], sub.shape[2])
+        full, sub = _pad_k(full, k, fill), _pad_k(sub, k, fill)
+    out = full.copy()
+    out[idx] = sub
+    return out
+
+
+def _pad_k(a: np.ndarray, k: int, fill) -> np.ndarray:
+    if a.shape[2] == k:
+        return a
+    pad = np.full((a.shape[0], a.shape[1], k - a.shape[2], *a.shape[3:]), fill, dtype=a.dtype)
+    return np.concatenate([a, pad], axis=2)
+
+
+def _missing_rows(full, sub, idx):
+    raise FormationError("internal: cannot merge a diagnosis with and without ∂g/∂t")
+
+
+def _merge_diagnosis(full: Diagnosis, sub: Diagnosis, idx: np.ndarray) -> Diagnosis:
+    """``full`` with the rows ``idx`` taken from ``sub`` (a diagnosis of just those rows)."""
+    f, g = full.fields, sub.fields
+    fields = FieldEval(
+        _put_rows(f.value, g.value, idx),
+        _put_rows(f.grad, g.grad, idx),
+        _put_rows(f.hess, g.hess, idx),
+        _put_rows(f.grad_t, g.grad_t, idx),
+    )
+    geo = None
+    if full.geometry is not None:
+        a, c = full.geometry, sub.geometry
+        geo = ObstacleGeometry(
+            _put_rows(a.distance, c.distance, idx, np.inf),
+            _put_rows(a.normal, c.normal, idx),
+            _put_rows(a.rho, c.rho, idx, np.inf),
+            _put_rows(a.mask, c.mask, idx, False),
+        )
+    return Diagnosis(
+        fields,
+        geo,
+        _put_rows(full.jac, sub.jac, idx),
+        _put_rows(full.tangent, sub.tangent, idx),
+        _put_rows(full.h, sub.h, idx),
+        _put_rows(full.mu, sub.mu, idx),
+    )
 
 
 def _signed_log(x: np.ndarray) -> np.ndarray:
@@ -232,22 +284,45 @@ class FormationCore:
 
     def _diagnose(self, law: LawState, goal, shift, stiffness):
         """h, μ and the per-robot curvature at a state (the observation's local-minimum signal)."""
-        d = diagnose(
-            self.model,
-            law,
-            fields=self._fields(goal, shift, stiffness),
-            geometry_fn=self._geometry_fn(),
-        )
-        b, n = law.pos.shape[:2]
+        with trusted_inputs():  # the core's own state: shapes and finiteness hold by construction
+            d = _law_diagnose(
+                self.model, self._fields(goal, shift, stiffness), law.pos, law.t, self._geometry_fn()
+            )
+        return d.h, d.mu, self._curvature(d.fields.hess), d
+
+    def _curvature(self, hess: np.ndarray) -> np.ndarray:
+        """(B, N, 2) eigenvalues of each robot's own block M_i⁻¹ J_ii of the Hessian (B, 2N, 2N)."""
+        b, n = hess.shape[0], self.num_robots
         if _jit.enabled():
             curv = np.empty((b, n, 2))
-            _jit.pick(_law_kernels.block_curvature_kernel, b)(d.fields.hess, self.model.mass, curv)
-            return d.h, d.mu, curv, d
-        hb = d.fields.hess.reshape(b, n, 2, n, 2)[:, np.arange(n), :, np.arange(n), :].transpose(
-            1, 0, 2, 3
-        )
-        curv = _eig2(hb / self.model.mass[None, :, None, None])
-        return d.h, d.mu, curv, d
+            _jit.pick(_law_kernels.block_curvature_kernel, b)(hess, self.model.mass, curv)
+            return curv
+        hb = hess.reshape(b, n, 2, n, 2)[:, np.arange(n), :, np.arange(n), :].transpose(1, 0, 2, 3)
+        return _eig2(hb / self.model.mass[None, :, None, None])
+
+    def _rediagnose(self, state, law, goal, shift, stiff, idx):
+        """:meth:`_diagnose` of ``law`` where rows ``idx`` changed: the other rows keep
+        ``state``'s diagnosis, which is of the same state (a batch row never depends on another)."""
+        b = law.pos.shape[0]
+        diag = state.diag
+        if diag is None or idx.size * 32 > b or self.mode == "shaping":
+            return self._diagnose(law, goal, shift, stiff)
+        geo_fn = None
+        if self._needs_geometry:  # the one-row world answers for one row at a time
+            geo_fn = functools.partial(self._spawn_world.geometry, influence=self._obstacle_reach)
+            geo_fn.trusted_output = True
+        h, mu, curv = state.h.copy(), state.mu.copy(), state.local_curv.copy()
+        for r in idx:
+            sl = slice(r, r + 1)
+            with trusted_inputs():
+                d = _law_diagnose(
+                    self.model, self.scenario.fields(goal[sl].copy()), law.pos[sl], law.t[sl], geo_fn
+                )
+            if d.mu.shape[1] != mu.shape[1]:  # a different tangent dimension: no merge
+                return self._diagnose(law, goal, shift, stiff)
+            diag = _merge_diagnosis(diag, d, np.array([r]))
+            h[r], mu[r], curv[r] = d.h[0], d.mu[0], self._curvature(d.fields.hess)[0]
+        return h, mu, curv, diag
 
     def targets(self, state: CoreState) -> np.ndarray:
         """(B, N, 2) each robot's slot target now (goal + slot + shaping offset)."""
@@ -364,7 +439,7 @@ class FormationCore:
         stiff = state.stiffness.copy()
         stiff[rows] = 1.0
         law = LawState(pos, heading, t, vel)
-        h, mu, curv, geo = self._diagnose(law, goal, shift, stiff)
+        h, mu, curv, geo = self._rediagnose(state, law, goal, shift, stiff, idx)
         keep = ~rows
         steps = np.where(keep, state.steps, 0)
         goal_now = self.scenario.goal_position(goal, t)
@@ -405,15 +480,16 @@ class FormationCore:
         fields = self._fields(state.goal, shift, stiff)
         old = state.law
         reuse = state.diag if self.mode != "shaping" else None  # shaping changes φ_int, so h too
-        new, info = law_step(
-            self.model,
-            old,
-            lam=dec.get("lam"),
-            vel_override=dec.get("vel_override"),
-            fields=fields,
-            geometry_fn=self._geometry_fn(),
-            diagnosis=reuse,
-        )
+        with trusted_inputs():  # decoded actions are finite (checked by the API layer) and shaped
+            new, info = _law_step(
+                self.model,
+                old,
+                dec.get("lam"),
+                dec.get("vel_override"),
+                tuple(fields),
+                self._geometry_fn(),
+                reuse,
+            )
         res = self.world.resolve(
             old.pos, new.pos, old.t, new.t, self.model.groups, self.model.project
         )
@@ -540,15 +616,33 @@ class FormationCore:
         return terms, sum(terms.values()), success
 
     # ------------------------------------------------------------------ observations
-    def observe(self, state: CoreState) -> np.ndarray:
-        """Observations (B, N, obs_dim) float32; the layout is :func:`observation_layout`."""
+    @property
+    def observes_rows(self) -> bool:
+        """Whether :meth:`observe` can take a subset of rows (not with lidar: the world casts for all)."""
+        return self.config.observation.lidar.rays == 0
+
+    def observe(self, state: CoreState, rows: np.ndarray | None = None) -> np.ndarray:
+        """Observations (B, N, obs_dim) float32; the layout is :func:`observation_layout`.
+
+        ``rows`` (indices, only where :attr:`observes_rows`): observe just those rows.
+        """
         cfg = self.config
+        if rows is not None:
+            if not self.observes_rows:
+                raise FormationError("observe: rows need observation.lidar.rays == 0")
+            law = state.law
+            state = CoreState(
+                LawState(law.pos[rows], law.heading[rows], law.t[rows], law.vel[rows]),
+                state.goal[rows], state.steps[rows], state.distance[rows], state.shift[rows],
+                state.stiffness[rows], state.h[rows], state.mu[rows], state.local_curv[rows],
+                None, state.success[rows], state.episode_return[rows],
+            )
         law = state.law
         pos = law.pos
         b, n = pos.shape[:2]
         goal_now = self.scenario.goal_position(state.goal, law.t)
         out = np.empty((b, n, self.obs_dim))
-        out[..., 0:2] = pos - self.targets(state)
+        out[..., 0:2] = pos - (goal_now[:, None, :] + self.scenario.slots[None] + state.shift)
         out[..., 2:4] = pos - goal_now[:, None, :]
         out[..., 4:6] = law.vel
         out[..., 6] = np.cos(law.heading)

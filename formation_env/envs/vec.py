@@ -133,7 +133,11 @@ class FormationVecEnv(VecEnv):
         self.last_success = self._state.success.copy()
         if np.any(done_rows):
             self._state = self.core.reset(self._state, done_rows, self._rngs)
-            obs = self.core.observe(self._state)
+            idx = np.flatnonzero(done_rows)
+            if self.core.observes_rows and idx.size * 4 <= self.batch:
+                obs[idx] = self.core.observe(self._state, idx)  # the other rows are unchanged
+            else:
+                obs = self.core.observe(self._state)
         return obs.reshape(self.num_envs, -1), rewards, dones, infos
 
     # ------------------------------------------------------------------ VecEnv plumbing

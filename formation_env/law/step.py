@@ -389,7 +389,7 @@ def _stage(
     d = diag if diag is not None else _diagnose(model, fields, pos, t, geometry_fn)
     fe, jac_h, h, mu = d.fields, d.jac, d.h, d.mu
     base = h if vel_override is None else vel_override
-    vel_des = base if lam is None else np.einsum("bnij,bnj->bni", lam, base)  # step 4
+    vel_des = base if lam is None else (lam @ base[..., None])[..., 0]  # step 4
     # step 5: every velocity-level row at once
     veh = model.vehicles
     lin_form = [c.rows(pos, heading) for c in model.velocity if c.linear]
@@ -417,7 +417,7 @@ def _stage(
     vel = proj.vel.reshape(b, n_rob, 2)
     force = (mc * (proj.vel - vd)).reshape(b, n_rob, 2)
     # step 6: one saturation factor per constrained group (keeps every homogeneous row)
-    speed = np.linalg.norm(vel, axis=-1)
+    speed = np.hypot(vel[..., 0], vel[..., 1])
     sat = _group_saturation(
         speed, speed_limits(omega, veh), model.groups, model.groups.max() + 1 == n_rob
     )

@@ -110,3 +110,66 @@ def test_supersuit_conversion_path():
         "MlpPolicy", venv, n_steps=16, batch_size=48, n_epochs=1, device="cpu"
     )  # no seed=: see README
     model.learn(96)
+
+
+@pytest.mark.parametrize("scenario", ["corridor", "paper_circle", "moving_goal", "towing_chain"])
+def test_partial_reset_keeps_a_consistent_diagnosis(scenario):
+    """Resetting a few rows re-diagnoses only those; the merged diagnosis equals a full one."""
+    from formation_env.envs.core import FormationCore
+
+    b = 64  # two reset rows of 64: re-diagnosed one by one and merged
+    core = FormationCore(formation_env.load_config(scenario), b)
+    rngs = [np.random.default_rng(s) for s in range(b)]
+    state = core.initial_state(rngs)
+    act = np.random.default_rng(0).uniform(-1, 1, (b, core.num_robots, core.action_dim))
+    for _ in range(3):
+        state, _ = core.step(state, act)
+    rows = np.zeros(b, bool)
+    rows[[1, 40]] = True
+    state = core.reset(state, rows, rngs)
+    h, mu, curv, diag = core._diagnose(state.law, state.goal, state.shift, state.stiffness)
+    assert np.array_equal(h, state.h) and np.array_equal(mu, state.mu)
+    assert np.array_equal(curv, state.local_curv)
+    assert np.array_equal(diag.fields.grad, state.diag.fields.grad)
+    assert np.array_equal(diag.fields.hess, state.diag.fields.hess)
+    if diag.geometry is not None:
+        m = diag.geometry.mask
+        k = m.shape[2]
+        assert np.array_equal(m, state.diag.geometry.mask[:, :, :k])
+        assert not state.diag.geometry.mask[:, :, k:].any()
+        assert np.array_equal(diag.geometry.distance[m], state.diag.geometry.distance[:, :, :k][m])
+
+
+def test_observe_rows_equals_rows_of_observe():
+    from formation_env.envs.core import FormationCore
+
+    core = FormationCore(formation_env.load_config("moving_goal"), 6)
+    state = core.initial_state([np.random.default_rng(s) for s in range(6)])
+    state, _ = core.step(state, np.full((6, core.num_robots, core.action_dim), 0.3))
+    idx = np.array([0, 4])
+    assert np.array_equal(core.observe(state, idx), core.observe(state)[idx])
+    lidar = FormationCore(formation_env.load_config("corridor", {"observation.lidar.rays": 8}), 2)
+    assert not lidar.observes_rows
+    with pytest.raises(formation_env.errors.FormationError, match="lidar"):
+        lidar.observe(lidar.initial_state([np.random.default_rng(0)] * 2), idx[:1])
+
+
+def test_one_row_resetting_in_a_large_batch():
+    """A lone auto-reset row is re-diagnosed and re-observed alone; the result equals a full pass."""
+    import dataclasses
+
+    b = 64
+    venv = formation_env.make_vec_env("corridor", b, seed=3, overrides={"episode.max_cycles": 50})
+    venv.reset()
+    acts = np.random.default_rng(2).uniform(-1, 1, (b * 4, 2)).astype(np.float32)
+    venv.step(acts)
+    steps = venv._state.steps.copy()
+    steps[5] = 49  # row 5 reaches max_cycles at the next step
+    venv._state = dataclasses.replace(venv._state, steps=steps)
+    obs, _, dones, infos = venv.step(acts)
+    assert dones.reshape(b, 4)[:, 0].tolist() == [k == 5 for k in range(b)]
+    assert "terminal_observation" in infos[5 * 4]
+    np.testing.assert_array_equal(obs, venv.core.observe(venv._state).reshape(b * 4, -1))
+    st = venv._state
+    h, mu, curv, _ = venv.core._diagnose(st.law, st.goal, st.shift, st.stiffness)
+    assert np.array_equal(h, st.h) and np.array_equal(mu, st.mu) and np.array_equal(curv, st.local_curv)
