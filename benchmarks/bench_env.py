@@ -4,7 +4,7 @@
 
 Steps each env with random actions (sampled up front, so sampling is not timed) and
 auto-reset, and prints env-steps/s (one step = all agents acting once), the median of
-repeats, with the ratio against MPE2 at the nearest agent count. MPE2 is measured only if
+repeats, with the ratio against MPE2 at the same agent count. MPE2 is measured only if
 installed (``pip install mpe2``).
 """
 
@@ -50,7 +50,7 @@ def main() -> None:
     try:
         from mpe2 import simple_spread_v3
 
-        for n in (3, 10, 20):
+        for n in (3, 4, 10, 20):
             mpe[n] = _throughput(
                 lambda n=n: simple_spread_v3.parallel_env(N=n, max_cycles=25, continuous_actions=True),
                 args.steps, args.repeats,
@@ -58,17 +58,28 @@ def main() -> None:
             rows.append(["mpe2 simple_spread", n, f"{mpe[n]:,.0f}", "1.00"])
     except ImportError:
         pass
-    for name, n, ref in (("corridor", 4, 3), ("paper_circle", 3, 3), ("unicycle_line", 3, 3), ("swarm", 20, 20)):
-        rate = _throughput(lambda name=name: formation_env.parallel_env(name), args.steps, args.repeats)
-        ratio = f"{rate / mpe[ref]:.2f} (vs {ref})" if ref in mpe else "n/a"
-        rows.append([f"formation_env {name}", n, f"{rate:,.0f}", ratio])
+    runs = (
+        ("corridor", 4, None),
+        ("corridor", 3, {"robots.count": 3}),
+        ("paper_circle", 3, None),
+        ("unicycle_line", 3, None),
+        ("swarm", 10, {"robots.count": 10}),
+        ("swarm", 20, None),
+    )
+    for name, n, ov in runs:
+        rate = _throughput(
+            lambda name=name, ov=ov: formation_env.parallel_env(name, overrides=ov), args.steps, args.repeats
+        )
+        ratio = f"{rate / mpe[n]:.2f}" if n in mpe else "n/a"
+        label = f"formation_env {name}" + (f" ({n} robots)" if ov else "")
+        rows.append([label, n, f"{rate:,.0f}", ratio])
     import sys
     from pathlib import Path
 
     sys.path.insert(0, str(Path(__file__).resolve().parent))
     from _util import print_table
 
-    print_table(["env", "agents", "env-steps/s", "ratio vs MPE2"], rows)
+    print_table(["env", "agents", "env-steps/s", "ratio vs MPE2 at the same agent count"], rows)
 
 
 if __name__ == "__main__":

@@ -12,20 +12,29 @@ shows medians over the rollout of the best of a few calls per step (every query 
 function, so repeating it on the same inputs is fair and filters out a busy machine).
 "geom share" is the fraction of the step spent in World.geometry, "world share" in all world
 queries (geometry + resolve [+ lidar]). Rows for the pymunk backend show what the fast path
-saves. Run:
+saves.
+
+A second table compares the numpy reference of the fast backend (FORMATION_ENV_JIT=0) with
+the compiled numba kernels (formation_env.world._kernels) query by query on corridor-like
+geometry (4 robots between two thick segment walls, 3 circles; configs/corridor.yaml):
+median of repeated calls on the same inputs, and the speed-up. Run:
 
     python benchmarks/bench_world.py [--steps 20] [--repeats 3] [--batches 1 64 1024] [--no-pymunk]
+        [--jit-batches 1 1024] [--jit-only]
 """
 
 from __future__ import annotations
 
 import argparse
 import functools
+import os
 import time
 import timeit
 
 import numpy as np
+from _util import median_time
 
+from formation_env import _jit
 from formation_env.law import (
     FormationModel,
     GoalAttraction,
@@ -125,6 +134,71 @@ def bench_batch(
     return {key: float(np.median(val)) for key, val in rows.items()}
 
 
+CORRIDOR = [
+    SegmentObstacle([-1.5, 1.8], [13.5, 1.8], thickness=0.1),
+    SegmentObstacle([-1.5, -1.8], [13.5, -1.8], thickness=0.1),
+    CircleObstacle([3.5, 1.0], 0.3),
+    CircleObstacle([6.0, -1.0], 0.3),
+    CircleObstacle([8.5, 1.0], 0.3),
+]
+
+
+def bench_jit(b: int, repeats: int, min_time: float) -> dict[str, tuple[float, float]]:
+    """(numpy, compiled) µs per call of each fast-backend query on the corridor, B = ``b``."""
+    world = World(CORRIDOR, RADIUS, b)
+    rng = np.random.default_rng(1)
+    pos = np.stack([rng.uniform(-1.0, 13.0, (b, N)), rng.uniform(-1.5, 1.5, (b, N))], axis=-1)
+    for _ in range(200):  # spawn outside the obstacles and apart
+        bad = (world.clearance(pos, 0.0) < 0.05) | (world.robot_contacts(pos) > 0)
+        if not bad.any():
+            break
+        pos[bad] = np.stack(
+            [rng.uniform(-1.0, 13.0, bad.sum()), rng.uniform(-1.5, 1.5, bad.sum())], axis=-1
+        )
+    new = pos + rng.normal(scale=0.05, size=pos.shape)  # v_max · dt = 0.05 in the corridor
+    heading = rng.uniform(-np.pi, np.pi, (b, N))
+    groups = np.arange(N)
+    queries = {
+        "geometry": lambda: world.geometry(pos, 0.0, 0.8),
+        "clearance": lambda: world.clearance(pos, 0.0),
+        "robot_contacts": lambda: world.robot_contacts(pos),
+        "resolve": lambda: world.resolve(pos, new, 0.0, 0.05, groups),
+        "lidar16": lambda: world.lidar(pos, heading, 0.0, 16, 3.0),
+    }
+    out = {}
+    saved = os.environ.get("FORMATION_ENV_JIT")
+    try:
+        for name, fn in queries.items():
+            times = []
+            for flag in ("0", "1"):
+                os.environ["FORMATION_ENV_JIT"] = flag
+                times.append(1e6 * median_time(fn, repeats=repeats, min_time=min_time))
+            out[name] = (times[0], times[1])
+    finally:
+        if saved is None:
+            os.environ.pop("FORMATION_ENV_JIT", None)
+        else:
+            os.environ["FORMATION_ENV_JIT"] = saved
+    return out
+
+
+def print_jit(batches: list[int], repeats: int, min_time: float) -> None:
+    print(
+        f"fast backend, numpy reference vs compiled kernels: corridor (N = {N}, 2 segment walls "
+        f"+ 3 circles), µs per call, median of {repeats} repeats"
+    )
+    if not _jit.enabled():
+        print("  (numba missing or FORMATION_ENV_JIT=0: compiled kernels unavailable)\n")
+        return
+    head = f"{'query':>14} {'B':>5} | {'numpy':>9} {'compiled':>9} | {'speed-up':>8}"
+    print(head)
+    print("-" * len(head))
+    for b in batches:
+        for name, (t_np, t_jit) in bench_jit(b, repeats, min_time).items():
+            print(f"{name:>14} {b:>5} | {t_np:>9.1f} {t_jit:>9.1f} | {t_np / t_jit:>7.1f}x")
+    print()
+
+
 def raw_pymunk_costs() -> dict[str, float]:
     """µs per pymunk call on one row's Space (8 obstacles, robots present)."""
     world = World(OBSTACLES, RADIUS, 1)
@@ -158,7 +232,12 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--batches", type=int, nargs="+", default=[1, 64, 1024])
     ap.add_argument("--no-pymunk", action="store_true", help="skip the pymunk-backend rows")
+    ap.add_argument("--jit-batches", type=int, nargs="+", default=[1, 1024])
+    ap.add_argument("--jit-only", action="store_true", help="only the numpy-vs-compiled table")
     args = ap.parse_args()
+    print_jit(args.jit_batches, max(args.repeats, 5), 0.2)
+    if args.jit_only:
+        return
     print(
         f"N = {N} robots, {len(OBSTACLES)} obstacles ({sum(len(o.elements(0)) for o in OBSTACLES)} "
         f"distance-field terms); ms per env-step for the whole batch: median over a {args.steps}-step "

@@ -17,6 +17,10 @@ at once, the questions pymunk answers one call at a time:
 
 Moving parts are handled by a per-row, per-part translation ``disp`` (B, P, 2).
 Tests check both against pymunk on thousands of random points.
+
+With the compiled kernels on (:func:`formation_env._jit.enabled`), :func:`part_distances`,
+:func:`pair_query`, :func:`pair_toi` and :func:`ray_cast` run the numba kernels of
+:mod:`formation_env.world._kernels`; the numpy code here is their reference.
 """
 
 from __future__ import annotations
@@ -24,6 +28,9 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+
+from formation_env import _jit
+from formation_env.world import _kernels
 
 __all__ = [
     "CAPSULE",
@@ -254,7 +261,33 @@ def part_distances(
 
     Normals and curvature radii, needed only for a few pairs, come from :func:`pair_query`.
     """
+    if _jit.enabled():
+        return _compiled_part_distances(table, points, disp, cutoff)
     return _part_distances(table, points, disp, cutoff, details=False)[0]
+
+
+def _contiguous(a) -> np.ndarray:
+    return np.ascontiguousarray(a, dtype=np.float64)
+
+
+def _disp_arg(disp: np.ndarray | None) -> tuple[np.ndarray, bool]:
+    """``disp`` as a kernel argument: (array, moving)."""
+    if disp is None:
+        return _kernels.NO_DISP, False
+    return _contiguous(disp), True
+
+
+def _compiled_part_distances(table, points, disp, cutoff) -> np.ndarray:
+    points = _contiguous(points)
+    b, n = points.shape[:2]
+    if cutoff is None:
+        cut = np.full((b, n), np.inf)
+    else:
+        cut = _contiguous(np.broadcast_to(np.asarray(cutoff, dtype=np.float64), (b, n)))
+    d, moving = _disp_arg(disp)
+    out = np.empty((b, n, table.num_parts))
+    _jit.pick(_kernels.part_distances_kernel, b)(*_kernels.pack(table), points, d, moving, cut, out)
+    return out
 
 
 def _part_distances(
@@ -325,6 +358,13 @@ def pair_query(table: PartTable, part: np.ndarray, x: np.ndarray, normals: bool 
     polygon's core: ``inf`` (else ``None`` for both).
     """
     m = part.shape[0]
+    if _jit.enabled():
+        dist, normal, rho = np.empty(m), np.empty((m, 2)), np.empty(m)
+        _jit.pick(_kernels.pairs_kernel, m)(
+            *_kernels.pack(table), np.ascontiguousarray(part, dtype=np.intp), _contiguous(x),
+            dist, normal, rho,
+        )  # fmt: skip
+        return (dist, normal, rho) if normals else (dist, None, None)
     dist = np.empty(m)
     normal = np.zeros((m, 2)) if normals else None
     rho = np.full(m, np.inf) if normals else None
@@ -451,6 +491,13 @@ def pair_toi(
     (pymunk's ``Shape.segment_query`` conventions; ``inflate`` = 0 is a ray cast).
     """
     inflate = np.broadcast_to(np.asarray(inflate, dtype=np.float64), part.shape)
+    if _jit.enabled():
+        out = np.empty(part.shape[0])
+        _jit.pick(_kernels.pair_toi_kernel, part.shape[0])(
+            *_kernels.pack(table), np.ascontiguousarray(part, dtype=np.intp), _contiguous(origin),
+            _contiguous(direction), _contiguous(inflate), out,
+        )  # fmt: skip
+        return out
     s = _first_contact(table, part, _cx(origin), _cx(direction), table.radius[part] + inflate)
     inside = pair_query(table, part, origin)[0] <= inflate
     s = np.where(inside, 0.0, s)
@@ -481,6 +528,13 @@ def ray_cast(
     b, n, k = origin.shape[0], origin.shape[1], int(num_rays)
     out = np.ones((b, n, k))
     if table.num_parts == 0:
+        return out
+    if _jit.enabled():
+        d, moving = _disp_arg(disp)
+        _jit.pick(_kernels.rays_kernel, b)(
+            *_kernels.pack(table), _contiguous(origin), _contiguous(angle0), float(step),
+            float(max_range), d, moving, out,
+        )  # fmt: skip
         return out
     # ray directions by the angle-addition formulas: trigonometry on (B, N) and (K,) only
     c0, s0 = np.cos(angle0)[..., None], np.sin(angle0)[..., None]

@@ -17,6 +17,7 @@ the pymunk bodies are re-placed from ``t`` before every query, never advanced by
 from __future__ import annotations
 
 import functools
+import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -24,14 +25,18 @@ from typing import Any
 import numpy as np
 import pymunk
 
+from formation_env import _jit
 from formation_env.errors import GeometryError, ShapeError
 from formation_env.law._checks import as_float_array
 from formation_env.law.fields import ObstacleGeometry
+from formation_env.world import _kernels
 from formation_env.world.fast import (
     CAPSULE,
     CIRCLE,
     POLY,
     PartTable,
+    _contiguous,
+    _disp_arg,
     _part_distances,
     _ray_circles,
     pair_query,
@@ -94,6 +99,22 @@ class Resolution:
 
 
 def _group_labels(groups: object, n: int) -> np.ndarray:
+    if type(groups) is np.ndarray and groups.shape == (n,):
+        key = (groups.dtype.str, groups.tobytes())
+        got = _LABELS.get(key)
+        if got is None:
+            got = _group_labels_checked(groups, n)
+            if len(_LABELS) > 64:
+                _LABELS.clear()
+            _LABELS[key] = got
+        return got.copy()
+    return _group_labels_checked(groups, n)
+
+
+_LABELS: dict = {}  # labels of recently seen (valid) group arrays
+
+
+def _group_labels_checked(groups: object, n: int) -> np.ndarray:
     g = np.asarray(groups)
     if g.shape != (n,) or not np.issubdtype(g.dtype, np.integer):
         raise ShapeError(
@@ -262,6 +283,7 @@ class World:
         self._part_mover = np.array(
             [mover_of_element.get(int(e), -1) for e in part_element], dtype=np.intp
         )
+        self._part_moves = self._part_mover >= 0
         self._part_obstacle = np.array(
             [self.elements[e].index for e in part_element], dtype=np.intp
         )
@@ -327,9 +349,18 @@ class World:
     # ------------------------------------------------------------------ argument checks
 
     def _pos(self, name: str, pos: object) -> np.ndarray:
+        if (
+            type(pos) is np.ndarray
+            and pos.dtype == np.float64
+            and pos.shape == (self.num_envs, self.num_robots, 2)
+            and math.isfinite(pos.sum())
+        ):
+            return pos  # what as_float_array returns for a valid float64 array (and no error)
         return as_float_array(name, pos, (self.num_envs, self.num_robots, 2))
 
     def _time(self, name: str, t: object) -> np.ndarray:
+        if type(t) in (float, int) and -1e300 < t < 1e300:
+            return np.full(self.num_envs, float(t))  # the scalar case below, without its checks
         arr = as_float_array(name, t)
         if arr.ndim == 0:
             return np.full(self.num_envs, float(arr))
@@ -552,6 +583,15 @@ class World:
         pos = self._pos("pos", pos)
         t = self._time("t", t)
         backend = self._backend(backend or self.backend)
+        if backend == "fast" and _jit.enabled():
+            d, moving = _disp_arg(self.part_displacement(t))
+            b_ = pos.shape[0]
+            return ObstacleGeometry(
+                *_jit.pick(_kernels.geometry_kernel, b_)(
+                    *_kernels.pack(self.table), self._element_parts, _contiguous(pos), d, moving,
+                    self.robot_radius, float(influence),
+                )
+            )  # fmt: skip
         rr = self.robot_radius[None, :]
         cut = np.broadcast_to(float(influence) + rr, pos.shape[:2])
         if backend == "pymunk":
@@ -605,6 +645,14 @@ class World:
         """(B, N) smallest clearance (surface distance − robot radius) of each robot; inf without obstacles."""
         if self._backend(backend or self.backend) == "pymunk":
             dist = self.element_distances(pos, t, backend="pymunk")[0]
+        elif _jit.enabled():
+            pos = self._pos("pos", pos)
+            d, moving = _disp_arg(self.part_displacement(self._time("t", t)))
+            out = np.empty(pos.shape[:2])
+            _jit.pick(_kernels.clearance_kernel, pos.shape[0])(
+                *_kernels.pack(self.table), _contiguous(pos), d, moving, self.robot_radius, out
+            )
+            return out
         else:
             dist = part_distances(
                 self.table, self._pos("pos", pos), self.part_displacement(self._time("t", t))
@@ -749,6 +797,12 @@ class World:
         pos = self._pos("pos", pos)
         backend = self._backend(backend or self.backend)
         n = self.num_robots
+        if backend == "fast" and _jit.enabled():
+            out = np.empty((pos.shape[0], n), dtype=np.int64)
+            _jit.pick(_kernels.contacts_kernel, pos.shape[0])(
+                _contiguous(pos), self.robot_radius, out
+            )
+            return out
         if backend == "fast":
             gap = np.linalg.norm(pos[:, :, None] - pos[:, None], axis=-1)
             touch = gap < self.robot_radius[:, None] + self.robot_radius[None, :]
@@ -843,6 +897,15 @@ class World:
         """
         tab = self.table
         b_, n_ = start.shape[:2]
+        if backend == "fast" and c_start is None and length is None and _jit.enabled():
+            d0, moving = _disp_arg(disp0)
+            d1, _ = _disp_arg(disp1)
+            alpha, part = _jit.pick(_kernels.sweep_kernel, b_)(
+                *_kernels.pack(tab), self._part_moves, _contiguous(start), _contiguous(end),
+                d0, d1, moving, self.robot_radius, self.skin, _contiguous(radius),
+                np.ascontiguousarray(active, dtype=bool),
+            )  # fmt: skip
+            return alpha, part
         rr = self.robot_radius[None, :]
         dd = None if disp0 is None else disp1 - disp0
         if length is None:
@@ -943,7 +1006,6 @@ class World:
         b_, n_ = old.shape[:2]
         ng = int(gl.max()) + 1
         skin = self.skin
-        rr = self.robot_radius[None, :]
         collided = np.zeros((b_, n_), dtype=bool)
         obstacle = np.full((b_, n_), -1, dtype=np.intp)
         pushed = np.zeros((b_, n_), dtype=bool)
@@ -952,33 +1014,18 @@ class World:
             return Resolution(new.copy(), collided, np.ones((b_, n_)), obstacle, pushed, crushed)
         tab = self.table
         disp0, disp1 = self.part_displacement(t0), self.part_displacement(t1)
-        delta = new - old
-        dd = None if disp0 is None else disp1 - disp0
-        length = self._path_lengths(delta, dd)
-        cut = rr + self._max_path(delta, dd) + 3 * skin
-        c0p = part_distances(tab, old, disp0, cut) - rr[..., None]
-        # rule 1, contact zone: the distance to a convex part is convex along a line, so a
-        # robot touching a part and not moving into it can only gain clearance from it.
-        # Only the (few) pairs in the zone are looked at: everywhere else the margin is the skin.
-        zb, zn, zp = np.nonzero(c0p < _ZONE * skin)
-        c0 = np.full((b_, n_), np.inf)  # the smallest clearance, where it is below the zone
-        np.minimum.at(c0, (zb, zn), c0p[zb, zn, zp])
-        inward = np.zeros((b_, n_), dtype=bool)
-        part_in = np.full((b_, n_), -1, dtype=np.intp)
-        if len(zb):
-            x_rest = old[zb, zn] if disp0 is None else old[zb, zn] - disp0[zb, zp]
-            _, n0, _ = pair_query(tab, zp, x_rest, normals=True)
-            rel_z = delta[zb, zn] if dd is None else delta[zb, zn] - dd[zb, zp]
-            into = np.sum(n0 * rel_z, axis=-1) < -1e-9 * length[zb, zn, zp]
-            inward[zb[into], zn[into]] = True
-            part_in[zb[into], zn[into]] = zp[into]
-        margin = np.full((b_, n_), skin)
-        close = c0 < _ZONE * skin
-        margin[close] = c0[close] - np.maximum(0.5 * np.abs(c0[close]), 1e-12)
-        radius = np.maximum(rr + margin, 0.0)
-        alpha, part = self._sweep(old, new, disp0, disp1, radius, ~inward, backend, c0p, length)
-        alpha[inward] = 0.0
-        part[inward] = part_in[inward]
+        if backend == "fast" and _jit.enabled():
+            d0, moving = _disp_arg(disp0)
+            d1, _ = _disp_arg(disp1)
+            c0, radius, alpha, part, _, _ = _jit.pick(_kernels.resolve_start_kernel, b_)(
+                *_kernels.pack(tab), self._part_moves, _contiguous(old), _contiguous(new),
+                d0, d1, moving, self.robot_radius, skin, _ZONE,
+            )  # fmt: skip
+            if not (np.any(alpha < 1.0) or np.any(c0 < 0.0)):
+                # nobody stopped and nobody started overlapping: rules 2 and 3 change nothing
+                return Resolution(new.copy(), collided, alpha, obstacle, pushed, crushed)
+        else:
+            c0, radius, alpha, part = self._resolve_start(old, new, disp0, disp1, backend)
         hit = alpha < 1.0
         collided |= hit
         obstacle[hit] = self._part_obstacle[part[hit]]
@@ -1030,6 +1077,43 @@ class World:
             collided |= touched
             obstacle[touched] = self._part_obstacle[hits[touched]]
         return Resolution(pos, collided, fraction, obstacle, pushed, crushed)
+
+    def _resolve_start(self, old, new, disp0, disp1, backend):
+        """Rule 1 of :meth:`resolve` (numpy; the reference of ``_kernels.resolve_start_kernel``):
+        the smallest start clearance below the contact zone ``c0`` (B, N) (inf elsewhere), the
+        swept radius (B, N), and the sweep's ``alpha``, ``part`` (B, N)."""
+        tab = self.table
+        skin = self.skin
+        b_, n_ = old.shape[:2]
+        rr = self.robot_radius[None, :]
+        delta = new - old
+        dd = None if disp0 is None else disp1 - disp0
+        length = self._path_lengths(delta, dd)
+        cut = rr + self._max_path(delta, dd) + 3 * skin
+        c0p = part_distances(tab, old, disp0, cut) - rr[..., None]
+        # rule 1, contact zone: the distance to a convex part is convex along a line, so a
+        # robot touching a part and not moving into it can only gain clearance from it.
+        # Only the (few) pairs in the zone are looked at: everywhere else the margin is the skin.
+        zb, zn, zp = np.nonzero(c0p < _ZONE * skin)
+        c0 = np.full((b_, n_), np.inf)  # the smallest clearance, where it is below the zone
+        np.minimum.at(c0, (zb, zn), c0p[zb, zn, zp])
+        inward = np.zeros((b_, n_), dtype=bool)
+        part_in = np.full((b_, n_), -1, dtype=np.intp)
+        if len(zb):
+            x_rest = old[zb, zn] if disp0 is None else old[zb, zn] - disp0[zb, zp]
+            _, n0, _ = pair_query(tab, zp, x_rest, normals=True)
+            rel_z = delta[zb, zn] if dd is None else delta[zb, zn] - dd[zb, zp]
+            into = np.sum(n0 * rel_z, axis=-1) < -1e-9 * length[zb, zn, zp]
+            inward[zb[into], zn[into]] = True
+            part_in[zb[into], zn[into]] = zp[into]
+        margin = np.full((b_, n_), skin)
+        close = c0 < _ZONE * skin
+        margin[close] = c0[close] - np.maximum(0.5 * np.abs(c0[close]), 1e-12)
+        radius = np.maximum(rr + margin, 0.0)
+        alpha, part = self._sweep(old, new, disp0, disp1, radius, ~inward, backend, c0p, length)
+        alpha[inward] = 0.0
+        part[inward] = part_in[inward]
+        return c0, radius, alpha, part
 
     def _stop_groups(self, old, new, fg, gl, disp0, disp1, radius, project_fn, backend):
         """Rule 2 of :meth:`resolve`: stopped groups at their fraction, projected and re-checked."""
