@@ -237,6 +237,165 @@ def _repulsion(pos, pairs, radius, eta, d0, dmin, val, grad, hess):
 repulsion_kernel = kernel(_repulsion)
 
 
+@inline
+def _sym_eig(A, d, V, e):
+    """Eigenvalues ``d`` (n,) ascending and orthonormal eigenvectors ``V`` (n, n, columns) of the
+    symmetric ``A`` (n, n, read only); ``e`` (n,) is work space.
+
+    Householder tridiagonalisation and the implicit QL method with shifts: the ``tred2`` and
+    ``tql2`` routines of EISPACK as given in JAMA (public domain), with an iteration cap.
+    Written out rather than calling LAPACK: for the small matrices of a team it is faster
+    than numba's ``np.linalg.eigh`` (no workspace queries or copies) and needs no SciPy.
+    """
+    n = A.shape[0]
+    for i in range(n):
+        for j in range(n):
+            V[i, j] = A[i, j]
+    for j in range(n):
+        d[j] = V[n - 1, j]
+    # tred2
+    for i in range(n - 1, 0, -1):
+        scale = 0.0
+        h = 0.0
+        for k in range(i):
+            scale += abs(d[k])
+        if scale == 0.0:
+            e[i] = d[i - 1]
+            for j in range(i):
+                d[j] = V[i - 1, j]
+                V[i, j] = 0.0
+                V[j, i] = 0.0
+        else:
+            for k in range(i):
+                d[k] /= scale
+                h += d[k] * d[k]
+            f = d[i - 1]
+            g = np.sqrt(h)
+            if f > 0:
+                g = -g
+            e[i] = scale * g
+            h = h - f * g
+            d[i - 1] = f - g
+            for j in range(i):
+                e[j] = 0.0
+            for j in range(i):
+                f = d[j]
+                V[j, i] = f
+                g = e[j] + V[j, j] * f
+                for k in range(j + 1, i):
+                    g += V[k, j] * d[k]
+                    e[k] += V[k, j] * f
+                e[j] = g
+            f = 0.0
+            for j in range(i):
+                e[j] /= h
+                f += e[j] * d[j]
+            hh = f / (h + h)
+            for j in range(i):
+                e[j] -= hh * d[j]
+            for j in range(i):
+                f = d[j]
+                g = e[j]
+                for k in range(j, i):
+                    V[k, j] -= f * e[k] + g * d[k]
+                d[j] = V[i - 1, j]
+                V[i, j] = 0.0
+        d[i] = h
+    for i in range(n - 1):
+        V[n - 1, i] = V[i, i]
+        V[i, i] = 1.0
+        h = d[i + 1]
+        if h != 0.0:
+            for k in range(i + 1):
+                d[k] = V[k, i + 1] / h
+            for j in range(i + 1):
+                g = 0.0
+                for k in range(i + 1):
+                    g += V[k, i + 1] * V[k, j]
+                for k in range(i + 1):
+                    V[k, j] -= g * d[k]
+        for k in range(i + 1):
+            V[k, i + 1] = 0.0
+    for j in range(n):
+        d[j] = V[n - 1, j]
+        V[n - 1, j] = 0.0
+    V[n - 1, n - 1] = 1.0
+    e[0] = 0.0
+    # tql2
+    for i in range(1, n):
+        e[i - 1] = e[i]
+    e[n - 1] = 0.0
+    f = 0.0
+    tst1 = 0.0
+    eps = 2.0**-52
+    for l in range(n):
+        tst1 = max(tst1, abs(d[l]) + abs(e[l]))
+        m = l
+        while m < n:
+            if abs(e[m]) <= eps * tst1:
+                break
+            m += 1
+        if m > l:
+            for _ in range(64):  # converges in 1–3 iterations per eigenvalue in practice
+                g = d[l]
+                p = (d[l + 1] - g) / (2.0 * e[l])
+                r = np.hypot(p, 1.0)
+                if p < 0:
+                    r = -r
+                d[l] = e[l] / (p + r)
+                d[l + 1] = e[l] * (p + r)
+                dl1 = d[l + 1]
+                h = g - d[l]
+                for i in range(l + 2, n):
+                    d[i] -= h
+                f += h
+                p = d[m]
+                c = 1.0
+                c2 = c
+                c3 = c
+                el1 = e[l + 1]
+                s = 0.0
+                s2 = 0.0
+                for i in range(m - 1, l - 1, -1):
+                    c3 = c2
+                    c2 = c
+                    s2 = s
+                    g = c * e[i]
+                    h = c * p
+                    r = np.hypot(p, e[i])
+                    e[i + 1] = s * r
+                    s = e[i] / r
+                    c = p / r
+                    p = c * d[i] - s * g
+                    d[i + 1] = h + s * (c * g + s * d[i])
+                    for k in range(n):
+                        h = V[k, i + 1]
+                        V[k, i + 1] = s * V[k, i] + c * h
+                        V[k, i] = c * V[k, i] - s * h
+                p = -s * s2 * c3 * el1 * e[l] / dl1
+                e[l] = s * p
+                d[l] = c * p
+                if not (abs(e[l]) > eps * tst1):
+                    break
+        d[l] = d[l] + f
+        e[l] = 0.0
+    # sort ascending
+    for i in range(n - 1):
+        k = i
+        p = d[i]
+        for j in range(i + 1, n):
+            if d[j] < p:
+                k = j
+                p = d[j]
+        if k != i:
+            d[k] = d[i]
+            d[i] = p
+            for j in range(n):
+                p = V[j, i]
+                V[j, i] = V[j, k]
+                V[j, k] = p
+
+
 def _span(grad, hess, mc, mu_floor, tau, grad_t, has_gt, h, mu):
     """h = −V diag(1/max(|μ|, floor)) Vᵀ q for the pencil (J, M), V M-orthonormal (T = I)."""
     nb, n = grad.shape[0], grad.shape[1]
@@ -249,7 +408,9 @@ def _span(grad, hess, mc, mu_floor, tau, grad_t, has_gt, h, mu):
         for a in range(n):
             for k in range(n):
                 c[a, k] = 0.5 * (s[a] * hess[b, a, k] * s[k] + s[k] * hess[b, k, a] * s[a])
-        lam, w = np.linalg.eigh(c)
+        lam = np.empty(n)
+        w = np.empty((n, n))
+        _sym_eig(c, lam, w, np.empty(n))
         for m in range(n):
             mu[b, m] = lam[m]
         coef = np.zeros(n)

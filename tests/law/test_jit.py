@@ -217,3 +217,41 @@ def test_block_curvature_matches_closed_form():
     np.testing.assert_allclose(out, _eig2(blocks / m[0][None, :, None, None]), rtol=1e-13, atol=1e-13)
     want = np.linalg.eigvalsh(0.5 * (blocks + blocks.transpose(0, 1, 3, 2)) / m[0][None, :, None, None])
     np.testing.assert_allclose(out, want, rtol=1e-10, atol=1e-10)
+
+
+def _eig_cases():
+    n = 2 * N
+    lap = N * np.eye(N) - np.ones((N, N))
+    q, _ = np.linalg.qr(RNG.normal(size=(n, n)))
+    yield "zero", np.zeros((n, n))
+    yield "diagonal", np.diag(RNG.normal(size=n))
+    yield "laplacian (repeated, null space)", np.kron(lap, np.eye(2))
+    yield "dynamic range 1e-8..1e8", q @ np.diag(np.logspace(-8, 8, n)) @ q.T
+    yield "indefinite", q @ np.diag(np.linspace(-3, 5, n)) @ q.T
+    yield "tiny scale", 1e-150 * (q @ np.diag(np.arange(n) + 1.0) @ q.T)
+    yield "huge scale", 1e150 * (q @ np.diag(np.arange(n) - 3.0) @ q.T)
+    for m in (1, 2, 3, 40):
+        a = RNG.normal(size=(m, m))
+        yield f"random {m}x{m}", a + a.T
+
+
+@pytest.mark.parametrize("case", list(_eig_cases()), ids=lambda c: c[0])
+def test_symmetric_eigensolver(case):
+    """The kernel's eigensolver (EISPACK tred2/tql2) on hard spectra: ascending, orthonormal, exact."""
+    import numba
+
+    _, a = case
+    n = a.shape[0]
+
+    @numba.njit
+    def run(a):
+        d, v = np.empty(n), np.empty((n, n))
+        _kernels._sym_eig(a, d, v, np.empty(n))
+        return d, v
+
+    d, v = run(a)
+    scale = max(np.abs(a).max(), 1e-300)
+    np.testing.assert_allclose(d, np.linalg.eigvalsh(a), rtol=0, atol=1e-13 * scale)
+    assert np.all(np.diff(d) >= 0)
+    np.testing.assert_allclose(v.T @ v, np.eye(n), atol=1e-13)
+    np.testing.assert_allclose(v @ np.diag(d) @ v.T, a, rtol=0, atol=1e-13 * scale)
