@@ -15,6 +15,7 @@ results agree bit for bit.
 from __future__ import annotations
 
 import os
+import types
 
 try:  # numba is a dependency; the guard keeps the package importable without it
     import numba as _nb
@@ -30,12 +31,20 @@ def enabled() -> bool:
 
 
 def kernel(fn):
-    """Compile ``fn`` (an outer loop written with :func:`prange`) as a (serial, parallel) pair."""
+    """Compile ``fn`` (an outer loop written with :func:`prange`) as a (serial, parallel) pair.
+
+    The parallel build compiles a copy of ``fn`` under another qualified name: numba's disk
+    cache is keyed by the function's name and signature, not by the ``parallel`` flag, so two
+    builds of one function would load each other's cached code.
+    """
     if _nb is None:  # pragma: no cover
         return (fn, fn)
+    twin = types.FunctionType(fn.__code__, fn.__globals__, fn.__name__, fn.__defaults__, fn.__closure__)
+    twin.__qualname__ = fn.__qualname__ + "__parallel"
+    twin.__doc__ = fn.__doc__
     return (
         _nb.njit(cache=True, nogil=True)(fn),
-        _nb.njit(cache=True, nogil=True, parallel=True)(fn),
+        _nb.njit(cache=True, nogil=True, parallel=True)(twin),
     )
 
 

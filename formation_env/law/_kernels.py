@@ -400,10 +400,10 @@ def _span(grad, hess, mc, mu_floor, tau, grad_t, has_gt, h, mu):
     """h = −V diag(1/max(|μ|, floor)) Vᵀ q for the pencil (J, M), V M-orthonormal (T = I)."""
     nb, n = grad.shape[0], grad.shape[1]
     for b in prange(nb):
-        mb = b if mc.shape[0] > 1 else 0  # masses per env, or one row for all
+        mrow = mc[b] if mc.shape[0] > 1 else mc[0]  # masses per env, or one row for all
         s = np.empty(n)
         for a in range(n):
-            s[a] = 1.0 / np.sqrt(mc[mb, a])
+            s[a] = 1.0 / np.sqrt(mrow[a])
         c = np.empty((n, n))
         for a in range(n):
             for k in range(n):
