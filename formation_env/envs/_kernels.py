@@ -7,6 +7,8 @@ pass per row, with the formulas of the numpy reference in
 
 from __future__ import annotations
 
+import numpy as np
+
 from formation_env._jit import kernel, prange
 
 
@@ -57,3 +59,45 @@ def _rewards(
 
 
 reward_kernel = kernel(_rewards)
+
+
+def _team(pos, goal, slots, shift, centroid, wgt, dist, ferr, ferr_norm):
+    """Distance to the goal (B, N) and formation error (B, N, 2) and its norm (B, N): the numpy
+    reference is ``FormationCore._distance`` and ``FormationCore.formation_error``."""
+    nb, n = pos.shape[0], pos.shape[1]
+    for b in prange(nb):
+        mx = 0.0
+        my = 0.0
+        sx = 0.0
+        sy = 0.0
+        for i in range(n):
+            mx += pos[b, i, 0]
+            my += pos[b, i, 1]
+            sx += slots[i, 0] + shift[b, i, 0]
+            sy += slots[i, 1] + shift[b, i, 1]
+        mx /= n
+        my /= n
+        sx /= n
+        sy /= n
+        if centroid:
+            cx = 0.0
+            cy = 0.0
+            for i in range(n):
+                cx += wgt[i] * pos[b, i, 0]
+                cy += wgt[i] * pos[b, i, 1]
+            d = np.sqrt((cx - goal[b, 0]) ** 2 + (cy - goal[b, 1]) ** 2)
+        for i in range(n):
+            if centroid:
+                dist[b, i] = d
+            else:
+                ex = pos[b, i, 0] - (goal[b, 0] + slots[i, 0] + shift[b, i, 0])
+                ey = pos[b, i, 1] - (goal[b, 1] + slots[i, 1] + shift[b, i, 1])
+                dist[b, i] = np.sqrt(ex * ex + ey * ey)
+            fx = (pos[b, i, 0] - mx) - (slots[i, 0] + shift[b, i, 0] - sx)
+            fy = (pos[b, i, 1] - my) - (slots[i, 1] + shift[b, i, 1] - sy)
+            ferr[b, i, 0] = fx
+            ferr[b, i, 1] = fy
+            ferr_norm[b, i] = np.sqrt(fx * fx + fy * fy)
+
+
+team_kernel = kernel(_team)

@@ -58,6 +58,7 @@ class CoreState:
     success: np.ndarray  # (B,) bool: at the goal and in formation now
     episode_return: np.ndarray  # (B,) team return so far
     reached: np.ndarray | None = None  # (B,) bool: succeeded at some step of this episode
+    formation_error: np.ndarray | None = None  # (B, N, 2) at ``law.pos``, when the step computed it
 
 
 @dataclass(frozen=True)
@@ -338,14 +339,22 @@ class FormationCore:
             return np.repeat(d[:, None], self.num_robots, axis=1)
         return np.linalg.norm(pos - (goal_now[:, None, :] + sc.slots[None] + shift), axis=-1)
 
+    def _team_errors(self, pos, goal_now, shift):
+        """Distance to the goal (B, N), formation error (B, N, 2) and its norm (B, N) at once."""
+        if not _jit.enabled():
+            fe = self.formation_error(pos, shift)
+            return self._distance(pos, goal_now, shift), fe, np.linalg.norm(fe, axis=-1)
+        b, n = pos.shape[:2]
+        dist, fe, fn = np.empty((b, n)), np.empty((b, n, 2)), np.empty((b, n))
+        w = self.model.mass / self.model.mass.sum()
+        _jit.pick(_env_kernels.team_kernel, b)(
+            pos, goal_now, self.scenario.slots, shift, self.config.goal.target == "centroid", w,
+            dist, fe, fn,
+        )
+        return dist, fe, fn
+
     def formation_error(self, pos: np.ndarray, shift: np.ndarray) -> np.ndarray:
         """(B, N, 2) each robot's offset from its slot in the formation centred on the team's centroid."""
-        if self.mode != "shaping":  # no slot offsets: the centred slots are a constant
-            dev = self.__dict__.get("_slot_dev")
-            if dev is None:
-                slots = self.scenario.slots
-                dev = self._slot_dev = slots - slots.mean(axis=0, keepdims=True)
-            return (pos - pos.mean(axis=1, keepdims=True)) - dev
         slots = self.scenario.slots[None] + shift
         return (pos - pos.mean(axis=1, keepdims=True)) - (slots - slots.mean(axis=1, keepdims=True))
 
@@ -458,6 +467,12 @@ class FormationCore:
     def decode(self, actions: np.ndarray) -> dict[str, Any]:
         """Map actions (B, N, A) in [-1, 1] to the law's inputs (DESIGN §6)."""
         c = self.config.control
+        if self.mode == "lambda" and _jit.enabled():
+            lam = np.empty((*actions.shape[:2], 2, 2))
+            _jit.pick(_law_kernels.lambda_kernel, actions.shape[0])(
+                actions, float(c.sigma_max), float(c.alpha_max), lam
+            )
+            return {"lam": lam}
         a = np.clip(actions, -1.0, 1.0)
         if self.mode == "lambda":
             sigma = np.where(a[..., 0] >= 0, 1.0 + a[..., 0] * (c.sigma_max - 1.0), 1.0 + a[..., 0])
@@ -506,8 +521,7 @@ class FormationCore:
         contacts = self.world.robot_contacts(pos)
         collisions = hit.astype(np.int64) + contacts
         goal_now = sc.goal_position(state.goal, law.t)
-        dist = self._distance(pos, goal_now, shift)
-        ferr = np.linalg.norm(self.formation_error(pos, shift), axis=-1)
+        dist, ferr_vec, ferr = self._team_errors(pos, goal_now, shift)
         clearance = self.world.clearance(pos, law.t)
         before = state.reached if state.reached is not None else np.zeros(self.num_envs, bool)
         pdist = self._progress_distance(pos, goal_now, shift, dist)
@@ -536,6 +550,7 @@ class FormationCore:
             success,
             ret,
             before | success,
+            ferr_vec,
         )
         out = StepOutput(
             reward=reward,
@@ -647,7 +662,8 @@ class FormationCore:
         out[..., 4:6] = law.vel
         out[..., 6] = np.cos(law.heading)
         out[..., 7] = np.sin(law.heading)
-        out[..., 8:10] = self.formation_error(pos, state.shift)
+        fe = state.formation_error
+        out[..., 8:10] = self._team_errors(pos, goal_now, state.shift)[1] if fe is None else fe
         col = 10
         k = self._k_neigh
         if k > 0:

@@ -448,3 +448,54 @@ def _block_curvature(hess, mass, out):
 
 
 block_curvature_kernel = kernel(_block_curvature)
+
+
+def _free_stage(h, lam, has_lam, vel, has_vel, vmax, dt, pos, vel_out, sat, pos_out):
+    """One Euler step of an unconstrained team of holonomic robots (steps 4, 6, 7 of the law):
+    v = λ h (or the velocity action), each robot saturated at its v_max, x' = x + dt v.
+    The numpy reference is the general path of ``step._law_step``."""
+    nb, n = h.shape[0], h.shape[1]
+    for b in prange(nb):
+        for i in range(n):
+            bx = vel[b, i, 0] if has_vel else h[b, i, 0]
+            by = vel[b, i, 1] if has_vel else h[b, i, 1]
+            if has_lam:
+                vx = lam[b, i, 0, 0] * bx + lam[b, i, 0, 1] * by
+                vy = lam[b, i, 1, 0] * bx + lam[b, i, 1, 1] * by
+            else:
+                vx = bx
+                vy = by
+            speed = np.hypot(vx, vy)
+            s = vmax[i] / (speed if speed > 0.0 else 1.0) if speed > vmax[i] else 1.0
+            vx *= s
+            vy *= s
+            sat[b, i] = s
+            vel_out[b, i, 0] = vx
+            vel_out[b, i, 1] = vy
+            pos_out[b, i, 0] = pos[b, i, 0] + dt * vx
+            pos_out[b, i, 1] = pos[b, i, 1] + dt * vy
+
+
+free_stage_kernel = kernel(_free_stage)
+
+
+def _lambda_from_actions(actions, sigma_max, alpha_max, lam):
+    """λ_i = σ_i R(α_i) from actions in [-1, 1] (clipped): σ = 1 + a0 (σ_max − 1) for a0 ≥ 0,
+    else 1 + a0; α = a1 α_max (DESIGN §6). Reference: ``FormationCore.decode`` and
+    ``lambda_blocks``."""
+    nb, n = actions.shape[0], actions.shape[1]
+    for b in prange(nb):
+        for i in range(n):
+            a0 = min(max(actions[b, i, 0], -1.0), 1.0)
+            a1 = min(max(actions[b, i, 1], -1.0), 1.0)
+            sigma = 1.0 + a0 * (sigma_max - 1.0) if a0 >= 0 else 1.0 + a0
+            angle = a1 * alpha_max
+            c = sigma * np.cos(angle)
+            s = sigma * np.sin(angle)
+            lam[b, i, 0, 0] = c
+            lam[b, i, 0, 1] = -s
+            lam[b, i, 1, 0] = s
+            lam[b, i, 1, 1] = c
+
+
+lambda_kernel = kernel(_lambda_from_actions)

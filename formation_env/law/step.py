@@ -16,6 +16,7 @@ import numpy as np
 
 from formation_env import _jit
 from formation_env.errors import InfeasibleConstraintsError, NonFiniteError, ShapeError
+from formation_env.law import _kernels
 from formation_env.law._checks import as_float_array, check_positive
 from formation_env.law.constraints import HolonomicConstraint, VelocityConstraint, stack_holonomic
 from formation_env.law.fields import (
@@ -498,7 +499,56 @@ def law_step(
         return _law_step(model, state, lam, vel_override, terms, geometry_fn, diagnosis)
 
 
+_NO_LAM = np.zeros((1, 1, 2, 2))  # placeholder for the kernel's λ argument when λ = I
+
+
+def _free_team(model: FormationModel) -> bool:
+    """No constraints, holonomic robots, one Euler substep: the law step is λh, saturated, moved."""
+    cached = model.__dict__.get("_free_team")
+    if cached is not None:
+        return cached
+    p = model.params
+    free = (
+        not model.holonomic
+        and not model.velocity
+        and not np.any(model.vehicles.nonholonomic)
+        and not model.vehicles.has_diff_drive
+        and p.integrator == "euler"
+        and p.substeps == 1
+    )
+    object.__setattr__(model, "_free_team", free)  # the model is frozen
+    return free
+
+
+def _law_step_free(model, state, lam, vel_override, terms, geometry_fn, diagnosis):
+    """:func:`_law_step` for a :func:`_free_team` by the compiled kernel (same results to rounding)."""
+    b, n = state.pos.shape[:2]
+    p = model.params
+    d = diagnosis if diagnosis is not None else _diagnose(model, terms, state.pos, state.t, geometry_fn)
+    vel, sat, pos = np.empty((b, n, 2)), np.empty((b, n)), np.empty((b, n, 2))
+    _jit.pick(_kernels.free_stage_kernel, b)(
+        d.h, _NO_LAM if lam is None else lam, lam is not None,
+        d.h if vel_override is None else vel_override, vel_override is not None,
+        model.vehicles.v_max, float(p.dt), state.pos, vel, sat, pos,
+    )
+    vel_des = d.h if vel_override is None else vel_override
+    if lam is not None:
+        vel_des = (lam @ vel_des[..., None])[..., 0]
+    zero = np.zeros(b)
+    heading = (state.heading + np.pi) % (2 * np.pi) - np.pi
+    new = LawState(pos, heading, state.t + p.dt, vel)
+    info = StepInfo(
+        h=d.h, mu=d.mu, vel_des=vel_des, vel=vel, omega=np.zeros((b, n)),
+        multipliers=np.zeros((b, 0)), constraint_force=np.zeros((b, n, 2)), phi=d.fields.value,
+        saturation=sat, velocity_residual=zero, holonomic_residual=zero,
+        projection_iterations=np.zeros(b, dtype=np.int64),
+    )
+    return new, info
+
+
 def _law_step(model, state, lam, vel_override, terms, geometry_fn, diagnosis):
+    if _jit.enabled() and _free_team(model):
+        return _law_step_free(model, state, lam, vel_override, terms, geometry_fn, diagnosis)
     b = state.pos.shape[0]
     p = model.params
     pos, heading, t = state.pos, state.heading, state.t

@@ -70,3 +70,44 @@ def test_rollout_matches_numpy_reference(monkeypatch, scenario):
     ref = rollout()
     for k, (x, y) in enumerate(zip(fast, ref)):
         np.testing.assert_allclose(x, y, rtol=1e-5, atol=1e-5, err_msg=f"item {k}")
+
+
+@pytest.mark.parametrize("target", ["slots", "centroid"])
+@pytest.mark.parametrize("b", [1, 80])
+def test_team_errors_kernel_matches_numpy(monkeypatch, target, b):
+    cfg = formation_env.load_config("corridor", {"goal.target": target})
+    core = FormationCore(cfg, b)
+    rng = np.random.default_rng(5)
+    pos = rng.normal(scale=2.0, size=(b, core.num_robots, 2))
+    goal = rng.normal(size=(b, 2))
+    shift = rng.normal(scale=0.2, size=(b, core.num_robots, 2))
+    got = core._team_errors(pos, goal, shift)
+    monkeypatch.setenv("FORMATION_ENV_JIT", "0")
+    want = core._team_errors(pos, goal, shift)
+    for x, y in zip(got, want):
+        np.testing.assert_allclose(x, y, rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("mode", ["lambda", "velocity"])
+@pytest.mark.parametrize("b", [1, 80])
+def test_free_team_step_and_decode_match_numpy(monkeypatch, mode, b):
+    """The compiled law step of an unconstrained holonomic team, and λ decoding, vs the general path."""
+    from formation_env.law.step import _free_team
+
+    cfg = formation_env.load_config("corridor", {"control.mode": mode})
+    core = FormationCore(cfg, b)
+    assert _free_team(core.model)
+    rng = np.random.default_rng(8)
+    state = core.initial_state([np.random.default_rng(s) for s in range(b)])
+    acts = rng.uniform(-1.6, 1.6, (b, core.num_robots, core.action_dim))  # some outside the Box
+    got_dec, (got_state, got_out) = core.decode(acts), core.step(state, acts)
+    monkeypatch.setenv("FORMATION_ENV_JIT", "0")
+    want_dec, (want_state, want_out) = core.decode(acts), core.step(state, acts)
+    for k in want_dec:
+        np.testing.assert_allclose(got_dec[k], want_dec[k], rtol=1e-14, atol=1e-14)
+    for name in ("pos", "vel", "heading", "t"):
+        np.testing.assert_allclose(
+            getattr(got_state.law, name), getattr(want_state.law, name), rtol=1e-12, atol=1e-12
+        )
+    np.testing.assert_allclose(got_out.saturation, want_out.saturation, rtol=1e-12, atol=1e-12)
+    assert (want_out.saturation < 1).any()  # the speed limit binds somewhere

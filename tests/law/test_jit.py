@@ -255,3 +255,21 @@ def test_symmetric_eigensolver(case):
     assert np.all(np.diff(d) >= 0)
     np.testing.assert_allclose(v.T @ v, np.eye(n), atol=1e-13)
     np.testing.assert_allclose(v @ np.diag(d) @ v.T, a, rtol=0, atol=1e-13 * scale)
+
+
+def test_serial_and_parallel_builds_are_cached_apart():
+    """numba's disk cache is keyed by qualified name and signature, not by ``parallel``: the
+    parallel build must be a differently named twin, or one build would load the other's code."""
+    from formation_env.envs import _kernels as env_kernels
+    from formation_env.world import _kernels as world_kernels
+
+    pairs = [
+        v
+        for mod in (_kernels, env_kernels, world_kernels)
+        for k, v in vars(mod).items()
+        if k.endswith("_kernel") and isinstance(v, tuple)
+    ]
+    assert len(pairs) >= 15
+    for serial, parallel in pairs:
+        assert serial.py_func.__qualname__ != parallel.py_func.__qualname__
+        assert parallel.targetoptions.get("parallel") and not serial.targetoptions.get("parallel")
