@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from formation_env._jit import kernel, prange
+from formation_env._jit import inline, kernel, prange
 
 
 def _rewards(
@@ -101,3 +101,70 @@ def _team(pos, goal, slots, shift, centroid, wgt, dist, ferr, ferr_norm):
 
 
 team_kernel = kernel(_team)
+
+
+@inline
+def _slog(x):
+    return np.sign(x) * np.log1p(abs(x))
+
+
+def _observe(
+    pos, goal, slots, shift, vel, heading, ferr, k, nearest, lidar, nrays, h, curv, mu_min,
+    spectrum, clip, out,
+):
+    """The observation blocks of ``observation_layout`` into ``out`` (B, N, D) float32, clipped
+    to ±clip. The numpy reference is ``FormationCore._observe_numpy``."""
+    nb, n = pos.shape[0], pos.shape[1]
+    dim = out.shape[2]
+    for b in prange(nb):
+        row = np.empty(dim)
+        rel = np.empty((max(n - 1, 1), 2))
+        dist = np.empty(max(n - 1, 1))
+        order = np.empty(max(n - 1, 1), dtype=np.int64)
+        for i in range(n):
+            row[0] = pos[b, i, 0] - (goal[b, 0] + slots[i, 0] + shift[b, i, 0])
+            row[1] = pos[b, i, 1] - (goal[b, 1] + slots[i, 1] + shift[b, i, 1])
+            row[2] = pos[b, i, 0] - goal[b, 0]
+            row[3] = pos[b, i, 1] - goal[b, 1]
+            row[4] = vel[b, i, 0]
+            row[5] = vel[b, i, 1]
+            row[6] = np.cos(heading[b, i])
+            row[7] = np.sin(heading[b, i])
+            row[8] = ferr[b, i, 0]
+            row[9] = ferr[b, i, 1]
+            col = 10
+            if k > 0:
+                m = 0
+                for j in range(n):
+                    if j != i:
+                        rel[m, 0] = pos[b, j, 0] - pos[b, i, 0]
+                        rel[m, 1] = pos[b, j, 1] - pos[b, i, 1]
+                        dist[m] = np.sqrt(rel[m, 0] * rel[m, 0] + rel[m, 1] * rel[m, 1])
+                        order[m] = m
+                        m += 1
+                if nearest:  # stable insertion sort by distance
+                    for a in range(1, m):
+                        c = order[a]
+                        z = a
+                        while z > 0 and dist[order[z - 1]] > dist[c]:
+                            order[z] = order[z - 1]
+                            z -= 1
+                        order[z] = c
+                for a in range(k):
+                    row[col + 2 * a] = rel[order[a], 0]
+                    row[col + 2 * a + 1] = rel[order[a], 1]
+                col += 2 * k
+            for r in range(nrays):
+                row[col + r] = lidar[b, i, r]
+            col += nrays
+            if spectrum:
+                row[col] = h[b, i, 0]
+                row[col + 1] = h[b, i, 1]
+                row[col + 2] = _slog(curv[b, i, 0])
+                row[col + 3] = _slog(curv[b, i, 1])
+                row[col + 4] = _slog(mu_min[b])
+            for c in range(dim):
+                out[b, i, c] = min(max(row[c], -clip), clip)
+
+
+observe_kernel = kernel(_observe)

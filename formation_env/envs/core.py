@@ -652,6 +652,34 @@ class FormationCore:
                 state.stiffness[rows], state.h[rows], state.mu[rows], state.local_curv[rows],
                 None, state.success[rows], state.episode_return[rows],
             )
+        if not _jit.enabled():
+            return self._observe_numpy(state)
+        law = state.law
+        pos = law.pos
+        b, n = pos.shape[:2]
+        goal_now = self.scenario.goal_position(state.goal, law.t)
+        fe = state.formation_error
+        if fe is None:
+            fe = self._team_errors(pos, goal_now, state.shift)[1]
+        lid = cfg.observation.lidar
+        rays = (
+            self.world.lidar(pos, law.heading, law.t, lid.rays, lid.range, lid.fov, lid.include_robots)
+            if lid.rays > 0
+            else pos
+        )
+        out = np.empty((b, n, self.obs_dim), dtype=np.float32)
+        spectrum = bool(cfg.observation.spectrum)
+        mu_min = state.mu[:, 0] if state.mu.shape[1] else np.zeros(b)
+        _jit.pick(_env_kernels.observe_kernel, b)(
+            pos, goal_now, self.scenario.slots, state.shift, law.vel, law.heading, fe,
+            self._k_neigh, cfg.observation.neighbours != "all", rays, lid.rays,
+            state.h, state.local_curv, mu_min, spectrum, float(cfg.observation.clip), out,
+        )
+        return out
+
+    def _observe_numpy(self, state: CoreState) -> np.ndarray:
+        """The numpy reference of :meth:`observe` (all rows of ``state``)."""
+        cfg = self.config
         law = state.law
         pos = law.pos
         b, n = pos.shape[:2]

@@ -111,3 +111,25 @@ def test_free_team_step_and_decode_match_numpy(monkeypatch, mode, b):
         )
     np.testing.assert_allclose(got_out.saturation, want_out.saturation, rtol=1e-12, atol=1e-12)
     assert (want_out.saturation < 1).any()  # the speed limit binds somewhere
+
+
+@pytest.mark.parametrize(
+    "scenario, overrides",
+    [
+        ("corridor", {}),
+        ("corridor", {"observation.neighbours": 2, "observation.lidar.rays": 8}),
+        ("swarm", {"observation.neighbours": 3}),
+        ("paper_circle", {"observation.spectrum": False}),
+        ("towing_chain", {"control.mode": "shaping", "observation.clip": 0.5}),
+    ],
+)
+def test_observe_kernel_matches_numpy(monkeypatch, scenario, overrides):
+    core = FormationCore(formation_env.load_config(scenario, overrides), 5)
+    state = core.initial_state([np.random.default_rng(s) for s in range(5)])
+    acts = np.random.default_rng(0).uniform(-1, 1, (5, core.num_robots, core.action_dim))
+    for _ in range(3):
+        state, _ = core.step(state, acts)
+    got = core.observe(state)
+    want = core._observe_numpy(state)
+    assert got.dtype == want.dtype == np.float32 and got.shape == want.shape
+    np.testing.assert_allclose(got, want, rtol=1e-6, atol=1e-6)
