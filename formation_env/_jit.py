@@ -3,8 +3,8 @@
 The numpy implementations in :mod:`formation_env.law` are the definition; the kernels here
 compute the same quantities row by row (one batch row per loop iteration, so a batch of k
 rows equals k runs of one, bit for bit) and the tests compare the two on random inputs.
-Set ``FORMATION_ENV_JIT=0`` to run the numpy reference everywhere (for example to debug,
-or where numba is not installed; then it is used automatically).
+Set ``FORMATION_ENV_JIT=0`` before import (or call :func:`set_enabled`) to run the numpy
+reference everywhere, for example to debug; without numba it is used automatically.
 
 Each kernel exists in a serial and a parallel (``prange`` over rows, numba's thread pool)
 build; :func:`pick` chooses the parallel one from :data:`PARALLEL_MIN_ROWS` rows up, where
@@ -25,9 +25,23 @@ except ImportError:  # pragma: no cover - exercised only where numba is missing
 PARALLEL_MIN_ROWS = 64
 
 
+_enabled = _nb is not None and os.environ.get("FORMATION_ENV_JIT", "1") != "0"
+
+
 def enabled() -> bool:
-    """True when the compiled kernels are used (numba importable and FORMATION_ENV_JIT != 0)."""
-    return _nb is not None and os.environ.get("FORMATION_ENV_JIT", "1") != "0"
+    """True when the compiled kernels are used: numba importable and ``FORMATION_ENV_JIT`` not
+    ``0`` when the package was imported (or as last set by :func:`set_enabled`)."""
+    return _enabled
+
+
+def set_enabled(flag: bool) -> bool:
+    """Switch the compiled kernels on or off at run time (off: the numpy reference); returns the
+    previous setting. Switching on without numba raises ``ImportError``."""
+    global _enabled
+    if flag and _nb is None:
+        raise ImportError("formation_env: the compiled kernels need numba (pip install numba)")
+    previous, _enabled = _enabled, bool(flag)
+    return previous
 
 
 def kernel(fn):

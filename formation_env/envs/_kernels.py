@@ -13,8 +13,28 @@ from formation_env._jit import inline, kernel, prange
 
 
 def _rewards(
-    dist, pdist, prev, gmask, ferr, coll, hol_vel, actions, before,
-    tol, ftol, has_form, w, shared, n_goal, terms, reward, success, first,
+    dist,
+    pdist,
+    prev,
+    gmask,
+    ferr,
+    coll,
+    hol_vel,
+    actions,
+    before,
+    tol,
+    ftol,
+    has_form,
+    w,
+    shared,
+    n_goal,
+    ret_prev,
+    terms,
+    reward,
+    success,
+    first,
+    ret,
+    hit,
 ):
     nb, n = dist.shape
     na = actions.shape[2]
@@ -51,11 +71,17 @@ def _rewards(
                 acc = acc / n_goal if k == 0 else acc / n
                 for i in range(n):
                     terms[k, b, i] = acc
+        total = 0.0
+        any_hit = False
         for i in range(n):
             r = 0.0
             for k in range(6):
                 r += terms[k, b, i]
             reward[b, i] = r
+            total += r
+            any_hit = any_hit or coll[b, i] > 0
+        ret[b] = ret_prev[b] + total / n
+        hit[b] = any_hit
 
 
 reward_kernel = kernel(_rewards)
@@ -109,8 +135,23 @@ def _slog(x):
 
 
 def _observe(
-    pos, goal, slots, shift, vel, heading, ferr, k, nearest, lidar, nrays, h, curv, mu_min,
-    spectrum, clip, out,
+    pos,
+    goal,
+    slots,
+    shift,
+    vel,
+    heading,
+    ferr,
+    k,
+    nearest,
+    lidar,
+    nrays,
+    h,
+    curv,
+    mu_min,
+    spectrum,
+    clip,
+    out,
 ):
     """The observation blocks of ``observation_layout`` into ``out`` (B, N, D) float32, clipped
     to ±clip. The numpy reference is ``FormationCore._observe_numpy``."""

@@ -287,7 +287,11 @@ class FormationCore:
         """h, μ and the per-robot curvature at a state (the observation's local-minimum signal)."""
         with trusted_inputs():  # the core's own state: shapes and finiteness hold by construction
             d = _law_diagnose(
-                self.model, self._fields(goal, shift, stiffness), law.pos, law.t, self._geometry_fn()
+                self.model,
+                self._fields(goal, shift, stiffness),
+                law.pos,
+                law.t,
+                self._geometry_fn(),
             )
         return d.h, d.mu, self._curvature(d.fields.hess), d
 
@@ -317,7 +321,11 @@ class FormationCore:
             sl = slice(r, r + 1)
             with trusted_inputs():
                 d = _law_diagnose(
-                    self.model, self.scenario.fields(goal[sl].copy()), law.pos[sl], law.t[sl], geo_fn
+                    self.model,
+                    self.scenario.fields(goal[sl].copy()),
+                    law.pos[sl],
+                    law.t[sl],
+                    geo_fn,
                 )
             if d.mu.shape[1] != mu.shape[1]:  # a different tangent dimension: no merge
                 return self._diagnose(law, goal, shift, stiff)
@@ -348,8 +356,15 @@ class FormationCore:
         dist, fe, fn = np.empty((b, n)), np.empty((b, n, 2)), np.empty((b, n))
         w = self.model.mass / self.model.mass.sum()
         _jit.pick(_env_kernels.team_kernel, b)(
-            pos, goal_now, self.scenario.slots, shift, self.config.goal.target == "centroid", w,
-            dist, fe, fn,
+            pos,
+            goal_now,
+            self.scenario.slots,
+            shift,
+            self.config.goal.target == "centroid",
+            w,
+            dist,
+            fe,
+            fn,
         )
         return dist, fe, fn
 
@@ -526,16 +541,22 @@ class FormationCore:
         before = state.reached if state.reached is not None else np.zeros(self.num_envs, bool)
         pdist = self._progress_distance(pos, goal_now, shift, dist)
         hol_vel = hol_res + info.velocity_residual
-        terms, reward, success = self._rewards(
-            dist, pdist, state.distance, ferr, collisions, hol_vel, actions, before
+        terms, reward, success, ret, collided_any = self._rewards(
+            dist,
+            pdist,
+            state.distance,
+            ferr,
+            collisions,
+            hol_vel,
+            actions,
+            before,
+            state.episode_return,
         )
         steps = state.steps + 1
-        collided_any = np.any(collisions > 0, axis=1)
         terminated = (success & cfg.episode.terminate_on_success) | (
             collided_any & cfg.episode.terminate_on_collision
         )
         truncated = (steps >= self.max_cycles) & ~terminated
-        ret = state.episode_return + reward.mean(axis=1)
         new_state = CoreState(
             law,
             state.goal,
@@ -567,32 +588,57 @@ class FormationCore:
         )
         return new_state, out
 
-    def _rewards(self, dist, pdist, prev, ferr, collisions, hol_vel, actions, before):
-        """Weighted reward terms (dict of (B, N)), their sum (B, N) and success (B,) (DESIGN §7).
+    def _rewards(self, dist, pdist, prev, ferr, collisions, hol_vel, actions, before, ret_prev):
+        """Weighted reward terms (dict of (B, N)), their sum (B, N), success (B,), the team
+        return so far (B,) and whether any robot collided (B,) (DESIGN §7).
 
         Success: the attracted robots within ``goal.tolerance`` of their targets and, where a
         formation field holds the shape, the formation error below its tolerance. The success
         bonus is paid once per episode (``before``: reached at an earlier step).
         """
         if not _jit.enabled():
-            return self._rewards_numpy(dist, pdist, prev, ferr, collisions, hol_vel, actions, before)
+            return self._rewards_numpy(
+                dist, pdist, prev, ferr, collisions, hol_vel, actions, before, ret_prev
+            )
         cfg, rw = self.config, self.config.reward
         b, n = dist.shape
         terms = np.empty((len(REWARD_TERMS), b, n))
         reward = np.empty((b, n))
         success = np.empty(b, dtype=bool)
         first = np.empty(b, dtype=bool)
+        ret = np.empty(b)
+        hit = np.empty(b, dtype=bool)
         w = np.array([rw.progress, rw.formation, rw.collision, rw.residual, rw.energy, rw.success])
         g = self.scenario.goal_robots > 0
         _jit.pick(_env_kernels.reward_kernel, b)(
-            dist, pdist, prev, g, ferr, collisions.astype(np.float64), hol_vel, actions, before,
-            float(cfg.goal.tolerance), float(cfg.episode.formation_tolerance),
-            bool(self.scenario.has_formation_field), w, bool(rw.shared), float(max(int(g.sum()), 1)),
-            terms, reward, success, first,
+            dist,
+            pdist,
+            prev,
+            g,
+            ferr,
+            collisions.astype(np.float64),
+            hol_vel,
+            actions,
+            before,
+            float(cfg.goal.tolerance),
+            float(cfg.episode.formation_tolerance),
+            bool(self.scenario.has_formation_field),
+            w,
+            bool(rw.shared),
+            float(max(int(g.sum()), 1)),
+            ret_prev,
+            terms,
+            reward,
+            success,
+            first,
+            ret,
+            hit,
         )
-        return dict(zip(REWARD_TERMS, terms)), reward, success
+        return dict(zip(REWARD_TERMS, terms)), reward, success, ret, hit
 
-    def _rewards_numpy(self, dist, pdist, prev, ferr, collisions, hol_vel, actions, before):
+    def _rewards_numpy(
+        self, dist, pdist, prev, ferr, collisions, hol_vel, actions, before, ret_prev
+    ):
         """The numpy reference of :meth:`_rewards`."""
         cfg, sc, rw = self.config, self.scenario, self.config.reward
         g = sc.goal_robots > 0
@@ -628,7 +674,9 @@ class FormationCore:
             terms = {k: np.repeat(v[:, None], self.num_robots, 1) for k, v in team.items()}
         else:
             terms = terms_i
-        return terms, sum(terms.values()), success
+        reward = sum(terms.values())
+        ret = ret_prev + reward.mean(axis=1)
+        return terms, reward, success, ret, np.any(collisions > 0, axis=1)
 
     # ------------------------------------------------------------------ observations
     @property
@@ -648,9 +696,17 @@ class FormationCore:
             law = state.law
             state = CoreState(
                 LawState(law.pos[rows], law.heading[rows], law.t[rows], law.vel[rows]),
-                state.goal[rows], state.steps[rows], state.distance[rows], state.shift[rows],
-                state.stiffness[rows], state.h[rows], state.mu[rows], state.local_curv[rows],
-                None, state.success[rows], state.episode_return[rows],
+                state.goal[rows],
+                state.steps[rows],
+                state.distance[rows],
+                state.shift[rows],
+                state.stiffness[rows],
+                state.h[rows],
+                state.mu[rows],
+                state.local_curv[rows],
+                None,
+                state.success[rows],
+                state.episode_return[rows],
             )
         if not _jit.enabled():
             return self._observe_numpy(state)
@@ -663,7 +719,9 @@ class FormationCore:
             fe = self._team_errors(pos, goal_now, state.shift)[1]
         lid = cfg.observation.lidar
         rays = (
-            self.world.lidar(pos, law.heading, law.t, lid.rays, lid.range, lid.fov, lid.include_robots)
+            self.world.lidar(
+                pos, law.heading, law.t, lid.rays, lid.range, lid.fov, lid.include_robots
+            )
             if lid.rays > 0
             else pos
         )
@@ -671,9 +729,23 @@ class FormationCore:
         spectrum = bool(cfg.observation.spectrum)
         mu_min = state.mu[:, 0] if state.mu.shape[1] else np.zeros(b)
         _jit.pick(_env_kernels.observe_kernel, b)(
-            pos, goal_now, self.scenario.slots, state.shift, law.vel, law.heading, fe,
-            self._k_neigh, cfg.observation.neighbours != "all", rays, lid.rays,
-            state.h, state.local_curv, mu_min, spectrum, float(cfg.observation.clip), out,
+            pos,
+            goal_now,
+            self.scenario.slots,
+            state.shift,
+            law.vel,
+            law.heading,
+            fe,
+            self._k_neigh,
+            cfg.observation.neighbours != "all",
+            rays,
+            lid.rays,
+            state.h,
+            state.local_curv,
+            mu_min,
+            spectrum,
+            float(cfg.observation.clip),
+            out,
         )
         return out
 

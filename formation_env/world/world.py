@@ -361,6 +361,13 @@ class World:
     def _time(self, name: str, t: object) -> np.ndarray:
         if type(t) in (float, int) and -1e300 < t < 1e300:
             return np.full(self.num_envs, float(t))  # the scalar case below, without its checks
+        if (
+            type(t) is np.ndarray
+            and t.dtype == np.float64
+            and t.shape == (self.num_envs,)
+            and math.isfinite(t.sum())
+        ):
+            return t  # what the checks below return for a valid (B,) float64 array
         arr = as_float_array(name, t)
         if arr.ndim == 0:
             return np.full(self.num_envs, float(arr))

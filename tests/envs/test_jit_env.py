@@ -39,9 +39,12 @@ def test_reward_kernel_matches_numpy(monkeypatch, scenario, shared, b):
         rng.uniform(0, 1e-6, b),
         rng.uniform(-1.5, 1.5, (b, n, a)),
         rng.uniform(size=b) < 0.3,
+        rng.normal(size=b),
     )
-    terms, reward, success = core._rewards(*args)
-    ref_terms, ref_reward, ref_success = core._rewards_numpy(*args)
+    terms, reward, success, ret, hit = core._rewards(*args)
+    ref_terms, ref_reward, ref_success, ref_ret, ref_hit = core._rewards_numpy(*args)
+    np.testing.assert_allclose(ret, ref_ret, rtol=1e-12, atol=1e-12)
+    assert np.array_equal(hit, ref_hit)
     assert list(terms) == list(REWARD_TERMS) == list(ref_terms)
     assert np.array_equal(success, ref_success)
     for k in REWARD_TERMS:
@@ -66,7 +69,7 @@ def test_rollout_matches_numpy_reference(monkeypatch, scenario):
         return out
 
     fast = rollout()
-    monkeypatch.setenv("FORMATION_ENV_JIT", "0")
+    monkeypatch.setattr(_jit, "_enabled", False)
     ref = rollout()
     for k, (x, y) in enumerate(zip(fast, ref)):
         np.testing.assert_allclose(x, y, rtol=1e-5, atol=1e-5, err_msg=f"item {k}")
@@ -82,7 +85,7 @@ def test_team_errors_kernel_matches_numpy(monkeypatch, target, b):
     goal = rng.normal(size=(b, 2))
     shift = rng.normal(scale=0.2, size=(b, core.num_robots, 2))
     got = core._team_errors(pos, goal, shift)
-    monkeypatch.setenv("FORMATION_ENV_JIT", "0")
+    monkeypatch.setattr(_jit, "_enabled", False)
     want = core._team_errors(pos, goal, shift)
     for x, y in zip(got, want):
         np.testing.assert_allclose(x, y, rtol=1e-12, atol=1e-12)
@@ -101,7 +104,7 @@ def test_free_team_step_and_decode_match_numpy(monkeypatch, mode, b):
     state = core.initial_state([np.random.default_rng(s) for s in range(b)])
     acts = rng.uniform(-1.6, 1.6, (b, core.num_robots, core.action_dim))  # some outside the Box
     got_dec, (got_state, got_out) = core.decode(acts), core.step(state, acts)
-    monkeypatch.setenv("FORMATION_ENV_JIT", "0")
+    monkeypatch.setattr(_jit, "_enabled", False)
     want_dec, (want_state, want_out) = core.decode(acts), core.step(state, acts)
     for k in want_dec:
         np.testing.assert_allclose(got_dec[k], want_dec[k], rtol=1e-14, atol=1e-14)

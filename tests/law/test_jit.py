@@ -82,9 +82,9 @@ def _terms(b: int, n: int):
 
 def _compare(monkeypatch, terms, pos, ctx):
     got = evaluate_fields(terms, pos, ctx)
-    monkeypatch.setenv("FORMATION_ENV_JIT", "0")
+    monkeypatch.setattr(_jit, "_enabled", False)
     want = evaluate_fields(terms, pos, ctx)
-    monkeypatch.delenv("FORMATION_ENV_JIT")
+    monkeypatch.setattr(_jit, "_enabled", True)
     scale = 1.0 + np.abs(want.hess).max()
     np.testing.assert_allclose(got.value, want.value, rtol=1e-12, atol=1e-12 * scale)
     np.testing.assert_allclose(got.grad, want.grad, rtol=1e-12, atol=1e-12 * scale)
@@ -135,9 +135,9 @@ def test_span_matches_numpy(monkeypatch, definite, b):
     gt = RNG.normal(size=g.shape)
     for grad_t in (None, gt):
         got = span_direction(g, h, m, mu_floor=0.05, tau=0.7, grad_t=grad_t)
-        monkeypatch.setenv("FORMATION_ENV_JIT", "0")
+        monkeypatch.setattr(_jit, "_enabled", False)
         want = span_direction(g, h, m, mu_floor=0.05, tau=0.7, grad_t=grad_t)
-        monkeypatch.delenv("FORMATION_ENV_JIT")
+        monkeypatch.setattr(_jit, "_enabled", True)
         np.testing.assert_allclose(got[1], want[1], rtol=1e-11, atol=1e-11)
         scale = np.abs(want[0]).max(axis=1, keepdims=True)
         assert np.all(np.abs(got[0] - want[0]) <= 1e-9 * scale)
@@ -149,7 +149,7 @@ def test_span_degenerate_spectrum(monkeypatch):
     h = np.broadcast_to(np.kron(lap, np.eye(2)), (3, 2 * N, 2 * N)).copy()
     g = RNG.normal(size=(3, 2 * N))
     got = span_direction(g, h, np.ones(N))
-    monkeypatch.setenv("FORMATION_ENV_JIT", "0")
+    monkeypatch.setattr(_jit, "_enabled", False)
     want = span_direction(g, h, np.ones(N))
     np.testing.assert_allclose(got[0], want[0], rtol=1e-10, atol=1e-10)
     np.testing.assert_allclose(got[1], want[1], atol=1e-12)
@@ -273,3 +273,22 @@ def test_serial_and_parallel_builds_are_cached_apart():
     for serial, parallel in pairs:
         assert serial.py_func.__qualname__ != parallel.py_func.__qualname__
         assert parallel.targetoptions.get("parallel") and not serial.targetoptions.get("parallel")
+
+
+def test_environment_variable_and_set_enabled_switch_the_kernels():
+    import os
+    import subprocess
+    import sys
+
+    code = "import formation_env, formation_env._jit as j; print(j.enabled())"
+    env = {**os.environ, "FORMATION_ENV_JIT": "0"}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
+    previous = _jit.set_enabled(False)
+    try:
+        assert not _jit.enabled()
+        g, h, m = _random_pencil(2, 2 * N, True)
+        span_direction(g, h, m)  # the numpy path runs
+    finally:
+        _jit.set_enabled(previous)
+    assert _jit.enabled()

@@ -36,12 +36,12 @@ def _points(rng: np.random.Generator, world: World, t: np.ndarray, n: int = N) -
 
 def _reference(monkeypatch: pytest.MonkeyPatch, fn):
     """``fn()`` with the numpy reference (kernels off), then with the kernels back on."""
-    monkeypatch.setenv("FORMATION_ENV_JIT", "0")
+    monkeypatch.setattr(_jit, "_enabled", False)
     assert not _jit.enabled()
     try:
         return fn()
     finally:
-        monkeypatch.setenv("FORMATION_ENV_JIT", "1")
+        monkeypatch.setattr(_jit, "_enabled", True)
 
 
 def _close(a, b, atol=TOL) -> None:
