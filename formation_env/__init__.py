@@ -55,6 +55,32 @@ def make_vec_env(
     return _make(scenario, num_envs, seed=seed, overrides=overrides)
 
 
+def warmup(*, batch: int = 64) -> float:
+    """Compile (or load from numba's disk cache) the kernels every scenario uses; returns seconds.
+
+    The first use of a kernel on a machine compiles it (about a minute for all of them, once:
+    the code is cached on disk). Call this to pay that up front, for example before starting
+    several processes that would otherwise all compile at once.
+    """
+    import time
+
+    import numpy as np
+
+    from formation_env.envs.core import FormationCore
+
+    t0 = time.perf_counter()
+    for name in list_scenarios():
+        cfg = load_config(name)
+        for b in (1, batch):  # the serial and the parallel builds
+            core = FormationCore(cfg, b)
+            state = core.initial_state([np.random.default_rng(k) for k in range(b)])
+            acts = np.zeros((b, core.num_robots, core.action_dim))
+            for _ in range(2):
+                state, _ = core.step(state, acts)
+                core.observe(state)
+    return time.perf_counter() - t0
+
+
 register_envs()
 
 __all__ = [
@@ -67,4 +93,5 @@ __all__ = [
     "load_config",
     "make_vec_env",
     "parallel_env",
+    "warmup",
 ]
