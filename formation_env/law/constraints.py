@@ -318,6 +318,105 @@ class CollinearConstraint(HolonomicConstraint):
         return _sparse_rows(b, n_rob, [(0, self.m, du), (0, self.b, dw), (0, self.a, -du - dw)], 1)
 
 
+class _CircleRun:
+    """Consecutive :class:`CircleConstraint` rows evaluated at once (same operations per row)."""
+
+    def __init__(self, cons: Sequence[CircleConstraint]) -> None:
+        self.num_rows = len(cons)
+        self.robot = np.array([c.robot for c in cons], dtype=np.intp)
+        self.rows = np.arange(len(cons))
+        self.center = np.array([c.center for c in cons])
+        self.r2 = np.array([c.radius**2 for c in cons], dtype=np.float64)
+        self.two_r = np.array([2 * c.radius for c in cons], dtype=np.float64)
+        self.radius = np.array([c.radius for c in cons], dtype=np.float64)[:, None]
+
+    def residual(self, pos: np.ndarray) -> np.ndarray:
+        e = pos[:, self.robot] - self.center
+        return (np.sum(e * e, -1) - self.r2) / self.two_r
+
+    def jacobian(self, pos: np.ndarray) -> np.ndarray:
+        b, n_rob = pos.shape[:2]
+        e = pos[:, self.robot] - self.center
+        out = np.zeros((b, self.num_rows, n_rob, 2))
+        out[:, self.rows, self.robot] += e / self.radius
+        return out.reshape(b, self.num_rows, 2 * n_rob)
+
+
+class _DistanceRun:
+    """Consecutive :class:`DistanceConstraint` rows evaluated at once (same operations per row)."""
+
+    def __init__(self, cons: Sequence[DistanceConstraint]) -> None:
+        self.num_rows = len(cons)
+        self.i = np.array([c.i for c in cons], dtype=np.intp)
+        self.j = np.array([c.j for c in cons], dtype=np.intp)
+        self.rows = np.arange(len(cons))
+        self.l2 = np.array([c.length**2 for c in cons], dtype=np.float64)
+        self.two_l = np.array([2 * c.length for c in cons], dtype=np.float64)
+        self.length = np.array([c.length for c in cons], dtype=np.float64)[:, None]
+
+    def residual(self, pos: np.ndarray) -> np.ndarray:
+        e = pos[:, self.j] - pos[:, self.i]
+        return (np.sum(e * e, -1) - self.l2) / self.two_l
+
+    def jacobian(self, pos: np.ndarray) -> np.ndarray:
+        b, n_rob = pos.shape[:2]
+        e = (pos[:, self.j] - pos[:, self.i]) / self.length
+        out = np.zeros((b, self.num_rows, n_rob, 2))
+        out[:, self.rows, self.j] += e
+        out[:, self.rows, self.i] += -e
+        return out.reshape(b, self.num_rows, 2 * n_rob)
+
+
+_RUNS = {CircleConstraint: _CircleRun, DistanceConstraint: _DistanceRun}
+
+
+class _HolonomicStack:
+    """The stacked c and Δ of a fixed tuple of constraints, runs of one simple kind batched."""
+
+    def __init__(self, constraints: tuple[HolonomicConstraint, ...]) -> None:
+        self.constraints = constraints
+        parts: list = []
+        k = 0
+        while k < len(constraints):
+            kind = type(constraints[k])
+            run = _RUNS.get(kind)
+            if run is None:
+                parts.append(constraints[k])
+                k += 1
+                continue
+            j = k
+            while j < len(constraints) and type(constraints[j]) is kind:
+                j += 1
+            parts.append(run(constraints[k:j]))
+            k = j
+        self.parts = tuple(parts)
+
+    def residual(self, pos: np.ndarray) -> np.ndarray:
+        if len(self.parts) == 1:
+            return self.parts[0].residual(pos)
+        return np.concatenate([p.residual(pos) for p in self.parts], axis=1)
+
+    def jacobian(self, pos: np.ndarray) -> np.ndarray:
+        if len(self.parts) == 1:
+            return self.parts[0].jacobian(pos)
+        return np.concatenate([p.jacobian(pos) for p in self.parts], axis=1)
+
+
+_STACKS: dict[tuple[int, ...], _HolonomicStack] = {}
+
+
+def _holonomic_stack(constraints: Sequence[HolonomicConstraint]) -> _HolonomicStack:
+    """The (cached) :class:`_HolonomicStack` of ``constraints`` (frozen, so built once per tuple)."""
+    cons = tuple(constraints)
+    key = tuple(map(id, cons))
+    st = _STACKS.get(key)
+    if st is None:  # the cached tuple keeps its constraints alive, so their ids stay theirs
+        if len(_STACKS) > 256:
+            _STACKS.clear()
+        st = _STACKS[key] = _HolonomicStack(cons)
+    return st
+
+
 def stack_holonomic(
     constraints: Sequence[HolonomicConstraint], pos: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -325,9 +424,8 @@ def stack_holonomic(
     b, n_rob = pos.shape[:2]
     if not constraints:
         return np.zeros((b, 0)), np.zeros((b, 0, 2 * n_rob))
-    c = np.concatenate([con.residual(pos) for con in constraints], axis=1)
-    jac = np.concatenate([con.jacobian(pos) for con in constraints], axis=1)
-    return c, jac
+    st = _holonomic_stack(constraints)
+    return st.residual(pos), st.jacobian(pos)
 
 
 # ----------------------------------------------------------------------------- velocity level

@@ -19,7 +19,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from formation_env.law.constraints import HolonomicConstraint, VelocityConstraint, stack_holonomic
+from formation_env.law.constraints import (
+    HolonomicConstraint,
+    VelocityConstraint,
+    _holonomic_stack,
+)
 
 __all__ = ["PositionProjection", "VelocityProjection", "project_positions", "project_velocity"]
 
@@ -27,7 +31,7 @@ __all__ = ["PositionProjection", "VelocityProjection", "project_positions", "pro
 def _min_norm_correction(rows: np.ndarray, rhs: np.ndarray, inv_sqrt_m: np.ndarray, rcond: float):
     """Least M-norm dv with rows·dv = rhs (least squares if inconsistent); also ν = (C M⁻¹ Cᵀ)⁺ (−rhs).
 
-    rows (B, k, n), rhs (B, k), inv_sqrt_m (B, n). Returns dv (B, n), nu (B, k).
+    rows (B, k, n), rhs (B, k), inv_sqrt_m (B, n) or (1, n) (broadcast). Returns dv (B, n), nu (B, k).
     """
     c = rows * inv_sqrt_m[:, None, :]
     u, s, vh = np.linalg.svd(c, full_matrices=False)
@@ -74,7 +78,9 @@ def project_velocity(
         return VelocityProjection(
             vel_des, np.zeros((b, 0)), np.zeros(b), np.zeros(b, dtype=np.int64)
         )
-    inv_sqrt_m = np.broadcast_to(1.0 / np.sqrt(mass_coord), (b, n))
+    inv_sqrt_m = 1.0 / np.sqrt(mass_coord)
+    # (n,): one row that the products broadcast over every env; (B, n): per env
+    inv_sqrt_m = inv_sqrt_m[None] if inv_sqrt_m.ndim == 1 else np.broadcast_to(inv_sqrt_m, (b, n))
     vel = vel_des
     nu = np.zeros((b, k_lin))
     if k_lin:
@@ -160,15 +166,32 @@ def project_positions(
     iters = np.zeros(b, dtype=np.int64)
     if not constraints:
         return PositionProjection(pos, np.zeros(b), iters)
-    inv_sqrt_m = np.broadcast_to(1.0 / np.sqrt(mass_coord), (b, 2 * n_rob))
+    inv_sqrt_m = 1.0 / np.sqrt(mass_coord)
+    if inv_sqrt_m.ndim == 1:  # (n,): one row shared by every env (the products broadcast)
+        inv_sqrt_m = inv_sqrt_m[None]
+    else:
+        inv_sqrt_m = np.broadcast_to(inv_sqrt_m, (b, 2 * n_rob))
+    stack = _holonomic_stack(constraints)
     x = pos.reshape(b, -1).copy()
+    converged = False
     for _ in range(max_iter):
-        c, jac = stack_holonomic(constraints, x.reshape(b, n_rob, 2))
+        x3 = x.reshape(b, n_rob, 2)
+        c = stack.residual(x3)
         active = np.max(np.abs(c), axis=1) >= tol
+        if active.all():  # every row moves: no row selection needed
+            jac = stack.jacobian(x3)
+            dx, _ = _min_norm_correction(jac, -c, inv_sqrt_m, rcond)
+            x += dx
+            iters += 1
+            continue
         if not np.any(active):
+            converged = True  # x is unchanged since c was computed
             break
-        dx, _ = _min_norm_correction(jac[active], -c[active], inv_sqrt_m[active], rcond)
+        jac = stack.jacobian(x3)
+        w = inv_sqrt_m if inv_sqrt_m.shape[0] == 1 else inv_sqrt_m[active]
+        dx, _ = _min_norm_correction(jac[active], -c[active], w, rcond)
         x[active] += dx
         iters[active] += 1
-    c, _ = stack_holonomic(constraints, x.reshape(b, n_rob, 2))
+    if not converged:
+        c = stack.residual(x.reshape(b, n_rob, 2))
     return PositionProjection(x.reshape(b, n_rob, 2), np.max(np.abs(c), axis=1), iters)

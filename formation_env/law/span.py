@@ -32,6 +32,11 @@ def tangent_basis(jac: np.ndarray, *, rank_tol: float = 1e-9) -> np.ndarray | No
     shares one m (the paper's "3N − d" count, here 2N − d in the plane).
     """
     jac = as_float_array("tangent_basis: jac", jac, (None, None, None))
+    return _tangent_basis(jac, rank_tol)
+
+
+def _tangent_basis(jac: np.ndarray, rank_tol: float) -> np.ndarray | None:
+    """:func:`tangent_basis` of an already checked float64 ``jac`` (B, k, n)."""
     if jac.shape[1] == 0:
         return None
     _, s, vh = np.linalg.svd(jac, full_matrices=True)
@@ -120,22 +125,31 @@ def span_direction(
         mu, w = np.linalg.eigh(0.5 * (c + c.transpose(0, 2, 1)))
         v = s[:, :, None] * w
     else:
-        m = tangent.shape[2]
-        if m == 0:
-            return np.zeros((b, n)), np.zeros((b, 0))
-        mt = np.einsum("bnm,bn,bnk->bmk", tangent, mc, tangent)
-        if check:
-            ev = np.linalg.eigvalsh(mt)
-            if np.any(ev[:, 0] <= 1e-12 * np.maximum(ev[:, -1], 1e-300)):
-                raise ShapeError(
-                    f"span_direction: tangent: the {m} columns must be linearly independent (a basis of the "
-                    f"tangent space, m <= n = {n}); got a rank-deficient basis"
-                )
-        linv = np.linalg.inv(np.linalg.cholesky(mt))
-        jt = tangent.transpose(0, 2, 1) @ hess @ tangent
-        c = linv @ jt @ linv.transpose(0, 2, 1)
-        mu, w = np.linalg.eigh(0.5 * (c + c.transpose(0, 2, 1)))
-        v = tangent @ (linv.transpose(0, 2, 1) @ w)
+        return _span_tangent(grad, hess, mc, tangent, mu_floor, q, check)
+    coef = np.einsum("bnm,bn->bm", v, q) / np.maximum(np.abs(mu), mu_floor)
+    h = -np.einsum("bnm,bm->bn", v, coef)
+    return h, mu
+
+
+def _span_tangent(grad, hess, mc, tangent, mu_floor, q, check=False):
+    """The T ≠ I case of :func:`span_direction`; ``mc`` (B, n) C-contiguous, ``q`` = g/τ (+ ∂g/∂t)."""
+    b, n = grad.shape
+    m = tangent.shape[2]
+    if m == 0:
+        return np.zeros((b, n)), np.zeros((b, 0))
+    mt = np.einsum("bnm,bn,bnk->bmk", tangent, mc, tangent)
+    if check:
+        ev = np.linalg.eigvalsh(mt)
+        if np.any(ev[:, 0] <= 1e-12 * np.maximum(ev[:, -1], 1e-300)):
+            raise ShapeError(
+                f"span_direction: tangent: the {m} columns must be linearly independent (a basis of the "
+                f"tangent space, m <= n = {n}); got a rank-deficient basis"
+            )
+    linv = np.linalg.inv(np.linalg.cholesky(mt))
+    jt = tangent.transpose(0, 2, 1) @ hess @ tangent
+    c = linv @ jt @ linv.transpose(0, 2, 1)
+    mu, w = np.linalg.eigh(0.5 * (c + c.transpose(0, 2, 1)))
+    v = tangent @ (linv.transpose(0, 2, 1) @ w)
     coef = np.einsum("bnm,bn->bm", v, q) / np.maximum(np.abs(mu), mu_floor)
     h = -np.einsum("bnm,bm->bn", v, coef)
     return h, mu

@@ -18,7 +18,11 @@ from formation_env import _jit
 from formation_env.errors import InfeasibleConstraintsError, NonFiniteError, ShapeError
 from formation_env.law import _kernels
 from formation_env.law._checks import as_float_array, check_positive
-from formation_env.law.constraints import HolonomicConstraint, VelocityConstraint, stack_holonomic
+from formation_env.law.constraints import (
+    HolonomicConstraint,
+    VelocityConstraint,
+    _holonomic_stack,
+)
 from formation_env.law.fields import (
     FieldContext,
     FieldEval,
@@ -28,7 +32,7 @@ from formation_env.law.fields import (
     trusted_inputs,
 )
 from formation_env.law.projection import project_positions, project_velocity
-from formation_env.law.span import _span_compiled, span_direction, tangent_basis
+from formation_env.law.span import _span_compiled, _span_tangent, _tangent_basis, span_direction
 from formation_env.law.vehicles import VehicleSpec, speed_limits, turn_rate
 
 __all__ = [
@@ -154,6 +158,28 @@ class FormationModel:
             object.__setattr__(self, "_mass_coord", mc)
         return mc
 
+    def _mass_coord_rows(self, b: int) -> np.ndarray:
+        """``mass_coord`` repeated to (B, 2N), C-contiguous (read-only, one per batch size)."""
+        cache = self.__dict__.get("_mc_rows")
+        if cache is None:
+            cache = {}
+            object.__setattr__(self, "_mc_rows", cache)
+        mc = cache.get(b)
+        if mc is None:
+            mc = np.repeat(self.mass_coord[None], b, axis=0)
+            mc.setflags(write=False)
+            cache[b] = mc
+        return mc
+
+    @property
+    def _plan(self) -> _StagePlan:
+        """What :func:`_stage` needs from the fixed model data (computed once)."""
+        plan = self.__dict__.get("_stage_plan")
+        if plan is None:
+            plan = _StagePlan(self)
+            object.__setattr__(self, "_stage_plan", plan)
+        return plan
+
     def project(self, pos: np.ndarray):
         """Project ``pos`` (B, N, 2) onto the holonomic constraints; see :func:`project_positions`."""
         p = self.params
@@ -273,11 +299,15 @@ def _diagnose(
             _check_geometry_output(geo, b, n_rob)
     fe = evaluate_fields(fields, pos, FieldContext(t, geo))  # step 1
     if model.holonomic:
-        _, jac_h = stack_holonomic(model.holonomic, pos)
-        tangent = tangent_basis(jac_h, rank_tol=p.rank_tol)  # step 2, eq. (19.a)
+        jac_h = _holonomic_stack(model.holonomic).jacobian(pos)
+        tangent = _tangent_basis(jac_h, p.rank_tol)  # step 2, eq. (19.a)
     else:
         jac_h, tangent = np.zeros((b, 0, 2 * n_rob)), None
-    if tangent is None and _jit.enabled():
+    if tangent is not None:  # step 3, eq. (18), on the tangent space
+        g = fe.grad
+        q = g / p.tau if fe.grad_t is None else g / p.tau + fe.grad_t
+        h, mu = _span_tangent(g, fe.hess, model._mass_coord_rows(b), tangent, p.mu_floor, q)
+    elif _jit.enabled():
         mc = model.mass_coord[None]  # one row, shared by every env
         h, mu = _span_compiled(fe.grad, fe.hess, mc, p.mu_floor, p.tau, fe.grad_t)
     else:
@@ -354,6 +384,45 @@ class _Stage:
     vres: np.ndarray
 
 
+class _StagePlan:
+    """The fixed parts of :func:`_stage` for one model: constraint split, no-slip rows, groups."""
+
+    def __init__(self, model: FormationModel) -> None:
+        n_rob = model.num_robots
+        self.lin_form = tuple(c for c in model.velocity if c.linear)
+        self.nonlin = [c for c in model.velocity if not c.linear]
+        self.no_slip = model.vehicles.no_slip_constraints()
+        self.slip_robots = np.array([c.robot for c in self.no_slip], dtype=np.intp)
+        groups = model.groups
+        self.singletons = bool(groups.max() + 1 == n_rob)
+        self.num_groups = int(groups.max()) + 1
+        self.order = np.argsort(groups, kind="stable")
+        self.starts = np.searchsorted(groups[self.order], np.arange(self.num_groups))
+        self.one_group = self.num_groups == 1
+
+    def slip_rows(self, pos: np.ndarray, heading: np.ndarray) -> np.ndarray:
+        """The no-slip rows of every non-holonomic robot, stacked (B, k, 2N)."""
+        b, n_rob = pos.shape[:2]
+        k = len(self.no_slip)
+        out = np.zeros((b, k, n_rob, 2))
+        for row, r in enumerate(self.slip_robots):
+            th = heading[:, r]
+            out[:, row, r, 0] += -np.sin(th)
+            out[:, row, r, 1] += np.cos(th)
+        return out.reshape(b, k, 2 * n_rob)
+
+    def saturation(self, speed: np.ndarray, limit: np.ndarray, groups: np.ndarray) -> np.ndarray:
+        """:func:`_group_saturation` with the group layout precomputed (min is exact in any order)."""
+        ratio = np.where(speed > limit, limit / np.where(speed > 0, speed, 1.0), 1.0)
+        if self.singletons:
+            return ratio
+        if self.one_group:
+            per_group = np.minimum(ratio.min(axis=1, keepdims=True), 1.0)
+            return np.repeat(per_group, groups.shape[0], axis=1)
+        per_group = np.minimum(np.minimum.reduceat(ratio[:, self.order], self.starts, axis=1), 1.0)
+        return per_group[:, groups]
+
+
 def _group_saturation(
     speed: np.ndarray, limit: np.ndarray, groups: np.ndarray, singletons: bool = False
 ) -> np.ndarray:
@@ -393,10 +462,11 @@ def _stage(
     vel_des = base if lam is None else (lam @ base[..., None])[..., 0]  # step 4
     # step 5: every velocity-level row at once
     veh = model.vehicles
-    lin_form = [c.rows(pos, heading) for c in model.velocity if c.linear]
-    nonlin = [c for c in model.velocity if not c.linear]
+    plan = model._plan
+    lin_form = [c.rows(pos, heading) for c in plan.lin_form]
+    nonlin = plan.nonlin
     form_rows = np.concatenate([jac_h, *lin_form], axis=1) if lin_form else jac_h
-    no_slip = veh.no_slip_constraints()
+    no_slip = plan.no_slip
     vd = vel_des.reshape(b, -1)
     kw = dict(nonlinear=nonlin, gn_iters=p.gauss_newton_iters, gn_tol=p.gauss_newton_tol)
     omega = np.zeros((b, n_rob))
@@ -410,7 +480,7 @@ def _stage(
         free = project_velocity(vd, mc, pos, heading, linear_rows=form_rows, **kw)
         omega = turn_rate(heading, free.vel.reshape(b, n_rob, 2), prev_vel, veh, dt)
         move_heading = heading + dt * omega
-        slip_rows = np.concatenate([c.rows(pos, move_heading) for c in no_slip], axis=1)
+        slip_rows = plan.slip_rows(pos, move_heading)
         all_rows = np.concatenate([form_rows, slip_rows], axis=1)
     else:
         all_rows = form_rows
@@ -419,9 +489,7 @@ def _stage(
     force = (mc * (proj.vel - vd)).reshape(b, n_rob, 2)
     # step 6: one saturation factor per constrained group (keeps every homogeneous row)
     speed = np.hypot(vel[..., 0], vel[..., 1])
-    sat = _group_saturation(
-        speed, speed_limits(omega, veh), model.groups, model.groups.max() + 1 == n_rob
-    )
+    sat = plan.saturation(speed, speed_limits(omega, veh), model.groups)
     vel = vel * sat[..., None]
     return _Stage(
         vel,

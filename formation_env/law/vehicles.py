@@ -121,8 +121,25 @@ class VehicleSpec:
 
     @property
     def nonholonomic(self) -> np.ndarray:
-        """(N,) bool: robots with a no-slip constraint."""
-        return self.kind != HOLONOMIC
+        """(N,) bool: robots with a no-slip constraint (read-only, computed once)."""
+        cached = self.__dict__.get("_nonholonomic")
+        if cached is None:
+            cached = self.kind != HOLONOMIC
+            cached.setflags(write=False)
+            object.__setattr__(self, "_nonholonomic", cached)
+        return cached
+
+    def _kind_mask(self, kind: int) -> np.ndarray | None:
+        """(N,) bool of the robots of ``kind``, or ``None`` when there are none (computed once)."""
+        cache = self.__dict__.get("_kind_masks")
+        if cache is None:
+            cache = {}
+            object.__setattr__(self, "_kind_masks", cache)
+        if kind not in cache:
+            mask = self.kind == kind
+            mask.setflags(write=False)
+            cache[kind] = mask if np.any(mask) else None
+        return cache[kind]
 
     @property
     def has_diff_drive(self) -> bool:
@@ -169,12 +186,12 @@ def turn_rate(
         np.abs(err) > np.pi / 2, _wrap(err + np.pi), err
     )  # reversing is the smaller turn
     err = np.where(speed > eps, err, 0.0)
-    cap = np.broadcast_to(spec.omega_max, heading.shape).copy()
-    dd = spec.kind == DIFF_DRIVE
-    if np.any(dd):
+    cap = spec.omega_max  # (N,): broadcasts against (B, N)
+    dd = spec._kind_mask(DIFF_DRIVE)
+    if dd is not None:
         cap = np.where(dd, np.minimum(cap, 2.0 * spec.wheel_speed_max / spec.track_width), cap)
-    car = spec.kind == CAR
-    if np.any(car):
+    car = spec._kind_mask(CAR)
+    if car is not None:
         v_prev = np.linalg.norm(prev_vel, axis=-1)
         cap = np.where(car, np.minimum(cap, v_prev * np.tan(spec.steer_max) / spec.wheelbase), cap)
     omega = np.clip(err / dt, -cap, cap)
