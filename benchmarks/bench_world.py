@@ -14,7 +14,7 @@ function, so repeating it on the same inputs is fair and filters out a busy mach
 queries (geometry + resolve [+ lidar]). Rows for the pymunk backend show what the fast path
 saves.
 
-A second table compares the numpy reference of the fast backend (FORMATION_ENV_JIT=0) with
+A second table compares the numpy reference of the fast backend (kernels off) with
 the compiled numba kernels (formation_env.world._kernels) query by query on corridor-like
 geometry (4 robots between two thick segment walls, 3 circles; configs/corridor.yaml):
 median of repeated calls on the same inputs, and the speed-up. Run:
@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import argparse
 import functools
-import os
 import time
 import timeit
 
@@ -166,19 +165,16 @@ def bench_jit(b: int, repeats: int, min_time: float) -> dict[str, tuple[float, f
         "lidar16": lambda: world.lidar(pos, heading, 0.0, 16, 3.0),
     }
     out = {}
-    saved = os.environ.get("FORMATION_ENV_JIT")
+    saved = _jit.enabled()
     try:
         for name, fn in queries.items():
             times = []
-            for flag in ("0", "1"):
-                os.environ["FORMATION_ENV_JIT"] = flag
+            for flag in (False, True):
+                _jit.set_enabled(flag)
                 times.append(1e6 * median_time(fn, repeats=repeats, min_time=min_time))
             out[name] = (times[0], times[1])
     finally:
-        if saved is None:
-            os.environ.pop("FORMATION_ENV_JIT", None)
-        else:
-            os.environ["FORMATION_ENV_JIT"] = saved
+        _jit.set_enabled(saved)
     return out
 
 
