@@ -24,6 +24,13 @@ except ImportError:  # pragma: no cover - exercised only where numba is missing
 
 PARALLEL_MIN_ROWS = 64
 
+if _nb is not None and "NUMBA_THREADING_LAYER" not in os.environ:
+    # RL code forks (SubprocVecEnv, multiprocessing): GNU OpenMP kills a child forked after
+    # the parent ran a parallel kernel, so ask numba for a fork-safe layer (TBB, a dependency
+    # where wheels exist, which is thread-safe as well; else its own workqueue). Setting
+    # NUMBA_THREADING_LAYER yourself takes precedence.
+    _nb.config.THREADING_LAYER = "forksafe"
+
 
 _enabled = _nb is not None and os.environ.get("FORMATION_ENV_JIT", "1") != "0"
 
