@@ -1,4 +1,11 @@
-"""The shipped PPO models reproduce the committed results table on their first seeds."""
+"""The shipped PPO models reproduce the committed results table on their first seeds.
+
+The table was made with the compiled kernels (the default), which it reproduces to 1e-6.
+The numpy reference (FORMATION_ENV_JIT=0) differs from them at the rounding level, and
+closed-loop episodes of 500 steps amplify that: there the outcomes (success, episode
+length) must still match exactly and the returns to 5% (measured worst case 2.8%: the
+corridor shaping policy, which wanders for all 500 steps without reaching the goal).
+"""
 
 import csv
 import math
@@ -8,7 +15,7 @@ import pytest
 
 from agents.evaluate import evaluate
 from agents.train import load_recipe
-from formation_env import load_config
+from formation_env import _jit, load_config
 
 ROOT = Path(__file__).resolve().parents[2]
 MODELS = sorted((ROOT / "models").glob("*.zip"))
@@ -33,4 +40,5 @@ def test_eval_reproduces_committed_rows(model):
         assert r.seed == int(row["seed"])
         assert r.success == (row["success"] == "True")
         assert r.steps == int(row["steps"])
-        assert math.isclose(r.episode_return, float(row["episode_return"]), rel_tol=1e-6, abs_tol=1e-6)
+        tol = 1e-6 if _jit.enabled() else 5e-2
+        assert math.isclose(r.episode_return, float(row["episode_return"]), rel_tol=tol, abs_tol=tol)
