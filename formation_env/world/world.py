@@ -1028,7 +1028,7 @@ class World:
                 *_kernels.pack(tab), self._part_moves, _contiguous(old), _contiguous(new),
                 d0, d1, moving, self.robot_radius, skin, _ZONE,
             )  # fmt: skip
-            if not (np.any(alpha < 1.0) or np.any(c0 < 0.0)):
+            if alpha.min() >= 1.0 and c0.min() >= 0.0:
                 # nobody stopped and nobody started overlapping: rules 2 and 3 change nothing
                 return Resolution(new.copy(), collided, alpha, obstacle, pushed, crushed)
         else:
