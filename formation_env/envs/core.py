@@ -29,7 +29,7 @@ from formation_env.law import (
     lambda_blocks,
 )
 from formation_env.law import _kernels as _law_kernels
-from formation_env.law.constraints import stack_holonomic
+from formation_env.law.constraints import holonomic_residuals
 from formation_env.law.fields import FieldEval, trusted_inputs
 from formation_env.law.step import _diagnose as _law_diagnose
 from formation_env.law.step import _law_step
@@ -201,6 +201,24 @@ class FormationCore:
             rep.d0 if rep is not None else 1.0
         )  # FIRAS influence on the clearance
         self._needs_geometry = bool(config.obstacles) and rep is not None
+        # the world's own answers need no re-checking by the law: trusted geometry functions for
+        # the batch and for one row (partial re-diagnosis at resets)
+        self._geo_fn = self._row_geo_fn = None
+        if self._needs_geometry:
+            self._geo_fn = functools.partial(self.world.geometry, influence=self._obstacle_reach)
+            self._row_geo_fn = functools.partial(
+                self._spawn_world.geometry, influence=self._obstacle_reach
+            )
+            self._geo_fn.trusted_output = self._row_geo_fn.trusted_output = True
+        # constants of the per-step bookkeeping
+        rw = config.reward
+        self._reward_weights = np.array(
+            [rw.progress, rw.formation, rw.collision, rw.residual, rw.energy, rw.success]
+        )
+        self._goal_mask = sc.goal_robots > 0
+        self._n_goal = float(max(int(self._goal_mask.sum()), 1))
+        self._centroid_weights = self.model.mass / self.model.mass.sum()
+        self._off_diag = ~np.eye(n, dtype=bool)
         self.mode = config.control.mode
         self.action_dim = 3 if self.mode == "shaping" else 2
         self.layout = observation_layout(config, n)
@@ -265,14 +283,7 @@ class FormationCore:
         return self.world.geometry(pos, t, self._obstacle_reach)
 
     def _geometry_fn(self):
-        if not self._needs_geometry:
-            return None
-        fn = self.__dict__.get("_geo_fn")
-        if fn is None:
-            fn = functools.partial(self.world.geometry, influence=self._obstacle_reach)
-            fn.trusted_output = True  # the world's own answer: the law need not re-check it
-            self._geo_fn = fn
-        return fn
+        return self._geo_fn
 
     def _fields(self, goal: np.ndarray, shift: np.ndarray, stiffness: np.ndarray):
         if self.mode == "shaping":
@@ -283,12 +294,15 @@ class FormationCore:
             self._field_cache = (key, self.scenario.fields(goal.copy()))
         return self._field_cache[1]
 
-    def _diagnose(self, law: LawState, goal, shift, stiffness):
-        """h, μ and the per-robot curvature at a state (the observation's local-minimum signal)."""
+    def _diagnose(self, law: LawState, goal, shift, stiffness, fields=None):
+        """h, μ and the per-robot curvature at a state (the observation's local-minimum signal).
+
+        ``fields``: the terms for ``goal``, ``shift``, ``stiffness`` when the caller has them.
+        """
         with trusted_inputs():  # the core's own state: shapes and finiteness hold by construction
             d = _law_diagnose(
                 self.model,
-                self._fields(goal, shift, stiffness),
+                self._fields(goal, shift, stiffness) if fields is None else fields,
                 law.pos,
                 law.t,
                 self._geometry_fn(),
@@ -312,10 +326,7 @@ class FormationCore:
         diag = state.diag
         if diag is None or idx.size * 32 > b or self.mode == "shaping":
             return self._diagnose(law, goal, shift, stiff)
-        geo_fn = None
-        if self._needs_geometry:  # the one-row world answers for one row at a time
-            geo_fn = functools.partial(self._spawn_world.geometry, influence=self._obstacle_reach)
-            geo_fn.trusted_output = True
+        geo_fn = self._row_geo_fn  # the one-row world answers for one row at a time
         h, mu, curv = state.h.copy(), state.mu.copy(), state.local_curv.copy()
         for r in idx:
             sl = slice(r, r + 1)
@@ -354,14 +365,13 @@ class FormationCore:
             return self._distance(pos, goal_now, shift), fe, np.linalg.norm(fe, axis=-1)
         b, n = pos.shape[:2]
         dist, fe, fn = np.empty((b, n)), np.empty((b, n, 2)), np.empty((b, n))
-        w = self.model.mass / self.model.mass.sum()
         _jit.pick(_env_kernels.team_kernel, b)(
             pos,
             goal_now,
             self.scenario.slots,
             shift,
             self.config.goal.target == "centroid",
-            w,
+            self._centroid_weights,
             dist,
             fe,
             fn,
@@ -528,11 +538,11 @@ class FormationCore:
         vel = (pos - old.pos) / self.model.params.dt
         law = LawState(pos, new.heading, new.t, vel)
         hol_res = (
-            np.max(np.abs(stack_holonomic(self.model.holonomic, pos)[0]), axis=1)
+            np.max(np.abs(holonomic_residuals(self.model.holonomic, pos)), axis=1)
             if self.model.holonomic
             else np.zeros(self.num_envs)
         )
-        h, mu, curv, geo = self._diagnose(law, state.goal, shift, stiff)
+        h, mu, curv, geo = self._diagnose(law, state.goal, shift, stiff, fields)
         contacts = self.world.robot_contacts(pos)
         collisions = hit.astype(np.int64) + contacts
         goal_now = sc.goal_position(state.goal, law.t)
@@ -608,13 +618,11 @@ class FormationCore:
         first = np.empty(b, dtype=bool)
         ret = np.empty(b)
         hit = np.empty(b, dtype=bool)
-        w = np.array([rw.progress, rw.formation, rw.collision, rw.residual, rw.energy, rw.success])
-        g = self.scenario.goal_robots > 0
         _jit.pick(_env_kernels.reward_kernel, b)(
             dist,
             pdist,
             prev,
-            g,
+            self._goal_mask,
             ferr,
             collisions.astype(np.float64),
             hol_vel,
@@ -623,9 +631,9 @@ class FormationCore:
             float(cfg.goal.tolerance),
             float(cfg.episode.formation_tolerance),
             bool(self.scenario.has_formation_field),
-            w,
+            self._reward_weights,
             bool(rw.shared),
-            float(max(int(g.sum()), 1)),
+            self._n_goal,
             ret_prev,
             terms,
             reward,
@@ -768,10 +776,7 @@ class FormationCore:
         k = self._k_neigh
         if k > 0:
             rel = pos[:, None, :, :] - pos[:, :, None, :]  # rel[b, i, j] = x_j − x_i
-            off = self.__dict__.get("_off_diag")
-            if off is None:
-                off = self._off_diag = ~np.eye(n, dtype=bool)
-            rel = rel[:, off].reshape(b, n, n - 1, 2)
+            rel = rel[:, self._off_diag].reshape(b, n, n - 1, 2)
             if cfg.observation.neighbours != "all":
                 d = np.linalg.norm(rel, axis=-1)
                 order = np.argsort(d, axis=-1, kind="stable")[..., :k]

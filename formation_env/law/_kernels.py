@@ -450,9 +450,9 @@ def _block_curvature(hess, mass, out):
 block_curvature_kernel = kernel(_block_curvature)
 
 
-def _free_stage(h, lam, has_lam, vel, has_vel, vmax, dt, pos, vel_out, sat, pos_out):
+def _free_stage(h, lam, has_lam, vel, has_vel, vmax, dt, pos, vel_des, vel_out, sat, pos_out):
     """One Euler step of an unconstrained team of holonomic robots (steps 4, 6, 7 of the law):
-    v = λ h (or the velocity action), each robot saturated at its v_max, x' = x + dt v.
+    v_des = λ h (or the velocity action), v = v_des saturated at each robot's v_max, x' = x + dt v.
     The numpy reference is the general path of ``step._law_step``."""
     nb, n = h.shape[0], h.shape[1]
     for b in prange(nb):
@@ -465,6 +465,8 @@ def _free_stage(h, lam, has_lam, vel, has_vel, vmax, dt, pos, vel_out, sat, pos_
             else:
                 vx = bx
                 vy = by
+            vel_des[b, i, 0] = vx
+            vel_des[b, i, 1] = vy
             speed = np.hypot(vx, vy)
             s = vmax[i] / (speed if speed > 0.0 else 1.0) if speed > vmax[i] else 1.0
             vx *= s

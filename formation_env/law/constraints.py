@@ -417,6 +417,13 @@ def _holonomic_stack(constraints: Sequence[HolonomicConstraint]) -> _HolonomicSt
     return st
 
 
+def holonomic_residuals(constraints: Sequence[HolonomicConstraint], pos: np.ndarray) -> np.ndarray:
+    """Stacked residuals c (B, k) alone: the first output of :func:`stack_holonomic`."""
+    if not constraints:
+        return np.zeros((pos.shape[0], 0))
+    return _holonomic_stack(constraints).residual(pos)
+
+
 def stack_holonomic(
     constraints: Sequence[HolonomicConstraint], pos: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:

@@ -9,6 +9,7 @@ the law asks it for obstacle distances through ``geometry_fn`` and never imports
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
@@ -148,37 +149,44 @@ class FormationModel:
     def num_robots(self) -> int:
         return int(self.mass.shape[0])
 
-    @property
+    @functools.cached_property
     def mass_coord(self) -> np.ndarray:
-        """Diagonal of M, (2N,) (read-only, computed once)."""
-        mc = self.__dict__.get("_mass_coord")
-        if mc is None:
-            mc = np.repeat(self.mass, 2)
-            mc.setflags(write=False)
-            object.__setattr__(self, "_mass_coord", mc)
+        """Diagonal of M, (2N,) (read-only, computed once: the model is frozen)."""
+        mc = np.repeat(self.mass, 2)
+        mc.setflags(write=False)
         return mc
+
+    @functools.cached_property
+    def _mc_rows(self) -> dict[int, np.ndarray]:
+        return {}
 
     def _mass_coord_rows(self, b: int) -> np.ndarray:
         """``mass_coord`` repeated to (B, 2N), C-contiguous (read-only, one per batch size)."""
-        cache = self.__dict__.get("_mc_rows")
-        if cache is None:
-            cache = {}
-            object.__setattr__(self, "_mc_rows", cache)
-        mc = cache.get(b)
+        mc = self._mc_rows.get(b)
         if mc is None:
             mc = np.repeat(self.mass_coord[None], b, axis=0)
             mc.setflags(write=False)
-            cache[b] = mc
+            self._mc_rows[b] = mc
         return mc
 
-    @property
+    @functools.cached_property
     def _plan(self) -> _StagePlan:
         """What :func:`_stage` needs from the fixed model data (computed once)."""
-        plan = self.__dict__.get("_stage_plan")
-        if plan is None:
-            plan = _StagePlan(self)
-            object.__setattr__(self, "_stage_plan", plan)
-        return plan
+        return _StagePlan(self)
+
+    @functools.cached_property
+    def free_team(self) -> bool:
+        """No constraints, holonomic robots, one Euler substep: the law step is λh, saturated
+        per robot and moved (the compiled fast path of :func:`law_step`)."""
+        p = self.params
+        return (
+            not self.holonomic
+            and not self.velocity
+            and not np.any(self.vehicles.nonholonomic)
+            and not self.vehicles.has_diff_drive
+            and p.integrator == "euler"
+            and p.substeps == 1
+        )
 
     def project(self, pos: np.ndarray):
         """Project ``pos`` (B, N, 2) onto the holonomic constraints; see :func:`project_positions`."""
@@ -570,38 +578,27 @@ def law_step(
 _NO_LAM = np.zeros((1, 1, 2, 2))  # placeholder for the kernel's λ argument when λ = I
 
 
-def _free_team(model: FormationModel) -> bool:
-    """No constraints, holonomic robots, one Euler substep: the law step is λh, saturated, moved."""
-    cached = model.__dict__.get("_free_team")
-    if cached is not None:
-        return cached
-    p = model.params
-    free = (
-        not model.holonomic
-        and not model.velocity
-        and not np.any(model.vehicles.nonholonomic)
-        and not model.vehicles.has_diff_drive
-        and p.integrator == "euler"
-        and p.substeps == 1
-    )
-    object.__setattr__(model, "_free_team", free)  # the model is frozen
-    return free
-
-
 def _law_step_free(model, state, lam, vel_override, terms, geometry_fn, diagnosis):
-    """:func:`_law_step` for a :func:`_free_team` by the compiled kernel (same results to rounding)."""
+    """:func:`_law_step` for a ``model.free_team`` by the compiled kernel (same results to rounding)."""
     b, n = state.pos.shape[:2]
     p = model.params
     d = diagnosis if diagnosis is not None else _diagnose(model, terms, state.pos, state.t, geometry_fn)
-    vel, sat, pos = np.empty((b, n, 2)), np.empty((b, n)), np.empty((b, n, 2))
+    vel_des, vel = np.empty((b, n, 2)), np.empty((b, n, 2))
+    sat, pos = np.empty((b, n)), np.empty((b, n, 2))
     _jit.pick(_kernels.free_stage_kernel, b)(
-        d.h, _NO_LAM if lam is None else lam, lam is not None,
-        d.h if vel_override is None else vel_override, vel_override is not None,
-        model.vehicles.v_max, float(p.dt), state.pos, vel, sat, pos,
+        d.h,
+        _NO_LAM if lam is None else lam,
+        lam is not None,
+        d.h if vel_override is None else vel_override,
+        vel_override is not None,
+        model.vehicles.v_max,
+        float(p.dt),
+        state.pos,
+        vel_des,
+        vel,
+        sat,
+        pos,
     )
-    vel_des = d.h if vel_override is None else vel_override
-    if lam is not None:
-        vel_des = (lam @ vel_des[..., None])[..., 0]
     zero = np.zeros(b)
     heading = (state.heading + np.pi) % (2 * np.pi) - np.pi
     new = LawState(pos, heading, state.t + p.dt, vel)
@@ -615,7 +612,7 @@ def _law_step_free(model, state, lam, vel_override, terms, geometry_fn, diagnosi
 
 
 def _law_step(model, state, lam, vel_override, terms, geometry_fn, diagnosis):
-    if _jit.enabled() and _free_team(model):
+    if _jit.enabled() and model.free_team:
         return _law_step_free(model, state, lam, vel_override, terms, geometry_fn, diagnosis)
     b = state.pos.shape[0]
     p = model.params

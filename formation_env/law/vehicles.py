@@ -15,6 +15,7 @@ Heterogeneous teams are one :class:`VehicleSpec` with a kind per robot.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -119,42 +120,35 @@ class VehicleSpec:
     def num_robots(self) -> int:
         return int(self.kind.shape[0])
 
-    @property
+    @functools.cached_property
     def nonholonomic(self) -> np.ndarray:
-        """(N,) bool: robots with a no-slip constraint (read-only, computed once)."""
-        cached = self.__dict__.get("_nonholonomic")
-        if cached is None:
-            cached = self.kind != HOLONOMIC
-            cached.setflags(write=False)
-            object.__setattr__(self, "_nonholonomic", cached)
-        return cached
+        """(N,) bool: robots with a no-slip constraint (read-only, computed once: the spec is frozen)."""
+        mask = self.kind != HOLONOMIC
+        mask.setflags(write=False)
+        return mask
+
+    @functools.cached_property
+    def _kind_masks(self) -> dict[int, np.ndarray | None]:
+        return {}
 
     def _kind_mask(self, kind: int) -> np.ndarray | None:
         """(N,) bool of the robots of ``kind``, or ``None`` when there are none (computed once)."""
-        cache = self.__dict__.get("_kind_masks")
-        if cache is None:
-            cache = {}
-            object.__setattr__(self, "_kind_masks", cache)
-        if kind not in cache:
+        if kind not in self._kind_masks:
             mask = self.kind == kind
             mask.setflags(write=False)
-            cache[kind] = mask if np.any(mask) else None
-        return cache[kind]
+            self._kind_masks[kind] = mask if np.any(mask) else None
+        return self._kind_masks[kind]
 
-    @property
+    @functools.cached_property
     def has_diff_drive(self) -> bool:
-        cached = self.__dict__.get("_has_dd")
-        if cached is None:
-            cached = bool(np.any(self.kind == DIFF_DRIVE))
-            object.__setattr__(self, "_has_dd", cached)
-        return cached
+        return bool(np.any(self.kind == DIFF_DRIVE))
+
+    @functools.cached_property
+    def _no_slip(self) -> tuple[NoSlipConstraint, ...]:
+        return tuple(NoSlipConstraint(int(i)) for i in np.flatnonzero(self.nonholonomic))
 
     def no_slip_constraints(self) -> tuple[NoSlipConstraint, ...]:
-        cached = self.__dict__.get("_no_slip")
-        if cached is None:  # the spec is frozen: build the rows once
-            cached = tuple(NoSlipConstraint(int(i)) for i in np.flatnonzero(self.nonholonomic))
-            object.__setattr__(self, "_no_slip", cached)
-        return cached
+        return self._no_slip
 
 
 def _wrap(a: np.ndarray) -> np.ndarray:

@@ -170,24 +170,25 @@ def _query(pint, pflt, geo, p, x, y):
 
 
 @inline
+def _in_box(pflt, p, x, y):
+    """Whether (x, y) is strictly inside the arena box that part p (a wall) bounds."""
+    return pflt[p, 4] < x < pflt[p, 6] and pflt[p, 5] < y < pflt[p, 7]
+
+
+@inline
 def _distance(pint, pflt, geo, p, x, y, cut):
     """``part_distances``' value for part p at the rest-frame point (x, y) (arena walls are
     static: there it is the world point): the arena box shortcut from inside the box, and
     for polygons the bounding-circle lower bound when that is ≥ ``cut``."""
     side = pint[p, 2]
-    if side >= 0:
-        x0 = pflt[p, 4]
-        y0 = pflt[p, 5]
-        x1 = pflt[p, 6]
-        y1 = pflt[p, 7]
-        if x > x0 and x < x1 and y > y0 and y < y1:
-            if side == 0:
-                return x - x0
-            if side == 1:
-                return x1 - x
-            if side == 2:
-                return y - y0
-            return y1 - y
+    if side >= 0 and _in_box(pflt, p, x, y):
+        if side == 0:
+            return x - pflt[p, 4]
+        if side == 1:
+            return pflt[p, 6] - x
+        if side == 2:
+            return y - pflt[p, 5]
+        return pflt[p, 7] - y
     if pint[p, 0] == POLY:
         lower = math.hypot(x - pflt[p, 1], y - pflt[p, 2]) - pflt[p, 3]
         if not (lower < cut):
@@ -627,14 +628,12 @@ def _rays(pint, pflt, geo, origin, angle0, step, max_range, disp, moving, out):
             s0 = np.sin(a0)
             # arena boxes: from inside, a ray leaves through the box's side
             for p in range(npart):
-                if pint[p, 2] != 0:
+                if pint[p, 2] != 0 or not _in_box(pflt, p, ox, oy):
                     continue
                 x0 = pflt[p, 4]
                 y0 = pflt[p, 5]
                 x1 = pflt[p, 6]
                 y1 = pflt[p, 7]
-                if not (ox > x0 and ox < x1 and oy > y0 and oy < y1):
-                    continue
                 for k in range(nr):
                     ck = cks[k]
                     sk = sks[k]
@@ -647,14 +646,8 @@ def _rays(pint, pflt, geo, origin, angle0, step, max_range, disp, moving, out):
                         out[b, i, k] = v
             blind = False
             for p in range(npart):
-                box = pint[p, 3]
-                if box >= 0:
-                    x0 = pflt[p, 4]
-                    y0 = pflt[p, 5]
-                    x1 = pflt[p, 6]
-                    y1 = pflt[p, 7]
-                    if ox > x0 and ox < x1 and oy > y0 and oy < y1:
-                        continue
+                if pint[p, 3] >= 0 and _in_box(pflt, p, ox, oy):
+                    continue
                 rx = ox
                 ry = oy
                 if moving:

@@ -95,11 +95,11 @@ def test_team_errors_kernel_matches_numpy(monkeypatch, target, b):
 @pytest.mark.parametrize("b", [1, 80])
 def test_free_team_step_and_decode_match_numpy(monkeypatch, mode, b):
     """The compiled law step of an unconstrained holonomic team, and λ decoding, vs the general path."""
-    from formation_env.law.step import _free_team
-
     cfg = formation_env.load_config("corridor", {"control.mode": mode})
     core = FormationCore(cfg, b)
-    assert _free_team(core.model)
+    assert core.model.free_team
+    for constrained in ("paper_circle", "unicycle_line", "towing_chain"):
+        assert not FormationCore(formation_env.load_config(constrained), 1).model.free_team
     rng = np.random.default_rng(8)
     state = core.initial_state([np.random.default_rng(s) for s in range(b)])
     acts = rng.uniform(-1.6, 1.6, (b, core.num_robots, core.action_dim))  # some outside the Box
@@ -114,6 +114,18 @@ def test_free_team_step_and_decode_match_numpy(monkeypatch, mode, b):
         )
     np.testing.assert_allclose(got_out.saturation, want_out.saturation, rtol=1e-12, atol=1e-12)
     assert (want_out.saturation < 1).any()  # the speed limit binds somewhere
+    # every StepInfo field of the law step itself
+    from formation_env.law import law_step
+
+    dec = core.decode(acts)
+    monkeypatch.setattr(_jit, "_enabled", True)
+    got = law_step(core.model, state.law, lam=dec.get("lam"), vel_override=dec.get("vel_override"))
+    monkeypatch.setattr(_jit, "_enabled", False)
+    want = law_step(core.model, state.law, lam=dec.get("lam"), vel_override=dec.get("vel_override"))
+    for name in want[1].__dataclass_fields__:
+        np.testing.assert_allclose(
+            getattr(got[1], name), getattr(want[1], name), rtol=1e-12, atol=1e-12, err_msg=name
+        )
 
 
 @pytest.mark.parametrize(
