@@ -69,8 +69,9 @@ def warmup(*, batch: int = 64) -> float:
     from formation_env.envs.core import FormationCore
 
     t0 = time.perf_counter()
-    for name in list_scenarios():
-        cfg = load_config(name)
+    configs = [load_config(name) for name in list_scenarios()]
+    configs.append(load_config("corridor", {"observation.lidar.rays": 4}))  # the lidar kernels
+    for cfg in configs:
         for b in (1, batch):  # the serial and the parallel builds
             core = FormationCore(cfg, b)
             state = core.initial_state([np.random.default_rng(k) for k in range(b)])
