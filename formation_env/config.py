@@ -31,9 +31,14 @@ __all__ = [
     "scenario_path",
 ]
 
-Vec2 = Annotated[list[float], Field(min_length=2, max_length=2)]
-PosFloat = Annotated[float, Field(gt=0)]
-NonNegFloat = Annotated[float, Field(ge=0)]
+#: every length, coordinate, weight and rate in a scenario lies within ±LIMIT: far beyond any
+#: formation, and small enough that squares and sums of them stay finite in float64
+LIMIT = 1.0e6
+Real = Annotated[float, Field(ge=-LIMIT, le=LIMIT)]
+Vec2 = Annotated[list[Real], Field(min_length=2, max_length=2)]
+Box4 = Annotated[list[Real], Field(min_length=4, max_length=4)]
+PosFloat = Annotated[float, Field(gt=0, le=LIMIT)]
+NonNegFloat = Annotated[float, Field(ge=0, le=LIMIT)]
 
 
 class _Strict(BaseModel):
@@ -61,10 +66,10 @@ class SpawnConfig(_Strict):
     projection onto the holonomic constraints."""
 
     center: Vec2 = [0.0, 0.0]
-    angle: float = 0.0
+    angle: Real = 0.0
     center_jitter: Annotated[list[NonNegFloat], Field(min_length=2, max_length=2)] = [0.0, 0.0]
     jitter: NonNegFloat = 0.0
-    heading: float | list[float] | Literal["goal", "random"] = "goal"
+    heading: Real | list[Real] | Literal["goal", "random"] = "goal"
     heading_jitter: NonNegFloat = 0.0
     positions: list[Vec2] | None = None
 
@@ -227,7 +232,7 @@ class BoxObs(_Obs):
     type: Literal["box"]
     center: Vec2
     size: Annotated[list[PosFloat], Field(min_length=2, max_length=2)]
-    angle: float = 0.0
+    angle: Real = 0.0
 
 
 class PolygonObs(_Obs):
@@ -245,7 +250,7 @@ class SegmentObs(_Obs):
 
 class WallsObs(_Obs):
     type: Literal["walls"]
-    bounds: Annotated[list[float], Field(min_length=4, max_length=4)]
+    bounds: Box4
     thickness: PosFloat = 0.1
 
     @field_validator("bounds")
@@ -273,8 +278,8 @@ class PathConfig(_Strict):
     loop: bool = False
     center: Vec2 | None = None
     radius: PosFloat | None = None
-    angular_speed: float | None = None
-    phase: float = 0.0
+    angular_speed: Real | None = None
+    phase: Real = 0.0
 
     @model_validator(mode="after")
     def _complete(self) -> PathConfig:
@@ -294,7 +299,7 @@ class GoalConfig(_Strict):
 
     type: Literal["point", "region", "path"] = "point"
     point: Vec2 = [5.0, 0.0]
-    region: Annotated[list[float], Field(min_length=4, max_length=4)] | None = (
+    region: Box4 | None = (
         None  # xmin ymin xmax ymax
     )
     path: PathConfig | None = None
@@ -305,7 +310,7 @@ class GoalConfig(_Strict):
     stiffness: PosFloat = 1.0
     huber_radius: PosFloat | None = 1.0
     tolerance: PosFloat = 0.25
-    formation_angle: float = 0.0
+    formation_angle: Real = 0.0
 
     @model_validator(mode="after")
     def _complete(self) -> GoalConfig:
@@ -345,7 +350,7 @@ class ControlConfig(_Strict):
     """Action decoding (all action spaces are Box(-1, 1); the zero action is the pure law)."""
 
     mode: Literal["lambda", "shaping", "velocity"] = "lambda"
-    sigma_max: Annotated[float, Field(ge=1.0)] = 2.0
+    sigma_max: Annotated[float, Field(ge=1.0, le=LIMIT)] = 2.0
     alpha_max: Annotated[float, Field(gt=0, le=3.1416)] = 1.4
     offset_max: PosFloat = 1.0
     log_stiffness_max: PosFloat = 1.0
@@ -369,7 +374,7 @@ class RewardConfig(_Strict):
     progress: NonNegFloat = 1.0
     # distance the progress term measures: straight line, or shortest path around static obstacles
     progress_metric: Literal["euclidean", "geodesic"] = "euclidean"
-    geodesic_resolution: Annotated[float, Field(gt=0.005)] = 0.05
+    geodesic_resolution: Annotated[float, Field(gt=0.005, le=LIMIT)] = 0.05
     formation: NonNegFloat = 0.1
     collision: NonNegFloat = 1.0
     residual: NonNegFloat = 0.0
@@ -387,7 +392,7 @@ class EpisodeConfig(_Strict):
 
 class RenderConfig(_Strict):
     fps: Annotated[int, Field(ge=1, le=240)] = 20
-    bounds: Annotated[list[float], Field(min_length=4, max_length=4)] | None = None
+    bounds: Box4 | None = None
     size: Annotated[
         list[Annotated[int, Field(ge=16, le=4096)]], Field(min_length=2, max_length=2)
     ] = [512, 512]

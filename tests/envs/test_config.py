@@ -171,3 +171,43 @@ def test_fuzzed_configs_load_or_raise_config_error(data):
         env.step({a: np.zeros(env.action_space(a).shape, np.float32) for a in env.agents})
     except ConfigError:
         return
+
+
+def _numeric_leaves(node, prefix=()):
+    if isinstance(node, dict):
+        for k, v in node.items():
+            yield from _numeric_leaves(v, (*prefix, k))
+    elif isinstance(node, list):
+        for i, v in enumerate(node):
+            yield from _numeric_leaves(v, (*prefix, i))
+    elif isinstance(node, int | float) and not isinstance(node, bool):
+        yield prefix
+
+
+@pytest.mark.filterwarnings("error::RuntimeWarning")
+@pytest.mark.parametrize("name", SCENARIOS)
+def test_huge_numbers_are_refused_by_name_and_in_range_ones_never_overflow(name):
+    """Every number of every scenario, set to ±1.8e308 or 1e200, raises a ConfigError naming its
+    dotted path (they used to overflow into inf/NaN deep in numpy); values just inside the
+    ±LIMIT range load or raise ConfigError, without a floating-point warning."""
+    from formation_env.config import LIMIT
+    from formation_env.envs.core import FormationCore
+
+    leaves = list(_numeric_leaves(RAW[name]))
+    assert leaves
+    for path in leaves:
+        dotted = ".".join(str(k) for k in path)
+        for value in (1.7976931348623157e308, -1.7976931348623157e308, 1e200):
+            raw = copy.deepcopy(RAW[name])
+            _set(raw, path, value)
+            with pytest.raises(ConfigError) as err:
+                FormationCore(load_config(raw), 1)
+            msg = str(err.value)  # names the path (pydantic adds union tags between its keys)
+            assert msg.startswith(str(path[0])) and f".{path[-1]}" in msg, (dotted, msg)
+        for value in (0.99 * LIMIT, -0.99 * LIMIT):
+            raw = copy.deepcopy(RAW[name])
+            _set(raw, path, value)
+            try:
+                FormationCore(load_config(raw), 1)
+            except ConfigError:
+                pass
