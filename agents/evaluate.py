@@ -15,8 +15,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from formation_env.agents.policies import Policy, make_policy
 
-from agents.policies import Policy, make_policy
 from formation_env.config import load_config
 from formation_env.errors import ConfigError
 

@@ -120,13 +120,13 @@ def train(
 ) -> Path:
     """Train PPO per ``recipe`` into ``out_dir``; returns the path of the best model."""
     import torch
+    from formation_env.agents.evaluate import evaluate, summarize
+    from formation_env.agents.policies import SB3Policy
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.logger import configure
     from stable_baselines3.common.vec_env import VecMonitor
 
-    from agents.evaluate import evaluate, summarize
-    from agents.policies import SB3Policy
     from formation_env.envs.vec import make_vec_env
 
     out = Path(out_dir)

@@ -82,6 +82,14 @@ def warmup(*, batch: int = 64) -> float:
     return time.perf_counter() - t0
 
 
+def runtime_info() -> dict[str, Any]:
+    """What runs the compiled kernels: on or off, numba's version, the threading layer (``tbb``
+    where the ``tbb`` wheel is installed), whether parallel launches are thread-safe, threads."""
+    from formation_env import _jit
+
+    return _jit.runtime_info()
+
+
 register_envs()
 
 __all__ = [
@@ -94,5 +102,6 @@ __all__ = [
     "load_config",
     "make_vec_env",
     "parallel_env",
+    "runtime_info",
     "warmup",
 ]

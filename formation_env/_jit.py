@@ -10,12 +10,30 @@ Each kernel exists in a serial and a parallel (``prange`` over rows, numba's thr
 build; :func:`pick` chooses the parallel one from :data:`PARALLEL_MIN_ROWS` rows up, where
 waking the threads pays. Both builds run the same per-row code without fast-math, so their
 results agree bit for bit.
+
+Threading layer. RL code forks (SubprocVecEnv, multiprocessing) and steps envs from several
+threads, so the parallel builds need a layer that is fork-safe *and* thread-safe: TBB. The
+``tbb`` wheel installs ``libtbb.so.12`` into ``<prefix>/lib``, where the dynamic loader does
+not look inside a virtual environment, and numba would then fall back silently to its
+``workqueue`` layer (fork-safe, but it aborts the process when two threads launch parallel
+kernels at once). This module therefore loads the wheel's library itself before numba picks a
+layer. Where no TBB can be had, parallel launches are serialised by a lock, so concurrent
+threads wait for each other instead of crashing. :func:`runtime_info` says what runs.
+
+Cold start. numba compiles a kernel at its first call and caches the machine code on disk;
+the first use on a machine therefore pauses (about a minute for every kernel). The first
+compilation in a process prints one line to stderr saying so, unless
+``FORMATION_ENV_QUIET=1`` is set or :func:`set_quiet` was called.
 """
 
 from __future__ import annotations
 
+import ctypes
 import os
+import sys
+import threading
 import types
+from typing import Any
 
 try:  # numba is a dependency; the guard keeps the package importable without it
     import numba as _nb
@@ -24,15 +42,63 @@ except ImportError:  # pragma: no cover - exercised only where numba is missing
 
 PARALLEL_MIN_ROWS = 64
 
+#: what the first compilation of a process prints (to stderr, once)
+COMPILE_MESSAGE = (
+    "formation_env: compiling numba kernels on first use (about 1-2 minutes for all of them on "
+    "a 2-core machine, less for one scenario); the code is cached on disk, so this happens once. "
+    "Set FORMATION_ENV_QUIET=1 to hide this line."
+)
+
+
+def _tbb_library() -> str | None:
+    """Path of the TBB runtime that the ``tbb`` wheel installed, or ``None``."""
+    try:
+        from importlib import metadata
+
+        dist = metadata.distribution("tbb")
+    except Exception:
+        return None
+    wanted = {"linux": "libtbb.so.12", "darwin": "libtbb.12.dylib", "win32": "tbb12.dll"}
+    name = wanted.get(sys.platform, "libtbb.so.12")
+    for f in dist.files or ():
+        if f.name == name:
+            path = str(dist.locate_file(f))
+            if os.path.exists(path):
+                return os.path.realpath(path)
+    return None
+
+
+_tbb_loaded: str | None = None
+_tbb_error: str | None = None
+
+
+def _preload_tbb() -> None:
+    """Load the wheel's TBB runtime (RTLD_GLOBAL) so that numba's tbbpool extension finds it."""
+    global _tbb_loaded, _tbb_error
+    path = _tbb_library()
+    if path is None:
+        _tbb_error = "the tbb package is not installed"
+        return
+    try:
+        ctypes.CDLL(path, mode=getattr(ctypes, "RTLD_GLOBAL", 0))
+        _tbb_loaded = path
+    except OSError as exc:  # pragma: no cover - a broken wheel
+        _tbb_error = f"{path}: {exc}"
+
+
 if _nb is not None and "NUMBA_THREADING_LAYER" not in os.environ:
-    # RL code forks (SubprocVecEnv, multiprocessing): GNU OpenMP kills a child forked after
-    # the parent ran a parallel kernel, so ask numba for a fork-safe layer (TBB, a dependency
-    # where wheels exist, which is thread-safe as well; else its own workqueue). Setting
-    # NUMBA_THREADING_LAYER yourself takes precedence.
+    # fork-safe layers only (tbb, else workqueue): GNU OpenMP kills a child forked after the
+    # parent ran a parallel kernel. Setting NUMBA_THREADING_LAYER yourself takes precedence.
     _nb.config.THREADING_LAYER = "forksafe"
+if _nb is not None:
+    _preload_tbb()
 
 
 _enabled = _nb is not None and os.environ.get("FORMATION_ENV_JIT", "1") != "0"
+_quiet = os.environ.get("FORMATION_ENV_QUIET", "0") not in ("", "0")
+_announced = False
+_announce_lock = threading.Lock()
+_announce_stream = None  # where the notice goes (None: sys.stderr at the time)
 
 
 def enabled() -> bool:
@@ -51,6 +117,116 @@ def set_enabled(flag: bool) -> bool:
     return previous
 
 
+def set_quiet(flag: bool = True) -> bool:
+    """Silence (or restore) the one-line compile notice; returns the previous setting."""
+    global _quiet
+    previous, _quiet = _quiet, bool(flag)
+    return previous
+
+
+def _announce(stream=None) -> None:
+    """Print :data:`COMPILE_MESSAGE` once per process (not when quiet)."""
+    global _announced
+    with _announce_lock:
+        if _announced or _quiet:
+            return
+        _announced = True
+    out = stream or _announce_stream or sys.stderr
+    try:
+        print(COMPILE_MESSAGE, file=out, flush=True)
+    except Exception:  # pragma: no cover - a closed stream must not break a step
+        pass
+
+
+if _nb is not None:
+    from numba.core import event as _event
+
+    class _CompileNotice(_event.Listener):
+        """Announces the first compilation (a disk-cache miss) of one of this package's kernels."""
+
+        def on_start(self, event) -> None:
+            data = event.data or {}
+            disp = data.get("dispatcher")
+            mod = getattr(getattr(disp, "py_func", None), "__module__", "") or ""
+            if mod.startswith("formation_env"):
+                _announce()
+
+        def on_end(self, event) -> None:
+            pass
+
+    _event.register("numba:compile", _CompileNotice())
+
+
+# ----------------------------------------------------------------------------- threading layer
+
+_layer: str | None = None
+_layer_lock = threading.Lock()
+_launch_lock = threading.RLock()
+
+
+def _probe(out):  # pragma: no cover - compiled
+    for i in _nb.prange(out.shape[0]):
+        out[i] = i
+
+
+_probe_kernel = _nb.njit(cache=True, parallel=True)(_probe) if _nb is not None else None
+
+
+def threading_layer() -> str:
+    """The threading layer numba runs the parallel kernels on (``"tbb"``, ``"workqueue"``,
+    ``"omp"``), initialising it if no parallel kernel has run yet; ``"none"`` without numba."""
+    global _layer
+    if _nb is None:
+        return "none"
+    if _layer is None:
+        with _layer_lock:
+            if _layer is None:
+                import numpy as np
+
+                _probe_kernel(np.empty(4))
+                _layer = str(_nb.threading_layer())
+    return _layer
+
+
+def thread_safe() -> bool:
+    """Whether two Python threads may launch parallel kernels at the same time (TBB, OpenMP).
+
+    Under ``workqueue`` they may not: :func:`pick` then serialises parallel launches."""
+    return threading_layer() in ("tbb", "omp")
+
+
+def runtime_info() -> dict[str, Any]:
+    """What runs the kernels: whether they are on, numba's version, its threading layer, the
+    TBB runtime loaded (or why none), whether parallel launches are thread-safe, and the
+    thread count."""
+    info: dict[str, Any] = {
+        "jit": enabled(),
+        "numba": None if _nb is None else _nb.__version__,
+        "threading_layer": threading_layer(),
+        "tbb_library": _tbb_loaded,
+        "thread_safe": False,
+        "threads": 1 if _nb is None else int(_nb.get_num_threads()),
+    }
+    if _tbb_loaded is None:
+        info["tbb_missing_because"] = _tbb_error
+    if _nb is not None:
+        info["thread_safe"] = thread_safe()
+    return info
+
+
+class _Serialised:
+    """A parallel build called under a process-wide lock (for thread-unsafe layers)."""
+
+    __slots__ = ("fn",)
+
+    def __init__(self, fn) -> None:
+        self.fn = fn
+
+    def __call__(self, *args):
+        with _launch_lock:
+            return self.fn(*args)
+
+
 def kernel(fn):
     """Compile ``fn`` (an outer loop written with :func:`prange`) as a (serial, parallel) pair.
 
@@ -63,10 +239,25 @@ def kernel(fn):
     twin = types.FunctionType(fn.__code__, fn.__globals__, fn.__name__, fn.__defaults__, fn.__closure__)
     twin.__qualname__ = fn.__qualname__ + "__parallel"
     twin.__doc__ = fn.__doc__
+    twin.__module__ = fn.__module__
     return (
         _nb.njit(cache=True, nogil=True)(fn),
         _nb.njit(cache=True, nogil=True, parallel=True)(twin),
     )
+
+
+_safe: bool | None = None
+
+
+def pick(pair, rows: int):
+    """The serial build below :data:`PARALLEL_MIN_ROWS` rows, else the parallel one (behind a
+    lock when the threading layer is not thread-safe)."""
+    global _safe
+    if rows < PARALLEL_MIN_ROWS:
+        return pair[0]
+    if _safe is None:
+        _safe = thread_safe()
+    return pair[1] if _safe else _Serialised(pair[1])
 
 
 def inline(fn):
@@ -74,10 +265,6 @@ def inline(fn):
     if _nb is None:  # pragma: no cover
         return fn
     return _nb.njit(cache=True, nogil=True, inline="never")(fn)
-
-
-def pick(pair, rows: int):
-    return pair[1] if rows >= PARALLEL_MIN_ROWS else pair[0]
 
 
 prange = _nb.prange if _nb is not None else range

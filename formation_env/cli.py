@@ -92,7 +92,7 @@ def add_render_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run_render(args: argparse.Namespace) -> int:
-    from agents.policies import make_policy
+    from formation_env.agents.policies import make_policy
     from formation_env.render import (
         check_fps,
         check_output_path,
@@ -180,7 +180,7 @@ def add_train_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _resolve_recipe(args: argparse.Namespace):
-    from agents.train import list_recipes, load_recipe
+    from formation_env.agents.train import list_recipes, load_recipe
 
     changes = {"timesteps": args.timesteps, "num_envs": args.num_envs, "seed": args.seed}
     for name, v in changes.items():
@@ -205,7 +205,7 @@ def run_train(args: argparse.Namespace) -> int:
 
     recipe = _resolve_recipe(args)
     out = Path(args.out or Path("runs") / recipe.name)
-    from agents.train import train
+    from formation_env.agents.train import train
 
     print(
         f"training {recipe.name}: {recipe.timesteps:,} steps on {recipe.scenario} ({recipe.mode}), "
@@ -245,7 +245,7 @@ def add_eval_arguments(p: argparse.ArgumentParser) -> None:
 def _eval_scenario(scenario: str | None, policy: str):
     if scenario is not None:
         return scenario
-    from agents.policies import saved_config
+    from formation_env.agents.policies import saved_config
 
     saved = saved_config(policy) if policy.endswith(".zip") else None
     if saved is not None:
@@ -257,8 +257,8 @@ def run_eval(args: argparse.Namespace) -> int:
     """Evaluate a policy on seeded episodes: success, collisions, formation error, residuals, time, return."""
     from pathlib import Path
 
-    from agents.evaluate import evaluate, summarize, summary_table, write_csv
     from formation_env import load_config
+    from formation_env.agents.evaluate import evaluate, summarize, summary_table, write_csv
 
     if args.episodes < 1:
         raise ConfigError(f"--episodes: expected a positive integer, got {args.episodes}")
@@ -280,8 +280,8 @@ def run_eval(args: argparse.Namespace) -> int:
     if args.markdown:
         Path(args.markdown).write_text(table + "\n")
     if args.video:
-        from agents.policies import make_policy
         from formation_env import parallel_env
+        from formation_env.agents.policies import make_policy
         from formation_env.render import record_episode
 
         env = parallel_env(cfg)
@@ -313,10 +313,10 @@ def run_demo(args: argparse.Namespace) -> int:
     import time
     from pathlib import Path
 
-    from agents.evaluate import evaluate, summarize, summary_table
-    from agents.policies import make_policy
-    from agents.train import load_recipe, train
     from formation_env import load_config, parallel_env
+    from formation_env.agents.evaluate import evaluate, summarize, summary_table
+    from formation_env.agents.policies import make_policy
+    from formation_env.agents.train import load_recipe, train
     from formation_env.render import check_output_path, record_episode
 
     out = Path(args.out)

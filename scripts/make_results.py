@@ -20,8 +20,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from agents.evaluate import evaluate, summarize, summary_table, write_csv  # noqa: E402
-from agents.train import load_recipe  # noqa: E402
+from formation_env.agents.evaluate import evaluate, summarize, summary_table, write_csv  # noqa: E402
+from formation_env.agents.train import load_recipe  # noqa: E402
+
 from formation_env import list_scenarios, load_config  # noqa: E402
 
 TRAINED = ("u_trap", "corridor", "unicycle_line")
@@ -72,8 +73,8 @@ def policy_still(scenario: str, out: Path) -> Path | None:
     if not model.is_file():
         return None
     import imageio.v3 as iio
+    from formation_env.agents.policies import make_policy
 
-    from agents.policies import make_policy
     from formation_env import parallel_env
     from formation_env.render import record_episode
 

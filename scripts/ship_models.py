@@ -19,8 +19,8 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 import yaml  # noqa: E402
+from formation_env.agents.evaluate import evaluate, summarize  # noqa: E402
 
-from agents.evaluate import evaluate, summarize  # noqa: E402
 from formation_env import load_config  # noqa: E402
 
 

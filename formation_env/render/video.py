@@ -166,7 +166,7 @@ def make_policy(policy: Any, env: Any, seed: int | None = None) -> Policy:
     """Resolve a policy spec to a function obs dict -> action dict for ``env``'s live agents.
 
     Accepted: a batched shared policy (an object with ``bind(core)`` whose call maps
-    observations (M, obs_dim) to actions (M, action_dim), like ``agents.make_policy(...)``,
+    observations (M, obs_dim) to actions (M, action_dim), like ``formation_env.agents.make_policy(...)``,
     including SB3 models); any other callable obs dict -> action dict; ``"pure"`` (zero
     actions: the pure law); ``"random"`` (uniform in the Box, seeded by ``seed``).
     """
@@ -233,7 +233,7 @@ def record_episode(
         env: a formation env (parallel, AEC, Gymnasium wrapper, any render mode) or a scenario
             (name, YAML path, dict or config; an env is then built for it).
         policy: callable obs dict -> action dict, ``"pure"``, ``"random"``, or a batched shared
-            policy with ``bind(core)`` (e.g. ``agents.make_policy("heuristic")`` or an SB3 zip).
+            policy with ``bind(core)`` (e.g. ``formation_env.agents.make_policy("heuristic")`` or an SB3 zip).
         path: output file (.mp4 or .gif); ``None`` returns the frames instead.
         fps: frames per second of the video; default the scenario's ``render.fps``.
         seed: reset seed (and the random policy's seed).

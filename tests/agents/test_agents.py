@@ -4,10 +4,16 @@ import math
 
 import numpy as np
 import pytest
+from formation_env.agents.evaluate import _mean_ci, _wilson, evaluate, summarize, summary_table
+from formation_env.agents.policies import (
+    HeuristicPolicy,
+    PurePolicy,
+    RandomPolicy,
+    SB3Policy,
+    make_policy,
+)
+from formation_env.agents.train import load_recipe, train
 
-from agents.evaluate import _mean_ci, _wilson, evaluate, summarize, summary_table
-from agents.policies import HeuristicPolicy, PurePolicy, RandomPolicy, SB3Policy, make_policy
-from agents.train import load_recipe, train
 from formation_env.errors import ConfigError
 
 

@@ -12,9 +12,9 @@ import math
 from pathlib import Path
 
 import pytest
+from formation_env.agents.evaluate import evaluate
+from formation_env.agents.train import load_recipe
 
-from agents.evaluate import evaluate
-from agents.train import load_recipe
 from formation_env import _jit, load_config
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -150,14 +150,14 @@ def test_sb3_policy_path(tmp_path):
     )
     assert iio.imread(out).shape == (4, 64, 128, 3)
     # a model for other spaces is refused with both shapes named
-    from agents.policies import make_policy
+    from formation_env.agents.policies import make_policy
 
     with pytest.raises(ConfigError, match="expects observations"):
         record_episode("swarm", make_policy(model_path), max_steps=1)
 
 
 def test_record_episode_takes_batched_agents_policies():
-    from agents.policies import make_policy
+    from formation_env.agents.policies import make_policy
 
     frames = record_episode("u_trap", make_policy("heuristic"), max_steps=3, size=(96, 96))
     assert frames.shape == (4, 96, 96, 3)

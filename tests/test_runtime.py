@@ -1,0 +1,53 @@
+"""The cold start talks: the first compilation of a process prints one line, once, and
+nothing when silenced or when every kernel comes from numba's disk cache."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import pytest
+
+from formation_env import _jit
+
+pytestmark = pytest.mark.skipif(not _jit.enabled(), reason="numba kernels switched off")
+
+# two different kernels compiled in one process (serial builds: small, quick to compile)
+_CODE = """
+import numpy as np
+from formation_env import _jit
+from formation_env.law import _kernels
+lam = np.empty((1, 2, 2, 2))
+_kernels.lambda_kernel[0](np.zeros((1, 2, 2)), 2.0, 1.0, lam)
+out = np.empty((1, 2, 2))
+_kernels.block_curvature_kernel[0](np.eye(4)[None], np.ones(2), out)
+print("done")
+"""
+
+
+def _run(cache_dir, **env_extra):
+    env = dict(os.environ)
+    env.pop("FORMATION_ENV_QUIET", None)
+    env["NUMBA_CACHE_DIR"] = str(cache_dir)
+    env.update(env_extra)
+    out = subprocess.run([sys.executable, "-c", _CODE], env=env, capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr
+    return out.stderr.count(_jit.COMPILE_MESSAGE)
+
+
+def test_compile_notice_once_per_process(tmp_path):
+    assert _run(tmp_path / "cold") == 1  # two kernels compiled, one line
+    assert _run(tmp_path / "cold") == 0  # same cache, now warm: nothing compiles, nothing said
+
+
+def test_compile_notice_silenced(tmp_path):
+    assert _run(tmp_path / "quiet", FORMATION_ENV_QUIET="1") == 0
+
+
+def test_set_quiet_switches_the_notice():
+    previous = _jit.set_quiet(True)
+    try:
+        assert _jit.set_quiet(previous) is True
+    finally:
+        _jit.set_quiet(previous)
