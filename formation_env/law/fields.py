@@ -86,12 +86,17 @@ class ObstacleGeometry:
     * ``rho`` (B, N, K): distance from the robot centre to the centre of curvature of the
       nearest boundary point; ``inf`` on a flat face. ∇²distance = (I − u uᵀ)/ρ.
     * ``mask`` (B, N, K): which entries are real (False entries are ignored).
+    * ``velocity`` (B, N, K, 2) or ``None``: the velocity [length/s] of the entry's obstacle
+      (a kinematic shape translating with the world's motion model) at the query time;
+      ``None`` when every listed obstacle is static. The FIRAS term turns it into the
+      time derivative of its gradient, ∂g/∂t = −(∇²φ_entry) · velocity (DESIGN §4 step 3).
     """
 
     distance: np.ndarray
     normal: np.ndarray
     rho: np.ndarray
     mask: np.ndarray
+    velocity: np.ndarray | None = None
 
     @staticmethod
     def empty(batch: int, num_robots: int) -> ObstacleGeometry:
