@@ -42,6 +42,13 @@ __all__ = [
 ]
 
 
+def _keep(a: np.ndarray) -> np.ndarray:
+    """A read-only copy: frozen constraints own their data (callers may edit theirs in place)."""
+    out = np.array(a, dtype=np.float64, copy=True)
+    out.setflags(write=False)
+    return out
+
+
 def _robot(name: str, value: object) -> int:
     if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 0:
         raise ShapeError(f"{name}: expected a non-negative robot index, got {value!r}")
@@ -61,6 +68,16 @@ class HolonomicConstraint:
     def jacobian(self, pos: np.ndarray) -> np.ndarray:
         raise NotImplementedError
 
+    def hessian(self, pos: np.ndarray) -> np.ndarray:
+        """∇²c_k (B, k, 2N, 2N), exact: the curvature of the constraint manifold (DESIGN §4
+        step 3). Zero for linear constraints (pin, line, relative position)."""
+        b, n_rob = pos.shape[:2]
+        return np.zeros((b, self.num_rows, 2 * n_rob, 2 * n_rob))
+
+    def weighted_hessian(self, pos: np.ndarray, weights: np.ndarray) -> np.ndarray:
+        """Σ_k w_k ∇²c_k (B, 2N, 2N) for weights (B, k)."""
+        return np.einsum("bk,bkmn->bmn", weights, self.hessian(pos))
+
     def check(self, num_robots: int) -> None:
         for r in self.robots:
             if r >= num_robots:
@@ -70,6 +87,20 @@ class HolonomicConstraint:
 
     def describe(self) -> str:
         return f"{type(self).__name__}(robots={list(self.robots)})"
+
+
+def _pair_blocks(b: int, n_rob: int, k: int, i: np.ndarray, j: np.ndarray, scale: np.ndarray) -> np.ndarray:
+    """(B, k, 2N, 2N) with row r holding scale_r [[I, −I], [−I, I]] on robots (i_r, j_r): the
+    Hessian of (|x_j − x_i|² − L²)/(2L) with scale = 1/L (the same for every pair distance)."""
+    out = np.zeros((b, k, n_rob, 2, n_rob, 2))
+    eye = np.eye(2)
+    for r in range(k):
+        p, q, c = int(i[r]), int(j[r]), float(scale[r])
+        out[:, r, p, :, p, :] += c * eye
+        out[:, r, q, :, q, :] += c * eye
+        out[:, r, p, :, q, :] -= c * eye
+        out[:, r, q, :, p, :] -= c * eye
+    return out.reshape(b, k, 2 * n_rob, 2 * n_rob)
 
 
 def _sparse_rows(
@@ -93,7 +124,7 @@ class CircleConstraint(HolonomicConstraint):
     def __post_init__(self) -> None:
         object.__setattr__(self, "robot", _robot("CircleConstraint.robot", self.robot))
         object.__setattr__(
-            self, "center", as_float_array("CircleConstraint.center", self.center, (2,))
+            self, "center", _keep(as_float_array("CircleConstraint.center", self.center, (2,)))
         )
         if not np.isfinite(self.radius) or self.radius <= 0:
             raise ShapeError(f"CircleConstraint.radius: must be positive, got {self.radius}")
@@ -107,6 +138,13 @@ class CircleConstraint(HolonomicConstraint):
     def jacobian(self, pos: np.ndarray) -> np.ndarray:
         e = pos[:, self.robot] - self.center
         return _sparse_rows(pos.shape[0], pos.shape[1], [(0, self.robot, e / self.radius)], 1)
+
+    def hessian(self, pos: np.ndarray) -> np.ndarray:
+        b, n_rob = pos.shape[:2]
+        out = np.zeros((b, 1, 2 * n_rob, 2 * n_rob))
+        k = 2 * self.robot
+        out[:, 0, k : k + 2, k : k + 2] = np.eye(2) / self.radius  # ∇²c = I/R
+        return out
 
 
 @dataclass(frozen=True)
@@ -135,6 +173,11 @@ class DistanceConstraint(HolonomicConstraint):
         e = (pos[:, self.j] - pos[:, self.i]) / self.length
         return _sparse_rows(pos.shape[0], pos.shape[1], [(0, self.j, e), (0, self.i, -e)], 1)
 
+    def hessian(self, pos: np.ndarray) -> np.ndarray:
+        b, n_rob = pos.shape[:2]
+        idx = lambda v: np.array([v], dtype=np.intp)  # noqa: E731
+        return _pair_blocks(b, n_rob, 1, idx(self.i), idx(self.j), np.array([1.0 / self.length]))
+
 
 @dataclass(frozen=True)
 class RigidConstraint(HolonomicConstraint):
@@ -160,7 +203,7 @@ class RigidConstraint(HolonomicConstraint):
         if np.any(lengths <= 0):
             raise ShapeError(f"RigidConstraint.lengths: must be positive, got {lengths.tolist()}")
         object.__setattr__(self, "pairs", p.astype(np.intp))
-        object.__setattr__(self, "lengths", lengths)
+        object.__setattr__(self, "lengths", _keep(lengths))
         object.__setattr__(self, "robots", tuple(sorted(set(p.ravel().tolist()))))
         object.__setattr__(self, "num_rows", p.shape[0])
 
@@ -197,6 +240,10 @@ class RigidConstraint(HolonomicConstraint):
         out[:, rows, self.pairs[:, 0]] -= e
         return out.reshape(b, k, 2 * n_rob)
 
+    def hessian(self, pos: np.ndarray) -> np.ndarray:
+        b, n_rob = pos.shape[:2]
+        return _pair_blocks(b, n_rob, self.num_rows, self.pairs[:, 0], self.pairs[:, 1], 1.0 / self.lengths)
+
 
 @dataclass(frozen=True)
 class RelativePositionConstraint(HolonomicConstraint):
@@ -212,7 +259,7 @@ class RelativePositionConstraint(HolonomicConstraint):
         if i == j:
             raise ShapeError(f"RelativePositionConstraint: i and j must differ, got {i}")
         object.__setattr__(
-            self, "offset", as_float_array("RelativePositionConstraint.offset", self.offset, (2,))
+            self, "offset", _keep(as_float_array("RelativePositionConstraint.offset", self.offset, (2,)))
         )
         object.__setattr__(self, "robots", (i, j))
         object.__setattr__(self, "num_rows", 2)
@@ -237,7 +284,7 @@ class PinConstraint(HolonomicConstraint):
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "robot", _robot("PinConstraint.robot", self.robot))
-        object.__setattr__(self, "point", as_float_array("PinConstraint.point", self.point, (2,)))
+        object.__setattr__(self, "point", _keep(as_float_array("PinConstraint.point", self.point, (2,))))
         object.__setattr__(self, "robots", (self.robot,))
         object.__setattr__(self, "num_rows", 2)
 
@@ -261,12 +308,12 @@ class LineConstraint(HolonomicConstraint):
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "robot", _robot("LineConstraint.robot", self.robot))
-        object.__setattr__(self, "point", as_float_array("LineConstraint.point", self.point, (2,)))
+        object.__setattr__(self, "point", _keep(as_float_array("LineConstraint.point", self.point, (2,))))
         d = as_float_array("LineConstraint.direction", self.direction, (2,))
         norm = np.linalg.norm(d)
         if norm == 0:
             raise ShapeError("LineConstraint.direction: must be non-zero")
-        object.__setattr__(self, "direction", d / norm)
+        object.__setattr__(self, "direction", _keep(d / norm))
         object.__setattr__(self, "robots", (self.robot,))
         object.__setattr__(self, "num_rows", 1)
 
@@ -317,6 +364,34 @@ class CollinearConstraint(HolonomicConstraint):
         b, n_rob = pos.shape[:2]
         return _sparse_rows(b, n_rob, [(0, self.m, du), (0, self.b, dw), (0, self.a, -du - dw)], 1)
 
+    def hessian(self, pos: np.ndarray) -> np.ndarray:
+        # c = f/|w| with f = u × w = u·perp(w), u = x_m − x_a, w = x_b − x_a; second derivatives
+        # in (u, w), then the chain rule to (x_a, x_m, x_b): u' = x_m' − x_a', w' = x_b' − x_a'.
+        u = pos[:, self.m] - pos[:, self.a]
+        w = pos[:, self.b] - pos[:, self.a]
+        nw = np.linalg.norm(w, axis=-1)[:, None, None]
+        f = (u[:, 0] * w[:, 1] - u[:, 1] * w[:, 0])[:, None, None]
+        perp_w = np.stack([w[:, 1], -w[:, 0]], -1)
+        df_dw = np.stack([-u[:, 1], u[:, 0]], -1)
+        rot = np.array([[0.0, 1.0], [-1.0, 0.0]])  # ∂perp(w)/∂w
+        h_uw = rot / nw - perp_w[:, :, None] * w[:, None, :] / nw**3  # ∂²c/∂u∂w
+        ww = w[:, :, None] * w[:, None, :]
+        h_ww = (
+            -(df_dw[:, :, None] * w[:, None, :] + w[:, :, None] * df_dw[:, None, :]) / nw**3
+            - f * np.eye(2) / nw**3
+            + 3.0 * f * ww / nw**5
+        )
+        b, n_rob = pos.shape[:2]
+        out = np.zeros((b, 1, n_rob, 2, n_rob, 2))
+        # blocks in (u, w): [[0, h_uw], [h_uwᵀ, h_ww]]; x_a enters u and w with −1, x_m u, x_b w
+        coef = {self.a: (-1.0, -1.0), self.m: (1.0, 0.0), self.b: (0.0, 1.0)}
+        h_wu = h_uw.transpose(0, 2, 1)
+        for p, (pu, pw) in coef.items():
+            for q, (qu, qw) in coef.items():
+                blk = pu * qw * h_uw + pw * qu * h_wu + pw * qw * h_ww
+                out[:, 0, p, :, q, :] += blk
+        return out.reshape(b, 1, 2 * n_rob, 2 * n_rob)
+
 
 class _CircleRun:
     """Consecutive :class:`CircleConstraint` rows evaluated at once (same operations per row)."""
@@ -340,6 +415,24 @@ class _CircleRun:
         out = np.zeros((b, self.num_rows, n_rob, 2))
         out[:, self.rows, self.robot] += e / self.radius
         return out.reshape(b, self.num_rows, 2 * n_rob)
+
+    def hessian(self, pos: np.ndarray) -> np.ndarray:
+        b, n_rob = pos.shape[:2]
+        out = np.zeros((b, self.num_rows, n_rob, 2, n_rob, 2))
+        for k in range(self.num_rows):
+            r = int(self.robot[k])
+            out[:, k, r, :, r, :] = np.eye(2) / float(self.radius[k, 0])
+        return out.reshape(b, self.num_rows, 2 * n_rob, 2 * n_rob)
+
+    def weighted_hessian(self, pos: np.ndarray, weights: np.ndarray) -> np.ndarray:
+        b, n_rob = pos.shape[:2]
+        out = np.zeros((b, n_rob, 2, n_rob, 2))
+        coef = weights / self.radius[:, 0]  # (B, k): w_k / R_k on robot k's own block
+        for k in range(self.num_rows):
+            r = self.robot[k]
+            out[:, r, 0, r, 0] += coef[:, k]
+            out[:, r, 1, r, 1] += coef[:, k]
+        return out.reshape(b, 2 * n_rob, 2 * n_rob)
 
 
 class _DistanceRun:
@@ -365,6 +458,21 @@ class _DistanceRun:
         out[:, self.rows, self.j] += e
         out[:, self.rows, self.i] += -e
         return out.reshape(b, self.num_rows, 2 * n_rob)
+
+    def hessian(self, pos: np.ndarray) -> np.ndarray:
+        b, n_rob = pos.shape[:2]
+        return _pair_blocks(b, n_rob, self.num_rows, self.i, self.j, 1.0 / self.length[:, 0])
+
+    def weighted_hessian(self, pos: np.ndarray, weights: np.ndarray) -> np.ndarray:
+        b, n_rob = pos.shape[:2]
+        out = np.zeros((b, n_rob, 2, n_rob, 2))
+        coef = weights / self.length[:, 0]
+        for k in range(self.num_rows):
+            i, j = self.i[k], self.j[k]
+            for p, q, sgn in ((i, i, 1.0), (j, j, 1.0), (i, j, -1.0), (j, i, -1.0)):
+                out[:, p, 0, q, 0] += sgn * coef[:, k]
+                out[:, p, 1, q, 1] += sgn * coef[:, k]
+        return out.reshape(b, 2 * n_rob, 2 * n_rob)
 
 
 _RUNS = {CircleConstraint: _CircleRun, DistanceConstraint: _DistanceRun}
@@ -400,6 +508,22 @@ class _HolonomicStack:
         if len(self.parts) == 1:
             return self.parts[0].jacobian(pos)
         return np.concatenate([p.jacobian(pos) for p in self.parts], axis=1)
+
+    def hessian(self, pos: np.ndarray) -> np.ndarray:
+        """Stacked ∇²c (B, k, 2N, 2N)."""
+        if len(self.parts) == 1:
+            return self.parts[0].hessian(pos)
+        return np.concatenate([p.hessian(pos) for p in self.parts], axis=1)
+
+    def weighted_hessian(self, pos: np.ndarray, weights: np.ndarray) -> np.ndarray:
+        """Σ_k w_k ∇²c_k (B, 2N, 2N) for weights (B, k) in stacking order."""
+        out = None
+        k = 0
+        for p in self.parts:
+            term = p.weighted_hessian(pos, weights[:, k : k + p.num_rows])
+            out = term if out is None else out + term
+            k += p.num_rows
+        return out
 
 
 _STACKS: dict[tuple[int, ...], _HolonomicStack] = {}
@@ -465,6 +589,19 @@ class VelocityConstraint:
         """∂²residual/∂Ẋ² (B, k, 2N, 2N); zero for linear rows."""
         b, n_rob = vel.shape[:2]
         return np.zeros((b, self.num_rows, 2 * n_rob, 2 * n_rob))
+
+    def velocity_residual(self, pos: np.ndarray, heading: np.ndarray, vel: np.ndarray) -> np.ndarray:
+        """The residual in velocity units (B, k) [length/s], what is reported and tolerated.
+        Linear rows here have unit coefficients, so it is :meth:`residual`."""
+        return self.residual(pos, heading, vel)
+
+    def quadratic_form(self, pos: np.ndarray, heading: np.ndarray) -> np.ndarray:
+        """Q (B, k, 2N, 2N) with residual_k = Ẋᵀ Q_k Ẋ: what a nonlinear row must provide (every
+        nonlinear row here is a homogeneous quadratic form in Ẋ, DESIGN §5)."""
+        raise NotImplementedError(
+            f"{self.describe()}: a nonlinear velocity constraint must be a quadratic form in the "
+            "velocity (provide quadratic_form)"
+        )
 
     def check(self, num_robots: int) -> None:
         for r in self.robots:
@@ -567,6 +704,14 @@ class EqualSpeedConstraint(VelocityConstraint):
         out[:, 0, self.j, :, self.j, :] = -2 * np.eye(2)
         return out.reshape(b, 1, 2 * n_rob, 2 * n_rob)
 
+    def quadratic_form(self, pos: np.ndarray, heading: np.ndarray) -> np.ndarray:
+        b, n_rob = pos.shape[:2]
+        return 0.5 * self.velocity_hessian(pos, heading, np.zeros((b, n_rob, 2)))
+
+    def velocity_residual(self, pos: np.ndarray, heading: np.ndarray, vel: np.ndarray) -> np.ndarray:
+        """|ẋ_i| − |ẋ_j| [length/s]."""
+        return (np.linalg.norm(vel[:, self.i], axis=-1) - np.linalg.norm(vel[:, self.j], axis=-1))[:, None]
+
 
 @dataclass(frozen=True)
 class ParallelHeadingConstraint(VelocityConstraint):
@@ -605,3 +750,15 @@ class ParallelHeadingConstraint(VelocityConstraint):
         out[:, 0, self.i, :, self.j, :] = cross
         out[:, 0, self.j, :, self.i, :] = cross.T
         return out.reshape(b, 1, 2 * n_rob, 2 * n_rob)
+
+    def quadratic_form(self, pos: np.ndarray, heading: np.ndarray) -> np.ndarray:
+        b, n_rob = pos.shape[:2]
+        return 0.5 * self.velocity_hessian(pos, heading, np.zeros((b, n_rob, 2)))
+
+    def velocity_residual(self, pos: np.ndarray, heading: np.ndarray, vel: np.ndarray) -> np.ndarray:
+        """(ẋ_i × ẋ_j) / max(|ẋ_i|, |ẋ_j|) [length/s]: the slower robot's speed across the
+        faster one's direction of motion (0 when both stand)."""
+        vi, vj = vel[:, self.i], vel[:, self.j]
+        top = np.maximum(np.linalg.norm(vi, axis=-1), np.linalg.norm(vj, axis=-1))
+        cross = vi[:, 0] * vj[:, 1] - vi[:, 1] * vj[:, 0]
+        return np.where(top > 0, cross / np.where(top > 0, top, 1.0), 0.0)[:, None]

@@ -315,3 +315,45 @@ def test_pursuit_rows_are_unit_and_perpendicular_to_the_line_of_sight():
     np.testing.assert_allclose(np.linalg.norm(row, axis=-1), 1.0, rtol=1e-12)
     los = pos[:, con.target] - pos[:, con.follower]
     np.testing.assert_allclose(np.einsum("bd,bd->b", row, los), 0, atol=1e-12)
+
+
+# ----------------------------------------------------------------------------- curvature
+
+
+@pytest.mark.parametrize("name", list(HOLONOMIC))
+def test_holonomic_hessian_matches_finite_differences(name):
+    """∇²c_k (the constraint manifold's curvature, DESIGN §4 step 3) against central
+    differences of the Jacobian, and the weighted sum Σ w_k ∇²c_k against the dense one."""
+    con: HolonomicConstraint = HOLONOMIC[name]
+    pos = random_pos(2)
+    hess = con.hessian(pos)
+    k = con.num_rows
+    assert hess.shape == (B, k, 2 * N, 2 * N)
+    np.testing.assert_allclose(hess, hess.transpose(0, 1, 3, 2), atol=1e-12)
+    fd = fd_jacobian(lambda x: con.jacobian(x).reshape(B, -1), pos).reshape(B, k, 2 * N, 2 * N)
+    assert_jacobian_matches(hess.reshape(B, k * 2 * N, 2 * N), fd.reshape(B, k * 2 * N, 2 * N), name)
+    w = np.random.default_rng(3).normal(size=(B, k))
+    np.testing.assert_allclose(
+        con.weighted_hessian(pos, w), np.einsum("bk,bkmn->bmn", w, hess), atol=1e-12
+    )
+
+
+def test_stacked_hessian_and_runs_match_the_constraints():
+    from formation_env.law.constraints import _holonomic_stack
+
+    cons = (
+        CircleConstraint(0, np.zeros(2), 1.0),
+        CircleConstraint(2, np.array([1.0, 0.0]), 2.0),
+        DistanceConstraint(0, 1, 0.7),
+        DistanceConstraint(2, 3, 1.1),
+        HOLONOMIC["rigid"],
+        HOLONOMIC["collinear"],
+    )
+    pos = random_pos(4)
+    st = _holonomic_stack(cons)
+    dense = np.concatenate([c.hessian(pos) for c in cons], axis=1)
+    np.testing.assert_allclose(st.hessian(pos), dense, atol=1e-14)
+    w = np.random.default_rng(5).normal(size=(B, dense.shape[1]))
+    np.testing.assert_allclose(
+        st.weighted_hessian(pos, w), np.einsum("bk,bkmn->bmn", w, dense), atol=1e-12
+    )
