@@ -1,10 +1,10 @@
 """Projections (DESIGN §4 steps 5 and 8).
 
-* :func:`project_velocity`: the M-weighted least change of a desired velocity that meets
-  every velocity-level constraint at once — linear rows exactly, nonlinear rows by
-  Gauss–Newton — in the least-squares sense when rows are redundant or conflict. The
-  multipliers ν are the constraint forces M(Ẋ − Ẋ_des) = −Cᵀν: the internal field that
-  the paper solves eq. (19) for.
+* :func:`project_velocity`: the least change of a desired velocity that meets every
+  velocity-level constraint at once, in the metric of the step (the saddle-free Newton metric
+  of the span's modes; the mass metric M when no modes are given) — linear rows exactly,
+  nonlinear (quadratic) rows to their true least-change solution — in the least-squares
+  sense when rows are redundant or conflict. Its multipliers are the correction's forces.
 * :func:`project_positions`: M-weighted Newton iterations back onto c(X) = 0, so holonomic
   constraints do not drift over long episodes.
 
@@ -48,9 +48,33 @@ class VelocityProjection:
     """Result of :func:`project_velocity`."""
 
     vel: np.ndarray  # (B, n)
-    multipliers: np.ndarray  # (B, k) constraint forces ν: M(vel − vel_des) = −Cᵀ ν
-    residual: np.ndarray  # (B,) max |row residual|
-    iterations: np.ndarray  # (B,) Gauss–Newton iterations used
+    multipliers: np.ndarray  # (B, k_lin + k_nl) multipliers of the correction, in the step's metric
+    residual: np.ndarray  # (B,) max |row residual| in velocity units
+    iterations: np.ndarray  # (B,) iterations of the nonlinear solve (0 without nonlinear rows)
+
+
+def _coords(vel_des, mass_coord, modes, curvature):
+    """The step's metric as modal coordinates: y_d (B, m), D (B, m), and maps of rows and back."""
+    b, n = vel_des.shape
+    if modes is None:  # the M metric in the whole space: y = M^½ Ẋ, D = 1
+        sqrt_m = np.sqrt(np.broadcast_to(mass_coord, (b, n)))
+        inv = 1.0 / sqrt_m
+        return (
+            sqrt_m * vel_des,
+            np.ones((b, n)),
+            lambda rows: rows * inv[:, None, :],
+            lambda y: inv * y,
+            lambda q: inv[:, :, None] * q * inv[:, None, :],
+        )
+    mc = np.broadcast_to(mass_coord, (b, n))
+    y_des = np.einsum("bnm,bn->bm", modes, mc * vel_des)  # M-orthogonal part on the modes
+    return (
+        y_des,
+        curvature,
+        lambda rows: rows @ modes,
+        lambda y: np.einsum("bnm,bm->bn", modes, y),
+        lambda q: modes.transpose(0, 2, 1) @ q @ modes,
+    )
 
 
 def project_velocity(
@@ -61,86 +85,83 @@ def project_velocity(
     *,
     linear_rows: np.ndarray,
     nonlinear: Sequence[VelocityConstraint] = (),
+    modes: np.ndarray | None = None,
+    curvature: np.ndarray | None = None,
     rcond: float = 1e-10,
     gn_iters: int = 20,
     gn_tol: float = 1e-12,
 ) -> VelocityProjection:
-    """Least M-weighted change of ``vel_des`` (B, n) meeting ``linear_rows`` (B, k, n) Ẋ = 0 and
-    every nonlinear constraint r(X, Ẋ) = 0.
+    """Least change of ``vel_des`` (B, n) that meets ``linear_rows`` (B, k, n) Ẋ = 0 and every
+    nonlinear (quadratic, homogeneous) constraint r(X, Ẋ) = 0, in the step's metric (DESIGN §4
+    step 5).
 
-    ``mass_coord`` (B, n) or (n,) is the diagonal of M. Gauss–Newton linearises the nonlinear rows
-    at the current iterate and re-solves from ``vel_des`` with all rows stacked; each batch row stops
-    (and is frozen, so results never depend on the batch) once its max residual is under ``gn_tol``.
+    The metric: with ``modes`` U (B, n, m) (M-orthonormal modes of the step's pencil, zero
+    columns for padding) and ``curvature`` D (B, m) (|μ_j| floored, 1 on padding), the result is
+    Ẋ = U y with y minimising Σ_j D_j (y_j − y_d,j)², y_d = UᵀM Ẋ_des: the saddle-free Newton
+    metric S = M_T V |Λ| Vᵀ M_T on the tangent space, in which the pure law's result never
+    climbs a static φ. Without ``modes``, the M metric in the whole space (``mass_coord`` (B, n)
+    or (n,), the diagonal of M). Linear rows are met exactly (least squares where they are
+    redundant or conflict); nonlinear rows are solved to their true least-change solution
+    (:mod:`formation_env.law._quadratic`: exact for one row, a globalised Newton method for
+    several). ``gn_iters`` is kept for compatibility; ``gn_tol`` is the tolerance of the
+    nonlinear rows in velocity units (relative to max(1, |Ẋ_des|)).
     """
     b, n = vel_des.shape
     k_lin = linear_rows.shape[1]
-    if k_lin == 0 and not nonlinear:  # nothing to meet: the desired velocity as it is
+    if k_lin == 0 and not nonlinear and modes is None:  # nothing to meet: the desired velocity
         return VelocityProjection(
             vel_des, np.zeros((b, 0)), np.zeros(b), np.zeros(b, dtype=np.int64)
         )
-    inv_sqrt_m = 1.0 / np.sqrt(mass_coord)
-    # (n,): one row that the products broadcast over every env; (B, n): per env
-    inv_sqrt_m = inv_sqrt_m[None] if inv_sqrt_m.ndim == 1 else np.broadcast_to(inv_sqrt_m, (b, n))
-    vel = vel_des
+    y_des, dcurv, rows_in, back, form_in = _coords(vel_des, mass_coord, modes, curvature)
+    rows_y = rows_in(linear_rows) if k_lin else np.zeros((b, 0, y_des.shape[1]))
+    y = y_des
     nu = np.zeros((b, k_lin))
     if k_lin:
-        rhs = -np.einsum("bkn,bn->bk", linear_rows, vel_des)
-        dv, nu = _min_norm_correction(linear_rows, rhs, inv_sqrt_m, rcond)
-        vel = vel_des + dv
+        rhs = -np.einsum("bkm,bm->bk", rows_y, y_des)
+        dy, nu = _min_norm_correction(rows_y, rhs, 1.0 / np.sqrt(dcurv), rcond)
+        y = y_des + dy
     iters = np.zeros(b, dtype=np.int64)
     k_nl = sum(c.num_rows for c in nonlinear)
-    if k_nl == 0:
-        res = (
-            np.max(np.abs(np.einsum("bkn,bn->bk", linear_rows, vel)), axis=1)
-            if k_lin
-            else np.zeros(b)
-        )
-        return VelocityProjection(vel, nu, res, iters)
-    # Newton on the KKT conditions of min ½|v − v_des|²_M s.t. A v = 0, r(v) = 0. From ν_nl = 0 the
-    # first iterate is the Gauss–Newton step; the Lagrangian's curvature Σ ν_k ∇²r_k then makes the
-    # convergence quadratic. Each batch row stops (and is frozen) once it meets the tolerance.
-    mc = np.broadcast_to(mass_coord, (b, n))
-    nu = np.concatenate([nu, np.zeros((b, k_nl))], axis=1)
-    vel = vel.copy()
-    done = np.zeros(b, dtype=bool)
-    for _ in range(gn_iters):
-        vel3 = vel.reshape(b, -1, 2)
-        r = np.concatenate([c.residual(pos, heading, vel3) for c in nonlinear], axis=1)
-        jac = np.concatenate([c.velocity_jacobian(pos, heading, vel3) for c in nonlinear], axis=1)
-        rows = np.concatenate([linear_rows, jac], axis=1)
-        stat = mc * (vel - vel_des) + np.einsum("bkn,bk->bn", rows, nu)
-        lin_res = np.einsum("bkn,bn->bk", linear_rows, vel)
-        err = np.max(np.abs(np.concatenate([r, lin_res], axis=1)), axis=1)
-        done |= (err < gn_tol) & (
-            np.max(np.abs(stat), axis=1) < 1e3 * gn_tol * (1.0 + np.max(np.abs(vel_des), axis=1))
-        )
-        act = ~done
-        if not np.any(act):
-            break
-        hess = np.concatenate([c.velocity_hessian(pos, heading, vel3) for c in nonlinear], axis=1)
-        lag = np.einsum("bk,bkmn->bmn", nu[act, k_lin:], hess[act]) + mc[act][:, :, None] * np.eye(
-            n
-        )
-        ra = rows[act]
-        k = ra.shape[1]
-        kkt = np.concatenate(
-            [
-                np.concatenate([lag, ra.transpose(0, 2, 1)], 2),
-                np.concatenate([ra, np.zeros((ra.shape[0], k, k))], 2),
-            ],
-            1,
-        )
-        rhs = -np.concatenate([stat[act], lin_res[act], r[act]], axis=1)
-        step = np.einsum("bij,bj->bi", np.linalg.pinv(kkt, rcond=rcond), rhs)
-        vel[act] += step[:, :n]
-        nu[act] += step[:, n:]
-        iters[act] += 1
-    vel3 = vel.reshape(b, -1, 2)
-    r = np.concatenate([c.residual(pos, heading, vel3) for c in nonlinear], axis=1)
-    res = np.max(np.abs(r), axis=1)
+    nu_nl = np.zeros((b, k_nl))
+    if k_nl:
+        from formation_env.law import _quadratic
+
+        forms = [form_in(q) for c in nonlinear for q in _split_rows(c.quadratic_form(pos, heading))]
+        live = np.any(rows_y != 0, axis=1) | (y_des != 0) if modes is None else np.any(modes != 0, axis=1)
+        y = y.copy()
+        scale = np.maximum(1.0, np.max(np.abs(vel_des), axis=1))
+        for r in range(b):
+            cols = np.flatnonzero(live[r]) if modes is not None else np.arange(y.shape[1])
+            yr, mr, it = _quadratic.solve_row(
+                y_des[r, cols],
+                dcurv[r, cols],
+                rows_y[r][:, cols],
+                [f[r][np.ix_(cols, cols)] for f in forms],
+                rcond=rcond,
+                tol=gn_tol * scale[r] * 1e-3,
+            )
+            y[r] = 0.0
+            y[r, cols] = yr
+            nu_nl[r] = mr
+            iters[r] = it
+            if k_lin:  # the linear rows' multipliers at the nonlinear solution (least squares)
+                stat = dcurv[r] * (y[r] - y_des[r]) + sum(
+                    2.0 * mk * (f[r] @ y[r]) for mk, f in zip(mr, forms)
+                )
+                nu[r] = np.linalg.lstsq(rows_y[r].T, -stat, rcond=rcond)[0]
+    vel = back(y)
+    res = np.zeros(b)
     if k_lin:
-        res = np.maximum(res, np.max(np.abs(np.einsum("bkn,bn->bk", linear_rows, vel)), axis=1))
-    return VelocityProjection(vel, nu, res, iters)
+        res = np.max(np.abs(np.einsum("bkn,bn->bk", linear_rows, vel)), axis=1)
+    vel3 = vel.reshape(b, -1, 2)
+    for c in nonlinear:
+        res = np.maximum(res, np.max(np.abs(c.velocity_residual(pos, heading, vel3)), axis=1))
+    return VelocityProjection(vel, np.concatenate([nu, nu_nl], axis=1), res, iters)
+
+
+def _split_rows(q: np.ndarray) -> list[np.ndarray]:
+    """(B, k, n, n) quadratic forms -> k arrays (B, n, n)."""
+    return [q[:, k] for k in range(q.shape[1])]
 
 
 @dataclass(frozen=True)
