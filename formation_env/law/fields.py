@@ -324,6 +324,14 @@ def _cached(term: FieldTerm, key: object, make, *args):
     return cache[key]
 
 
+def _keep(a: np.ndarray) -> np.ndarray:
+    """A read-only copy of a term's parameter: frozen terms own their data, so a caller editing
+    its array in place changes neither the numpy path's answer nor the kernels' cached copies."""
+    out = np.array(a, copy=True)
+    out.setflags(write=False)
+    return out
+
+
 def _rot(alpha: np.ndarray) -> np.ndarray:
     c, s = np.cos(alpha), np.sin(alpha)
     return np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)
@@ -380,7 +388,7 @@ class StaticTarget(Trajectory):
         arr = as_float_array("StaticTarget.point", self.point)
         if arr.shape[-1:] != (2,) or arr.ndim > 2:
             raise ShapeError(f"StaticTarget.point: expected shape (2,) or (B, 2), got {arr.shape}")
-        object.__setattr__(self, "point", arr)
+        object.__setattr__(self, "point", _keep(arr))
 
     def position(self, t: np.ndarray) -> np.ndarray:
         return _bcast("StaticTarget.point", self.point, (np.shape(t)[0], 2))
@@ -413,7 +421,7 @@ class PolylinePath(Trajectory):
         length = np.linalg.norm(seg, axis=1)
         if np.any(length <= 0):
             raise ShapeError("PolylinePath.waypoints: consecutive waypoints must differ")
-        object.__setattr__(self, "waypoints", w)
+        object.__setattr__(self, "waypoints", _keep(w))
         object.__setattr__(self, "_pts", pts)
         object.__setattr__(self, "_seg", seg)
         object.__setattr__(self, "_len", length)
@@ -454,7 +462,7 @@ class CirclePath(Trajectory):
     phase: float = 0.0
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "center", as_float_array("CirclePath.center", self.center, (2,)))
+        object.__setattr__(self, "center", _keep(as_float_array("CirclePath.center", self.center, (2,))))
         if not (np.isfinite(self.radius) and self.radius > 0):
             raise ShapeError(f"CirclePath.radius: must be positive and finite, got {self.radius}")
         for name in ("angular_speed", "phase"):
@@ -516,11 +524,11 @@ class GoalAttraction(FieldTerm):
             raise ShapeError(
                 f"GoalAttraction.offsets: expected (N, 2) or (B, N, 2), got {off.shape}"
             )
-        object.__setattr__(self, "offsets", off)
+        object.__setattr__(self, "offsets", _keep(off))
         if self.weights is not None:
             w = as_float_array("GoalAttraction.weights", self.weights, (off.shape[-2],))
             check_positive("GoalAttraction.weights", w, strict=False)
-            object.__setattr__(self, "weights", w)
+            object.__setattr__(self, "weights", _keep(w))
         if self.huber_radius is not None and not self.huber_radius > 0:
             raise ShapeError(
                 f"GoalAttraction.huber_radius: must be positive, got {self.huber_radius}"
@@ -584,7 +592,7 @@ class CentroidGoal(FieldTerm):
             raise ShapeError(f"CentroidGoal.stiffness: must be positive, got {self.stiffness}")
         m = as_float_array("CentroidGoal.mass", self.mass, (None,))
         check_positive("CentroidGoal.mass", m)
-        object.__setattr__(self, "mass", m)
+        object.__setattr__(self, "mass", _keep(m))
         if self.huber_radius is not None and not self.huber_radius > 0:
             raise ShapeError(
                 f"CentroidGoal.huber_radius: must be positive, got {self.huber_radius}"
@@ -650,11 +658,15 @@ def _check_geometry(geo: ObstacleGeometry, b: int, n_rob: int):
     if mask.shape != (b, n_rob, k):
         raise ShapeError(f"{name}.mask: expected shape {(b, n_rob, k)}, got {mask.shape}")
     mask = mask.astype(bool)
-    for field_name, bad in (
+    checks = [
         ("distance", ~np.isfinite(dist)),
         ("normal", ~np.all(np.isfinite(normal), axis=-1)),
         ("rho", np.isnan(rho)),  # rho = inf is a flat face
-    ):
+    ]
+    if geo.velocity is not None:
+        vel = as_float_array(f"{name}.velocity", geo.velocity, (b, n_rob, k, 2), finite=False)
+        checks.append(("velocity", ~np.all(np.isfinite(vel), axis=-1)))
+    for field_name, bad in checks:
         bad &= mask
         if np.any(bad):
             first = tuple(int(i) for i in np.argwhere(bad)[0])
@@ -670,7 +682,10 @@ class ObstacleRepulsion(FieldTerm):
     """FIRAS repulsion Σ_i Σ_shapes ½η(1/d − 1/d0)², d = distance − radius_i (DESIGN §3).
 
     Hessian per robot and shape: φ''(d) u uᵀ + φ'(d) (I − u uᵀ)/ρ. Reads
-    ``ctx.obstacles``; sums over every shape within d0, so a corridor is a valley.
+    ``ctx.obstacles``; sums over every shape within d0, so a corridor is a valley. Where the
+    geometry carries obstacle velocities ṡ (kinematic shapes), the field is φ(x − s(t)) and
+    ∂g/∂t = −(φ'' u uᵀ + φ' (I − u uᵀ)/ρ) ṡ: the law's feed-forward then moves the robots out
+    of the way of a moving obstacle as it moves the team after a moving goal.
     """
 
     eta: float
@@ -686,7 +701,7 @@ class ObstacleRepulsion(FieldTerm):
             )
         r = as_float_array("ObstacleRepulsion.radius", self.radius, (None,))
         check_positive("ObstacleRepulsion.radius", r, strict=False)
-        object.__setattr__(self, "radius", r)
+        object.__setattr__(self, "radius", _keep(r))
 
     def evaluate(self, pos: np.ndarray, ctx: FieldContext) -> FieldEval:
         n_rob = self.radius.shape[0]
@@ -711,7 +726,11 @@ class ObstacleRepulsion(FieldTerm):
         blocks = p2[..., None, None] * uu + (p1 * inv_rho)[..., None, None] * (_I2 - uu)
         val = p0.sum(axis=(1, 2))
         grad = np.sum(p1[..., None] * u, axis=2)  # (B, N, 2)
-        return FieldEval(val, grad.reshape(b, -1), _block_diag(blocks.sum(axis=2)))
+        grad_t = None
+        if geo.velocity is not None:  # a translating shape: φ(x − s(t)), ∂g/∂t = −∇²φ ṡ
+            w = np.where(m[..., None], np.asarray(geo.velocity, dtype=np.float64), 0.0)
+            grad_t = -np.einsum("bnkij,bnkj->bni", blocks, w).reshape(b, -1)
+        return FieldEval(val, grad.reshape(b, -1), _block_diag(blocks.sum(axis=2)), grad_t)
 
     def accumulate(self, pos: np.ndarray, ctx: FieldContext, acc: _Accumulator) -> None:
         n_rob = self.radius.shape[0]
@@ -723,6 +742,8 @@ class ObstacleRepulsion(FieldTerm):
         dist, u, rho, m = _check_geometry(geo, b, n_rob)
         if dist.shape[-1] == 0:
             return
+        moving = geo.velocity is not None
+        vel = np.ascontiguousarray(geo.velocity, dtype=np.float64) if moving else u
         _jit.pick(_kernels.obstacle_kernel, b)(
             dist,
             u,
@@ -732,9 +753,12 @@ class ObstacleRepulsion(FieldTerm):
             float(self.eta),
             float(self.d0),
             float(self.min_clearance),
+            vel,
+            moving,
             acc.val,
             acc.grad,
             acc.hess,
+            acc.grad_t if moving else acc.grad,
         )
 
 
@@ -752,9 +776,9 @@ class UniformField(FieldTerm):
         f = as_float_array("UniformField.force", self.force)
         if f.shape[-1:] != (2,) or f.ndim > 2:
             raise ShapeError(f"UniformField.force: expected (2,) or (B, 2), got {f.shape}")
-        object.__setattr__(self, "force", f)
+        object.__setattr__(self, "force", _keep(f))
         object.__setattr__(
-            self, "weights", as_float_array("UniformField.weights", self.weights, (None,))
+            self, "weights", _keep(as_float_array("UniformField.weights", self.weights, (None,)))
         )
 
     def evaluate(self, pos: np.ndarray, ctx: FieldContext) -> FieldEval:
@@ -789,18 +813,18 @@ class DisplacementFormation(FieldTerm):
         e = _edges("DisplacementFormation.edges", self.edges, self.num_robots)
         object.__setattr__(self, "edges", e)
         object.__setattr__(
-            self, "offsets", _per_edge("DisplacementFormation.offsets", self.offsets, len(e), (2,))
+            self, "offsets", _keep(_per_edge("DisplacementFormation.offsets", self.offsets, len(e), (2,)))
         )
         w = _per_edge("DisplacementFormation.weights", self.weights, len(e))
         check_positive("DisplacementFormation.weights", np.asarray(w), strict=False)
-        object.__setattr__(self, "weights", w)
+        object.__setattr__(self, "weights", _keep(w))
         for name in ("scale", "rotation"):
             v = as_float_array(f"DisplacementFormation.{name}", getattr(self, name))
             if v.ndim > 1:
                 raise ShapeError(
                     f"DisplacementFormation.{name}: expected a scalar or shape (B,), got {v.shape}"
                 )
-            object.__setattr__(self, name, v)
+            object.__setattr__(self, name, _keep(v))
 
     def evaluate(self, pos: np.ndarray, ctx: FieldContext) -> FieldEval:
         pos = _check_pos(pos, self.num_robots, "DisplacementFormation")
@@ -849,10 +873,10 @@ class DistanceFormation(FieldTerm):
         object.__setattr__(self, "edges", e)
         d = _per_edge("DistanceFormation.distances", self.distances, len(e))
         check_positive("DistanceFormation.distances", np.asarray(d))
-        object.__setattr__(self, "distances", d)
+        object.__setattr__(self, "distances", _keep(d))
         w = _per_edge("DistanceFormation.weights", self.weights, len(e))
         check_positive("DistanceFormation.weights", np.asarray(w), strict=False)
-        object.__setattr__(self, "weights", w)
+        object.__setattr__(self, "weights", _keep(w))
 
     def evaluate(self, pos: np.ndarray, ctx: FieldContext) -> FieldEval:
         pos = _check_pos(pos, self.num_robots, "DistanceFormation")
@@ -902,7 +926,7 @@ class RobotRepulsion(FieldTerm):
     def __post_init__(self) -> None:
         r = as_float_array("RobotRepulsion.radius", self.radius, (None,))
         check_positive("RobotRepulsion.radius", r, strict=False)
-        object.__setattr__(self, "radius", r)
+        object.__setattr__(self, "radius", _keep(r))
         if not (np.isfinite(self.eta) and self.eta > 0) or not 0 < self.min_clearance < self.d0:
             raise ShapeError(
                 f"RobotRepulsion: need eta > 0, d0 > 0 and 0 < min_clearance < d0, got "
