@@ -37,7 +37,10 @@ LIMIT = 1.0e6
 Real = Annotated[float, Field(ge=-LIMIT, le=LIMIT)]
 Vec2 = Annotated[list[Real], Field(min_length=2, max_length=2)]
 Box4 = Annotated[list[Real], Field(min_length=4, max_length=4)]
-PosFloat = Annotated[float, Field(gt=0, le=LIMIT)]
+#: positive quantities lie in [MIN_POSITIVE, LIMIT]: the law takes reciprocals of masses, radii,
+#: lengths, time constants and floors, and 1/1e-150 overflows what it multiplies
+MIN_POSITIVE = 1.0e-6
+PosFloat = Annotated[float, Field(ge=MIN_POSITIVE, le=LIMIT)]
 NonNegFloat = Annotated[float, Field(ge=0, le=LIMIT)]
 
 
@@ -338,7 +341,7 @@ class FieldsConfig(_Strict):
 
 
 class LawConfig(_Strict):
-    dt: Annotated[float, Field(gt=0, le=1.0)] = 0.05
+    dt: Annotated[float, Field(ge=MIN_POSITIVE, le=1.0)] = 0.05
     substeps: Annotated[int, Field(ge=1, le=100)] = 1
     integrator: Literal["euler", "rk4"] = "euler"
     tau: PosFloat = 0.5
@@ -353,7 +356,9 @@ class ControlConfig(_Strict):
     sigma_max: Annotated[float, Field(ge=1.0, le=LIMIT)] = 2.0
     alpha_max: Annotated[float, Field(gt=0, le=3.1416)] = 1.4
     offset_max: PosFloat = 1.0
-    log_stiffness_max: PosFloat = 1.0
+    # stiffness multipliers exp(a k), |a| ≤ 1: k ≤ 20 keeps them within e^±20 (≈ 5e8), where every
+    # product the law forms with them stays finite (exp overflows from k ≈ 709)
+    log_stiffness_max: Annotated[float, Field(ge=MIN_POSITIVE, le=20.0)] = 1.0
 
 
 class LidarConfig(_Strict):

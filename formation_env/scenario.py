@@ -188,6 +188,13 @@ class Scenario:
             nominal = np.asarray(r.spawn.center) + slots @ _rot(r.spawn.angle).T
         hol, vel = Scenario._constraints(cfg, slots, nominal)
         law = cfg.law
+        if law.integrator == "rk4" and np.any(kinds != KIND_NAMES["holonomic"]):
+            bad = [f"robot {i} ({_per_robot(r.vehicle, n)[i]})" for i in np.flatnonzero(kinds != KIND_NAMES["holonomic"])]
+            raise ConfigError(
+                f"law.integrator: 'rk4' cannot integrate non-holonomic vehicles ({', '.join(bad)} in "
+                "robots.vehicle): the average of four stage velocities along four headings is along none "
+                "of them; use 'euler' with law.substeps"
+            )
         params = LawParams(
             dt=law.dt,
             substeps=law.substeps,

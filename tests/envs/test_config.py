@@ -38,7 +38,7 @@ def test_load_from_path_dict_and_config(tmp_path):
     "overrides, match",
     [
         ({"law.v_max": "1e5"}, r"law\.v_max: Input should be a valid number \(got '1e5'\)"),
-        ({"law.dt": 0.0}, r"law\.dt: Input should be greater than 0"),
+        ({"law.dt": 0.0}, r"law\.dt: Input should be greater than or equal to 0\.000001"),
         ({"robots.count": 0}, r"robots\.count: Input should be greater than or equal to 1"),
         ({"robots.colour": "red"}, r"robots\.colour: Extra inputs are not permitted"),
         (
@@ -48,7 +48,7 @@ def test_load_from_path_dict_and_config(tmp_path):
         ({"robots.mass": [1.0, 2.0]}, r"robots\.mass: expected one value per robot \(4\), got 2"),
         (
             {"obstacles.2.radius": -0.1},
-            r"obstacles\.2\.circle\.radius: Input should be greater than 0",
+            r"obstacles\.2\.circle\.radius: Input should be greater than or equal to 0\.000001",
         ),
         ({"obstacles.7": 1}, r"overrides\.obstacles\.7: obstacles\.7 is not an index"),
         ({"law.v_max.x": 1}, r"overrides\.law\.v_max\.x: law\.v_max holds a value"),
