@@ -26,13 +26,14 @@ from formation_env.law import (
     Diagnosis,
     LawState,
     ObstacleGeometry,
+    diagnose,
     lambda_blocks,
+    law_step,
 )
 from formation_env.law import _kernels as _law_kernels
 from formation_env.law.constraints import holonomic_residuals
-from formation_env.law.fields import FieldEval, trusted_inputs
-from formation_env.law.step import _diagnose as _law_diagnose
-from formation_env.law.step import _law_step
+from formation_env.law.fields import FieldEval
+from formation_env.law.span import Span
 from formation_env.scenario import Scenario, obstacle_specs
 
 __all__ = ["CoreState", "FormationCore", "StepOutput", "observation_layout"]
@@ -131,6 +132,22 @@ def _missing_rows(full, sub, idx):
     raise FormationError("internal: cannot merge a diagnosis with and without ∂g/∂t")
 
 
+def _put_modes(full: np.ndarray, sub: np.ndarray, idx: np.ndarray, axis: int, fill) -> np.ndarray:
+    """``full`` with rows ``idx`` from ``sub``, the mode axis ``axis`` padded to the larger size."""
+    m = max(full.shape[axis], sub.shape[axis])
+    out = []
+    for a in (full, sub):
+        if a.shape[axis] < m:
+            pad = list(a.shape)
+            pad[axis] = m - a.shape[axis]
+            a = np.concatenate([a, np.full(pad, fill, dtype=a.dtype)], axis=axis)
+        out.append(a)
+    full, sub = out
+    full = full.copy()
+    full[idx] = sub
+    return full
+
+
 def _merge_diagnosis(full: Diagnosis, sub: Diagnosis, idx: np.ndarray) -> Diagnosis:
     """``full`` with the rows ``idx`` taken from ``sub`` (a diagnosis of just those rows)."""
     f, g = full.fields, sub.fields
@@ -143,20 +160,30 @@ def _merge_diagnosis(full: Diagnosis, sub: Diagnosis, idx: np.ndarray) -> Diagno
     geo = None
     if full.geometry is not None:
         a, c = full.geometry, sub.geometry
+        vel = None
+        if a.velocity is not None or c.velocity is not None:
+            va = a.velocity if a.velocity is not None else np.zeros_like(a.normal)
+            vc = c.velocity if c.velocity is not None else np.zeros_like(c.normal)
+            vel = _put_rows(va, vc, idx)
         geo = ObstacleGeometry(
             _put_rows(a.distance, c.distance, idx, np.inf),
             _put_rows(a.normal, c.normal, idx),
             _put_rows(a.rho, c.rho, idx, np.inf),
             _put_rows(a.mask, c.mask, idx, False),
+            vel,
         )
-    return Diagnosis(
-        fields,
-        geo,
-        _put_rows(full.jac, sub.jac, idx),
-        _put_rows(full.tangent, sub.tangent, idx),
-        _put_rows(full.h, sub.h, idx),
-        _put_rows(full.mu, sub.mu, idx),
+    sf, ss = full.span, sub.span
+    modes = None
+    if sf.modes is not None and ss.modes is not None:
+        modes = _put_modes(sf.modes, ss.modes, idx, 2, 0.0)
+    span = Span(
+        _put_rows(sf.h, ss.h, idx),
+        _put_modes(sf.mu, ss.mu, idx, 1, np.nan),
+        modes,
+        _put_rows(sf.dim, ss.dim, idx),
+        _put_rows(sf.field_multipliers, ss.field_multipliers, idx),
     )
+    return Diagnosis(fields, geo, _put_rows(full.jac, sub.jac, idx), span)
 
 
 def _signed_log(x: np.ndarray) -> np.ndarray:
@@ -299,14 +326,13 @@ class FormationCore:
 
         ``fields``: the terms for ``goal``, ``shift``, ``stiffness`` when the caller has them.
         """
-        with trusted_inputs():  # the core's own state: shapes and finiteness hold by construction
-            d = _law_diagnose(
-                self.model,
-                self._fields(goal, shift, stiffness) if fields is None else fields,
-                law.pos,
-                law.t,
-                self._geometry_fn(),
-            )
+        d = diagnose(  # the core's own state: shapes and finiteness hold by construction
+            self.model,
+            law,
+            fields=self._fields(goal, shift, stiffness) if fields is None else fields,
+            geometry_fn=self._geometry_fn(),
+            check=False,
+        )
         return d.h, d.mu, self._curvature(d.fields.hess), d
 
     def _curvature(self, hess: np.ndarray) -> np.ndarray:
@@ -327,22 +353,20 @@ class FormationCore:
         if diag is None or idx.size * 32 > b or self.mode == "shaping":
             return self._diagnose(law, goal, shift, stiff)
         geo_fn = self._row_geo_fn  # the one-row world answers for one row at a time
-        h, mu, curv = state.h.copy(), state.mu.copy(), state.local_curv.copy()
+        h, curv = state.h.copy(), state.local_curv.copy()
         for r in idx:
             sl = slice(r, r + 1)
-            with trusted_inputs():
-                d = _law_diagnose(
-                    self.model,
-                    self.scenario.fields(goal[sl].copy()),
-                    law.pos[sl],
-                    law.t[sl],
-                    geo_fn,
-                )
-            if d.mu.shape[1] != mu.shape[1]:  # a different tangent dimension: no merge
-                return self._diagnose(law, goal, shift, stiff)
+            row = LawState(law.pos[sl], law.heading[sl], law.t[sl], law.vel[sl])
+            d = diagnose(
+                self.model,
+                row,
+                fields=self.scenario.fields(goal[sl].copy()),
+                geometry_fn=geo_fn,
+                check=False,
+            )
             diag = _merge_diagnosis(diag, d, np.array([r]))
-            h[r], mu[r], curv[r] = d.h[0], d.mu[0], self._curvature(d.fields.hess)[0]
-        return h, mu, curv, diag
+            h[r], curv[r] = d.h[0], self._curvature(d.fields.hess)[0]
+        return h, diag.mu, curv, diag
 
     def targets(self, state: CoreState) -> np.ndarray:
         """(B, N, 2) each robot's slot target now (goal + slot + shaping offset)."""
@@ -520,16 +544,16 @@ class FormationCore:
         fields = self._fields(state.goal, shift, stiff)
         old = state.law
         reuse = state.diag if self.mode != "shaping" else None  # shaping changes φ_int, so h too
-        with trusted_inputs():  # decoded actions are finite (checked by the API layer) and shaped
-            new, info = _law_step(
-                self.model,
-                old,
-                dec.get("lam"),
-                dec.get("vel_override"),
-                tuple(fields),
-                self._geometry_fn(),
-                reuse,
-            )
+        new, info = law_step(  # decoded actions are finite (checked by the API layer) and shaped
+            self.model,
+            old,
+            lam=dec.get("lam"),
+            vel_override=dec.get("vel_override"),
+            fields=tuple(fields),
+            geometry_fn=self._geometry_fn(),
+            diagnosis=reuse,
+            check=False,
+        )
         res = self.world.resolve(
             old.pos, new.pos, old.t, new.t, self.model.groups, self.model.project
         )
@@ -735,7 +759,7 @@ class FormationCore:
         )
         out = np.empty((b, n, self.obs_dim), dtype=np.float32)
         spectrum = bool(cfg.observation.spectrum)
-        mu_min = state.mu[:, 0] if state.mu.shape[1] else np.zeros(b)
+        mu_min = np.nan_to_num(state.mu[:, 0]) if state.mu.shape[1] else np.zeros(b)
         _jit.pick(_env_kernels.observe_kernel, b)(
             pos,
             goal_now,
@@ -792,7 +816,7 @@ class FormationCore:
         if cfg.observation.spectrum:
             out[..., col : col + 2] = state.h
             out[..., col + 2 : col + 4] = _signed_log(state.local_curv)
-            mu_min = state.mu[:, 0] if state.mu.shape[1] else np.zeros(b)
+            mu_min = np.nan_to_num(state.mu[:, 0]) if state.mu.shape[1] else np.zeros(b)
             out[..., col + 4] = _signed_log(mu_min)[:, None]
             col += 5
         assert col == self.obs_dim

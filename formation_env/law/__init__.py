@@ -40,7 +40,7 @@ from formation_env.law.fields import (
     firas,
 )
 from formation_env.law.projection import project_positions, project_velocity
-from formation_env.law.span import span_direction, tangent_basis
+from formation_env.law.span import Span, span_direction, span_modes, tangent_basis
 from formation_env.law.step import (
     Diagnosis,
     FormationModel,
@@ -89,6 +89,7 @@ __all__ = [
     "RelativePositionConstraint",
     "RigidConstraint",
     "RobotRepulsion",
+    "Span",
     "StaticTarget",
     "StepInfo",
     "TowingConstraint",
@@ -105,6 +106,7 @@ __all__ = [
     "project_positions",
     "project_velocity",
     "span_direction",
+    "span_modes",
     "stack_holonomic",
     "tangent_basis",
     "velocity_residual",

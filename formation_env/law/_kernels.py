@@ -121,7 +121,7 @@ def _centroid(pos, wgt, target, k, r, vel, moving, val, grad, hess, grad_t):
 centroid_kernel = kernel(_centroid)
 
 
-def _obstacle(dist, normal, rho, mask, radius, eta, d0, dmin, val, grad, hess):
+def _obstacle(dist, normal, rho, mask, radius, eta, d0, dmin, vel, moving, val, grad, hess, grad_t):
     nb, n, kk = dist.shape[0], dist.shape[1], dist.shape[2]
     for b in prange(nb):
         for i in range(n):
@@ -139,11 +139,18 @@ def _obstacle(dist, normal, rho, mask, radius, eta, d0, dmin, val, grad, hess):
                 val[b] += p0
                 grad[b, 2 * i] += p1 * ux
                 grad[b, 2 * i + 1] += p1 * uy
-                hess[b, 2 * i, 2 * i] += p2 * ux * ux + c * (1.0 - ux * ux)
+                hxx = p2 * ux * ux + c * (1.0 - ux * ux)
                 hxy = p2 * ux * uy - c * ux * uy
+                hyy = p2 * uy * uy + c * (1.0 - uy * uy)
+                hess[b, 2 * i, 2 * i] += hxx
                 hess[b, 2 * i, 2 * i + 1] += hxy
                 hess[b, 2 * i + 1, 2 * i] += hxy
-                hess[b, 2 * i + 1, 2 * i + 1] += p2 * uy * uy + c * (1.0 - uy * uy)
+                hess[b, 2 * i + 1, 2 * i + 1] += hyy
+                if moving:  # φ(x − s(t)): ∂g/∂t = −∇²φ ṡ
+                    wx = vel[b, i, s, 0]
+                    wy = vel[b, i, s, 1]
+                    grad_t[b, 2 * i] -= hxx * wx + hxy * wy
+                    grad_t[b, 2 * i + 1] -= hxy * wx + hyy * wy
 
 
 obstacle_kernel = kernel(_obstacle)
@@ -396,8 +403,9 @@ def _sym_eig(A, d, V, e):
                 V[j, k] = p
 
 
-def _span(grad, hess, mc, mu_floor, tau, grad_t, has_gt, h, mu):
-    """h = −V diag(1/max(|μ|, floor)) Vᵀ q for the pencil (J, M), V M-orthonormal (T = I)."""
+def _span(grad, hess, mc, mu_floor, tau, grad_t, has_gt, want_modes, h, mu, modes):
+    """h = −U diag(1/max(|μ|, floor)) Uᵀ q for the pencil (J, M), U = M^(−1/2) W M-orthonormal
+    (T = I); the modes U into ``modes`` (B, n, n) when ``want_modes``."""
     nb, n = grad.shape[0], grad.shape[1]
     for b in prange(nb):
         mrow = mc[b] if mc.shape[0] > 1 else mc[0]  # masses per env, or one row for all
@@ -428,6 +436,10 @@ def _span(grad, hess, mc, mu_floor, tau, grad_t, has_gt, h, mu):
             for m in range(n):
                 acc += w[a, m] * coef[m]
             h[b, a] = -s[a] * acc
+        if want_modes:
+            for a in range(n):
+                for m in range(n):
+                    modes[b, a, m] = s[a] * w[a, m]
 
 
 span_kernel = kernel(_span)
@@ -450,12 +462,16 @@ def _block_curvature(hess, mass, out):
 block_curvature_kernel = kernel(_block_curvature)
 
 
-def _free_stage(h, lam, has_lam, vel, has_vel, vmax, dt, pos, vel_des, vel_out, sat, pos_out):
+def _free_stage(h, lam, has_lam, vel, has_vel, vmax, dt, pos, q, vel_des, vel_out, sat, pos_out):
     """One Euler step of an unconstrained team of holonomic robots (steps 4, 6, 7 of the law):
-    v_des = λ h (or the velocity action), v = v_des saturated at each robot's v_max, x' = x + dt v.
-    The numpy reference is the general path of ``step._law_step``."""
+    v_des = λ h (or the velocity action), v = v_des saturated at each robot's v_max (all robots at
+    the smallest factor where per-robot factors would turn descent, qᵀv ≤ 0, into ascent),
+    x' = x + dt v. The numpy reference is the general path of ``step._law_step``."""
     nb, n = h.shape[0], h.shape[1]
     for b in prange(nb):
+        before = 0.0
+        after = 0.0
+        smin = 1.0
         for i in range(n):
             bx = vel[b, i, 0] if has_vel else h[b, i, 0]
             by = vel[b, i, 1] if has_vel else h[b, i, 1]
@@ -469,9 +485,18 @@ def _free_stage(h, lam, has_lam, vel, has_vel, vmax, dt, pos, vel_des, vel_out, 
             vel_des[b, i, 1] = vy
             speed = np.hypot(vx, vy)
             s = vmax[i] / (speed if speed > 0.0 else 1.0) if speed > vmax[i] else 1.0
-            vx *= s
-            vy *= s
             sat[b, i] = s
+            smin = min(smin, s)
+            qv = q[b, 2 * i] * vx + q[b, 2 * i + 1] * vy
+            before += qv
+            after += s * qv
+        if before <= 0.0 and after > 0.0:
+            for i in range(n):
+                sat[b, i] = smin
+        for i in range(n):
+            s = sat[b, i]
+            vx = vel_des[b, i, 0] * s
+            vy = vel_des[b, i, 1] * s
             vel_out[b, i, 0] = vx
             vel_out[b, i, 1] = vy
             pos_out[b, i, 0] = pos[b, i, 0] + dt * vx

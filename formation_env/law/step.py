@@ -32,8 +32,8 @@ from formation_env.law.fields import (
     evaluate_fields,
     trusted_inputs,
 )
-from formation_env.law.projection import project_positions, project_velocity
-from formation_env.law.span import _span_compiled, _span_tangent, _tangent_basis, span_direction
+from formation_env.law.projection import _min_norm_correction, project_positions, project_velocity
+from formation_env.law.span import Span, _span_compiled, _span_modes
 from formation_env.law.vehicles import VehicleSpec, speed_limits, turn_rate
 
 __all__ = [
@@ -65,13 +65,14 @@ class LawParams:
     gauss_newton_iters: int = 20
     gauss_newton_tol: float = 1e-12
     rank_tol: float = 1e-9
+    car_iterations: int = 60  # fixed-point iterations of a car's (speed, turn) pair, step 7
 
     def __post_init__(self) -> None:
         for name in ("dt", "tau", "mu_floor", "projection_tol", "gauss_newton_tol", "rank_tol"):
             v = getattr(self, name)
             if not (isinstance(v, int | float) and np.isfinite(v) and v > 0):
                 raise ShapeError(f"LawParams.{name}: must be a positive finite number, got {v!r}")
-        for name in ("substeps", "projection_max_iter", "gauss_newton_iters"):
+        for name in ("substeps", "projection_max_iter", "gauss_newton_iters", "car_iterations"):
             v = getattr(self, name)
             if not (isinstance(v, int | np.integer) and v >= 1):
                 raise ShapeError(f"LawParams.{name}: must be an integer >= 1, got {v!r}")
@@ -141,9 +142,16 @@ class FormationModel:
         object.__setattr__(self, "groups", constraint_groups(n, (*self.holonomic, *self.velocity)))
         if self.params.integrator == "rk4" and np.any(veh.nonholonomic):
             raise ShapeError(
-                "LawParams.integrator: 'rk4' averages four stage velocities, which breaks the no-slip rows of "
-                "non-holonomic vehicles; use 'euler' (with substeps) for teams with unicycle, diff_drive or car robots"
+                "LawParams.integrator: 'rk4' re-runs the turn of non-holonomic vehicles at every stage, and the "
+                "average of four stage velocities along four headings is along none of them; use 'euler' (with "
+                "substeps) for teams with unicycle, diff_drive or car robots"
             )
+        for con in self.velocity:
+            if not con.linear and type(con).quadratic_form is VelocityConstraint.quadratic_form:
+                raise ShapeError(
+                    f"FormationModel.velocity: {con.describe()} is nonlinear but not a quadratic form in the "
+                    "velocity; the law solves nonlinear rows as quadratic forms (provide quadratic_form)"
+                )
 
     @property
     def num_robots(self) -> int:
@@ -246,18 +254,29 @@ class LawState:
 
 @dataclass(frozen=True)
 class StepInfo:
-    """Everything one law step computed (values at the start of the step unless stated)."""
+    """Everything one law step computed (values at the start of the step unless stated).
+
+    Two kinds of multipliers: ``field_multipliers`` ν = (Δ M⁻¹ Δᵀ)⁺ Δ M⁻¹ g, the holonomic
+    constraints' reaction to the field (the internal field eq. 19 solves for; its force
+    ``field_constraint_force`` = Δᵀν), and ``multipliers``, those of step 5's correction of the
+    desired velocity Λh: first the holonomic rows (the M-orthogonal removal of Λh's part off the
+    tangent space, M(Ẋ_T − Λh) = −Δᵀν), then the formation velocity rows, the vehicles' no-slip
+    rows and the nonlinear rows (in the step's metric).
+    """
 
     h: np.ndarray  # (B, N, 2) span direction
-    mu: np.ndarray  # (B, m) modal spectrum, ascending (l_j = −μ_j)
+    mu: np.ndarray  # (B, m) modal spectrum, ascending (l_j = −μ_j); NaN beyond tangent_dim
+    tangent_dim: np.ndarray  # (B,) dimension of the tangent space of the holonomic constraints
     vel_des: np.ndarray  # (B, N, 2) Λ h (or the velocity action)
     vel: np.ndarray  # (B, N, 2) applied velocity (after constraints, limits, vehicles)
     omega: np.ndarray  # (B, N) applied turn rate
-    multipliers: np.ndarray  # (B, k) constraint forces ν of the velocity projection
+    field_multipliers: np.ndarray  # (B, k_h) ν of the field's constraint force (step 3)
+    field_constraint_force: np.ndarray  # (B, N, 2) Δᵀν: the constraints' reaction to the field
+    multipliers: np.ndarray  # (B, k) multipliers of step 5's correction of Λh
     constraint_force: np.ndarray  # (B, N, 2) M(vel − vel_des) before saturation
     phi: np.ndarray  # (B,) field value
     saturation: np.ndarray  # (B, N) group saturation factor s ≤ 1
-    velocity_residual: np.ndarray  # (B,) max |velocity-constraint row| over the step's stages
+    velocity_residual: np.ndarray  # (B,) max |velocity row| of the applied velocity [length/s]
     holonomic_residual: np.ndarray  # (B,) max |c(X)| after the position projection
     projection_iterations: np.ndarray  # (B,) Newton iterations of the position projection
 
@@ -280,15 +299,32 @@ class Diagnosis:
     """Steps 1–3 of the law at one state (fields, tangent space, span): what observations need.
 
     Pass it back to :func:`law_step` as ``diagnosis`` for the same state and fields to skip
-    recomputing them in the step's first stage.
+    recomputing them in the step's first stage. ``span`` holds the modes, the per-row tangent
+    dimension and the field multipliers (:class:`formation_env.law.span.Span`).
     """
 
     fields: FieldEval
     geometry: ObstacleGeometry | None
     jac: np.ndarray  # (B, k, 2N) stacked holonomic Jacobian
-    tangent: np.ndarray | None  # (B, 2N, m)
-    h: np.ndarray  # (B, N, 2)
-    mu: np.ndarray  # (B, m)
+    span: Span
+
+    @property
+    def h(self) -> np.ndarray:
+        """(B, N, 2) the span direction."""
+        b, n = self.span.h.shape
+        return self.span.h.reshape(b, n // 2, 2)
+
+    @property
+    def mu(self) -> np.ndarray:
+        return self.span.mu
+
+    @property
+    def tangent_dim(self) -> np.ndarray:
+        return self.span.dim
+
+    @property
+    def field_multipliers(self) -> np.ndarray:
+        return self.span.field_multipliers
 
 
 def _diagnose(
@@ -306,30 +342,31 @@ def _diagnose(
         if not getattr(geometry_fn, "trusted_output", False):
             _check_geometry_output(geo, b, n_rob)
     fe = evaluate_fields(fields, pos, FieldContext(t, geo))  # step 1
-    if model.holonomic:
-        jac_h = _holonomic_stack(model.holonomic).jacobian(pos)
-        tangent = _tangent_basis(jac_h, p.rank_tol)  # step 2, eq. (19.a)
-    else:
-        jac_h, tangent = np.zeros((b, 0, 2 * n_rob)), None
-    if tangent is not None:  # step 3, eq. (18), on the tangent space
-        g = fe.grad
-        q = g / p.tau if fe.grad_t is None else g / p.tau + fe.grad_t
-        h, mu = _span_tangent(g, fe.hess, model._mass_coord_rows(b), tangent, p.mu_floor, q)
-    elif _jit.enabled():
-        mc = model.mass_coord[None]  # one row, shared by every env
-        h, mu = _span_compiled(fe.grad, fe.hess, mc, p.mu_floor, p.tau, fe.grad_t)
-    else:
-        h, mu = span_direction(
+    mc = model._mass_coord_rows(b)
+    if model.holonomic:  # steps 2–3 on the curved constraint manifold, eq. (19.a)
+        stack = _holonomic_stack(model.holonomic)
+        jac_h = stack.jacobian(pos)
+        span = _span_modes(
             fe.grad,
             fe.hess,
-            model.mass,
-            tangent=tangent,
-            mu_floor=p.mu_floor,
-            tau=p.tau,
-            grad_t=fe.grad_t,
-            check=False,
-        )  # step 3, eq. (18)
-    return Diagnosis(fe, geo, jac_h, tangent, h.reshape(b, n_rob, 2), mu)
+            mc,
+            jac_h,
+            lambda w: stack.weighted_hessian(pos, w),
+            p.mu_floor,
+            p.tau,
+            fe.grad_t,
+            p.rank_tol,
+        )
+        return Diagnosis(fe, geo, jac_h, span)
+    jac_h = np.zeros((b, 0, 2 * n_rob))
+    if _jit.enabled():  # step 3 without holonomic constraints, compiled
+        h, mu, modes = _span_compiled(
+            fe.grad, fe.hess, model.mass_coord[None], p.mu_floor, p.tau, fe.grad_t, model._plan.needs_modes
+        )
+        span = Span(h, mu, modes, np.full(b, 2 * n_rob, dtype=np.int64), np.zeros((b, 0)))
+    else:
+        span = _span_modes(fe.grad, fe.hess, mc, None, None, p.mu_floor, p.tau, fe.grad_t, p.rank_tol)
+    return Diagnosis(fe, geo, jac_h, span)
 
 
 def _check_geometry_output(geo: object, b: int, n_rob: int) -> None:
@@ -342,20 +379,24 @@ def _check_geometry_output(geo: object, b: int, n_rob: int) -> None:
         or np.shape(geo.normal) != (b, n_rob, k, 2)
         or np.shape(geo.rho) != (b, n_rob, k)
         or np.shape(geo.mask) != (b, n_rob, k)
+        or (geo.velocity is not None and np.shape(geo.velocity) != (b, n_rob, k, 2))
     ):
         raise ShapeError(
             f"geometry_fn: expected distance/rho/mask of shape (B, N, K) = ({b}, {n_rob}, K) and normal "
-            f"(B, N, K, 2), got {np.shape(geo.distance)}, {np.shape(geo.rho)}, {np.shape(geo.mask)}, {np.shape(geo.normal)}"
+            f"(and velocity, if given) (B, N, K, 2), got {np.shape(geo.distance)}, {np.shape(geo.rho)}, "
+            f"{np.shape(geo.mask)}, {np.shape(geo.normal)}"
+            + ("" if geo.velocity is None else f", {np.shape(geo.velocity)}")
         )
     m = np.asarray(geo.mask, dtype=bool)
-    bad = m & ~(
-        np.isfinite(geo.distance) & np.all(np.isfinite(geo.normal), axis=-1) & ~np.isnan(geo.rho)
-    )
+    ok = np.isfinite(geo.distance) & np.all(np.isfinite(geo.normal), axis=-1) & ~np.isnan(geo.rho)
+    if geo.velocity is not None:
+        ok &= np.all(np.isfinite(geo.velocity), axis=-1)
+    bad = m & ~ok
     if np.any(bad):
         first = tuple(int(i) for i in np.argwhere(bad)[0])
         raise NonFiniteError(
-            f"geometry_fn: returned NaN or inf for {int(bad.sum())} obstacle entries (distance, normal or rho), "
-            f"first at (env, robot, shape) {first}"
+            f"geometry_fn: returned NaN or inf for {int(bad.sum())} obstacle entries (distance, normal, rho "
+            f"or velocity), first at (env, robot, shape) {first}"
         )
 
 
@@ -365,9 +406,16 @@ def diagnose(
     *,
     fields: Sequence[FieldTerm] | None = None,
     geometry_fn: GeometryFn | None = None,
+    check: bool = True,
 ) -> Diagnosis:
-    """Fields, tangent basis and span direction h at ``state`` (DESIGN §4 steps 1–3)."""
-    state = _check_state(model, state)
+    """Fields, tangent spaces, field multipliers, modes and span direction h at ``state``
+    (DESIGN §4 steps 1–3).
+
+    ``check=False`` skips validating ``state`` and the field inputs, for callers whose arrays
+    are well formed by construction (the env core); bad input then fails deep inside numpy.
+    """
+    if check:
+        state = _check_state(model, state)
     with trusted_inputs():
         return _diagnose(
             model,
@@ -382,14 +430,14 @@ def diagnose(
 class _Stage:
     vel: np.ndarray
     omega: np.ndarray
-    h: np.ndarray
-    mu: np.ndarray
+    diag: Diagnosis
     vel_des: np.ndarray
     multipliers: np.ndarray
     force: np.ndarray
-    phi: np.ndarray
     saturation: np.ndarray
     vres: np.ndarray
+    rows: np.ndarray  # (B, k, 2N) every linear velocity row at this stage (for re-projection)
+    heading: np.ndarray  # (B, N) the heading the no-slip rows used
 
 
 class _StagePlan:
@@ -401,12 +449,15 @@ class _StagePlan:
         self.nonlin = [c for c in model.velocity if not c.linear]
         self.no_slip = model.vehicles.no_slip_constraints()
         self.slip_robots = np.array([c.robot for c in self.no_slip], dtype=np.intp)
+        #: the projection of step 5 needs the span's modes (some velocity row besides the holonomic ones)
+        self.needs_modes = bool(self.lin_form or self.nonlin or self.no_slip)
         groups = model.groups
         self.singletons = bool(groups.max() + 1 == n_rob)
         self.num_groups = int(groups.max()) + 1
         self.order = np.argsort(groups, kind="stable")
         self.starts = np.searchsorted(groups[self.order], np.arange(self.num_groups))
         self.one_group = self.num_groups == 1
+        self.cars = model.vehicles.has_car
 
     def slip_rows(self, pos: np.ndarray, heading: np.ndarray) -> np.ndarray:
         """The no-slip rows of every non-holonomic robot, stacked (B, k, 2N)."""
@@ -447,6 +498,38 @@ def _group_saturation(
     return per_group[:, groups]
 
 
+def _keep_descent(sat: np.ndarray, vel: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """Per-group factors that would turn a descent direction (qᵀẊ ≤ 0) into an ascent one are
+    replaced, in that row, by the smallest factor for every robot (a positive multiple of Ẋ).
+
+    Groups are coupled through the field's Hessian, so one group may climb while the team
+    descends; scaling groups by different factors could then make the team climb."""
+    b = vel.shape[0]
+    v = vel.reshape(b, -1)
+    before = np.einsum("bn,bn->b", q, v)
+    after = np.einsum("bn,bn->b", q, (vel * sat[..., None]).reshape(b, -1))
+    flip = (before <= 0.0) & (after > 0.0)
+    if not np.any(flip):
+        return sat
+    out = sat.copy()
+    out[flip] = sat[flip].min(axis=1, keepdims=True)
+    return out
+
+
+def _project(model, vd, pos, heading, rows, diag, kw):
+    """Step 5 in the step's metric (the span's modes), or the identity without any row."""
+    if rows.shape[1] == 0 and not kw["nonlinear"] and not model.holonomic:
+        b = vd.shape[0]
+        return vd, np.zeros((b, 0))
+    p = model.params
+    modes = diag.span.modes
+    curv = diag.span.curvature(p.mu_floor) if modes is not None else None
+    proj = project_velocity(
+        vd, model.mass_coord, pos, heading, linear_rows=rows, modes=modes, curvature=curv, **kw
+    )
+    return proj.vel, proj.multipliers
+
+
 def _stage(
     model: FormationModel,
     fields: Sequence[FieldTerm],
@@ -456,7 +539,6 @@ def _stage(
     lam: np.ndarray | None,
     vel_override: np.ndarray | None,
     geometry_fn: GeometryFn | None,
-    prev_vel: np.ndarray,
     dt: float,
     diag: Diagnosis | None = None,
 ) -> _Stage:
@@ -465,51 +547,74 @@ def _stage(
     b, n_rob = pos.shape[:2]
     mc = model.mass_coord
     d = diag if diag is not None else _diagnose(model, fields, pos, t, geometry_fn)
-    fe, jac_h, h, mu = d.fields, d.jac, d.h, d.mu
+    fe, jac_h, h = d.fields, d.jac, d.h
     base = h if vel_override is None else vel_override
     vel_des = base if lam is None else (lam @ base[..., None])[..., 0]  # step 4
-    # step 5: every velocity-level row at once
+    # step 5: every velocity-level row at once, in the step's metric
     veh = model.vehicles
     plan = model._plan
     lin_form = [c.rows(pos, heading) for c in plan.lin_form]
-    nonlin = plan.nonlin
-    form_rows = np.concatenate([jac_h, *lin_form], axis=1) if lin_form else jac_h
-    no_slip = plan.no_slip
+    form_rows = np.concatenate(lin_form, axis=1) if lin_form else np.zeros((b, 0, 2 * n_rob))
     vd = vel_des.reshape(b, -1)
-    kw = dict(nonlinear=nonlin, gn_iters=p.gauss_newton_iters, gn_tol=p.gauss_newton_tol)
+    kw = dict(nonlinear=plan.nonlin, gn_iters=p.gauss_newton_iters, gn_tol=p.gauss_newton_tol)
     omega = np.zeros((b, n_rob))
     move_heading = heading
-    if no_slip:
+    q = fe.grad / p.tau if fe.grad_t is None else fe.grad / p.tau + fe.grad_t
+    if plan.no_slip:
         # step 7 (turn, then move): each non-holonomic robot first turns, rate-bounded, toward
         # the direction the formation rows alone allow; the no-slip rows then use the heading
         # after that turn. A rigid group of such vehicles can move only when their headings fit
         # one instantaneous centre of rotation, which a turn that lands exactly on the free
         # direction gives and a turn that stops short never does.
-        free = project_velocity(vd, mc, pos, heading, linear_rows=form_rows, **kw)
-        omega = turn_rate(heading, free.vel.reshape(b, n_rob, 2), prev_vel, veh, dt)
-        move_heading = heading + dt * omega
-        slip_rows = plan.slip_rows(pos, move_heading)
-        all_rows = np.concatenate([form_rows, slip_rows], axis=1)
+        free, _ = _project(model, vd, pos, heading, form_rows, d, kw)
+        direction = free.reshape(b, n_rob, 2)
+        omega_des = turn_rate(heading, direction, veh, dt)
+        omega = omega_des
+        rounds = p.car_iterations if plan.cars else 1
+        for it in range(rounds):
+            move_heading = heading + dt * omega
+            all_rows = np.concatenate([form_rows, plan.slip_rows(pos, move_heading)], axis=1)
+            vel_flat, mult = _project(model, vd, pos, move_heading, all_rows, d, kw)
+            vel = vel_flat.reshape(b, n_rob, 2)
+            speed = np.hypot(vel[..., 0], vel[..., 1])
+            sat = _keep_descent(plan.saturation(speed, speed_limits(omega, veh), model.groups), vel, q)
+            if it == rounds - 1:
+                break
+            # a car's turn is bounded by the speed it applies in this same step: |ω| ≤ |v| tan δ/L.
+            # Turning less changes the heading the car moves along, hence its speed: iterate
+            # ω ← clip(ω_des, ±|v(ω)| tan δ/L) from the full turn down to the largest pair that
+            # fits. A row that has converged keeps its ω (and so recomputes the same pair), so a
+            # row's result never depends on the others in the batch.
+            new = turn_rate(heading, direction, veh, dt, car_speed=speed * sat)
+            settled = np.all(np.abs(new - omega) <= 1e-13 * (1.0 + np.abs(omega)), axis=1)
+            if np.all(settled):
+                break
+            omega = np.where(settled[:, None], omega, new)
     else:
         all_rows = form_rows
-    proj = project_velocity(vd, mc, pos, move_heading, linear_rows=all_rows, **kw)
-    vel = proj.vel.reshape(b, n_rob, 2)
-    force = (mc * (proj.vel - vd)).reshape(b, n_rob, 2)
+        vel_flat, mult = _project(model, vd, pos, heading, all_rows, d, kw)
+        vel = vel_flat.reshape(b, n_rob, 2)
+        speed = np.hypot(vel[..., 0], vel[..., 1])
+        sat = _keep_descent(plan.saturation(speed, speed_limits(omega, veh), model.groups), vel, q)
+    if model.holonomic:  # the holonomic rows' share of the correction (M-orthogonal, off T)
+        inv_sqrt = 1.0 / np.sqrt(mc)[None]
+        _, nu_h = _min_norm_correction(jac_h, -np.einsum("bkn,bn->bk", jac_h, vd), inv_sqrt, 1e-10)
+        mult = np.concatenate([nu_h, mult], axis=1)
+    force = (mc * (vel.reshape(b, -1) - vd)).reshape(b, n_rob, 2)
     # step 6: one saturation factor per constrained group (keeps every homogeneous row)
-    speed = np.hypot(vel[..., 0], vel[..., 1])
-    sat = plan.saturation(speed, speed_limits(omega, veh), model.groups)
     vel = vel * sat[..., None]
+    rows = np.concatenate([jac_h, all_rows], axis=1)
     return _Stage(
         vel,
         omega,
-        h,
-        mu,
+        d,
         vel_des,
-        proj.multipliers,
+        mult,
         force,
-        fe.value,
         sat,
-        velocity_residual(all_rows, nonlin, pos, move_heading, vel),
+        velocity_residual(rows, plan.nonlin, pos, move_heading, vel),
+        rows,
+        move_heading,
     )
 
 
@@ -520,13 +625,14 @@ def velocity_residual(
     heading: np.ndarray,
     vel: np.ndarray,
 ) -> np.ndarray:
-    """Max |residual| (B,) of the linear ``rows`` (B, k, 2N) and the nonlinear constraints at ``vel``."""
+    """Max |residual| (B,) [length/s] of the linear ``rows`` (B, k, 2N) and the nonlinear
+    constraints (in velocity units, ``velocity_residual``) at ``vel`` (B, N, 2)."""
     b = vel.shape[0]
     res = np.zeros(b)
     if rows.shape[1]:
         res = np.max(np.abs(np.einsum("bkn,bn->bk", rows, vel.reshape(b, -1))), axis=1)
     for c in nonlinear:
-        res = np.maximum(res, np.max(np.abs(c.residual(pos, heading, vel)), axis=1))
+        res = np.maximum(res, np.max(np.abs(c.velocity_residual(pos, heading, vel)), axis=1))
     return res
 
 
@@ -549,6 +655,7 @@ def law_step(
     fields: Sequence[FieldTerm] | None = None,
     geometry_fn: GeometryFn | None = None,
     diagnosis: Diagnosis | None = None,
+    check: bool = True,
 ) -> tuple[LawState, StepInfo]:
     """Advance the team by ``model.params.dt`` under the formation law.
 
@@ -560,17 +667,20 @@ def law_step(
         fields: field terms to use this step instead of ``model.fields`` (action-shaped φ_int).
         geometry_fn: ``(pos, t) -> ObstacleGeometry`` for the obstacle field (the world layer).
         diagnosis: :func:`diagnose` of this same state with these same fields, to reuse (optional).
+        check: validate the inputs (``False`` for callers whose arrays are well formed by
+            construction, such as the env core).
 
     Returns:
         The new state and a :class:`StepInfo`. Inputs are never modified.
     """
-    state = _check_state(model, state)
-    b, n = state.pos.shape[:2]
-    if lam is not None:
-        lam = as_float_array("lam", lam, (b, n, 2, 2))
-    if vel_override is not None:
-        vel_override = as_float_array("vel_override", vel_override, (b, n, 2))
     terms = model.fields if fields is None else tuple(fields)
+    if check:
+        state = _check_state(model, state)
+        b, n = state.pos.shape[:2]
+        if lam is not None:
+            lam = as_float_array("lam", lam, (b, n, 2, 2))
+        if vel_override is not None:
+            vel_override = as_float_array("vel_override", vel_override, (b, n, 2))
     with trusted_inputs():
         return _law_step(model, state, lam, vel_override, terms, geometry_fn, diagnosis)
 
@@ -585,6 +695,8 @@ def _law_step_free(model, state, lam, vel_override, terms, geometry_fn, diagnosi
     d = diagnosis if diagnosis is not None else _diagnose(model, terms, state.pos, state.t, geometry_fn)
     vel_des, vel = np.empty((b, n, 2)), np.empty((b, n, 2))
     sat, pos = np.empty((b, n)), np.empty((b, n, 2))
+    fe = d.fields
+    q = fe.grad / p.tau if fe.grad_t is None else fe.grad / p.tau + fe.grad_t
     _jit.pick(_kernels.free_stage_kernel, b)(
         d.h,
         _NO_LAM if lam is None else lam,
@@ -594,6 +706,7 @@ def _law_step_free(model, state, lam, vel_override, terms, geometry_fn, diagnosi
         model.vehicles.v_max,
         float(p.dt),
         state.pos,
+        q,
         vel_des,
         vel,
         sat,
@@ -603,25 +716,43 @@ def _law_step_free(model, state, lam, vel_override, terms, geometry_fn, diagnosi
     heading = (state.heading + np.pi) % (2 * np.pi) - np.pi
     new = LawState(pos, heading, state.t + p.dt, vel)
     info = StepInfo(
-        h=d.h, mu=d.mu, vel_des=vel_des, vel=vel, omega=np.zeros((b, n)),
+        h=d.h, mu=d.mu, tangent_dim=d.tangent_dim, vel_des=vel_des, vel=vel, omega=np.zeros((b, n)),
+        field_multipliers=np.zeros((b, 0)), field_constraint_force=np.zeros((b, n, 2)),
         multipliers=np.zeros((b, 0)), constraint_force=np.zeros((b, n, 2)), phi=d.fields.value,
         saturation=sat, velocity_residual=zero, holonomic_residual=zero,
         projection_iterations=np.zeros(b, dtype=np.int64),
-    )
+    )  # fmt: skip
     return new, info
+
+
+def _reproject(model, st: _Stage, vel_avg, pos, heading):
+    """RK4's averaged velocity, projected back onto every velocity row at the step's start (in
+    the first stage's metric) and saturated again: the velocity the step applies."""
+    b, n_rob = pos.shape[:2]
+    plan = model._plan
+    p = model.params
+    kw = dict(nonlinear=plan.nonlin, gn_iters=p.gauss_newton_iters, gn_tol=p.gauss_newton_tol)
+    rows = st.rows[:, st.diag.jac.shape[1] :]  # the holonomic rows are held by the modes
+    vel_flat, _ = _project(model, vel_avg.reshape(b, -1), pos, heading, rows, st.diag, kw)
+    vel = vel_flat.reshape(b, n_rob, 2)
+    speed = np.hypot(vel[..., 0], vel[..., 1])
+    fe = st.diag.fields
+    q = fe.grad / p.tau if fe.grad_t is None else fe.grad / p.tau + fe.grad_t
+    sat = _keep_descent(plan.saturation(speed, speed_limits(st.omega, model.vehicles), model.groups), vel, q)
+    vel = vel * sat[..., None]
+    return vel, velocity_residual(st.rows, plan.nonlin, pos, heading, vel)
 
 
 def _law_step(model, state, lam, vel_override, terms, geometry_fn, diagnosis):
     if _jit.enabled() and model.free_team:
         return _law_step_free(model, state, lam, vel_override, terms, geometry_fn, diagnosis)
-    b = state.pos.shape[0]
+    b, n_rob = state.pos.shape[:2]
     p = model.params
     pos, heading, t = state.pos, state.heading, state.t
     first: _Stage | None = None
     vres = np.zeros(b)
     if p.integrator == "euler":
         dt = p.dt / p.substeps
-        prev_vel = state.vel
         for _ in range(p.substeps):
             st = _stage(
                 model,
@@ -632,7 +763,6 @@ def _law_step(model, state, lam, vel_override, terms, geometry_fn, diagnosis):
                 lam,
                 vel_override,
                 geometry_fn,
-                prev_vel,
                 dt,
                 diagnosis if first is None else None,
             )
@@ -643,49 +773,54 @@ def _law_step(model, state, lam, vel_override, terms, geometry_fn, diagnosis):
             t = t + dt
             proj = model.project(pos)
             pos = proj.pos
-            prev_vel = st.vel
         vel_applied = st.vel if p.substeps == 1 else (pos - state.pos) / p.dt
     else:
         dt = p.dt
 
         def stage(k: _Stage | None, frac: float) -> _Stage:
-            if k is None:
-                return _stage(
-                    model, terms, pos, heading, t, lam, vel_override, geometry_fn, state.vel, dt
-                )
             return _stage(
                 model,
                 terms,
-                pos + frac * dt * k.vel,
+                pos if k is None else pos + frac * dt * k.vel,
                 heading,
                 t + frac * dt,
                 lam,
                 vel_override,
                 geometry_fn,
-                state.vel,
                 dt,
+                diagnosis if k is None else None,
             )
 
         k1 = first = stage(None, 0.0)
         k2 = stage(k1, 0.5)
         k3 = stage(k2, 0.5)
         k4 = stage(k3, 1.0)
-        vel_applied = (k1.vel + 2 * k2.vel + 2 * k3.vel + k4.vel) / 6.0
-        vres = np.max(np.stack([k.vres for k in (k1, k2, k3, k4)]), axis=0)
+        vel_avg = (k1.vel + 2 * k2.vel + 2 * k3.vel + k4.vel) / 6.0
+        vel_applied, vres = _reproject(model, k1, vel_avg, pos, heading)
         proj = model.project(pos + dt * vel_applied)
         pos, t = proj.pos, t + dt
     heading = (heading + np.pi) % (2 * np.pi) - np.pi
     assert first is not None
     new = LawState(pos, heading, t, vel_applied)
+    d = first.diag
+    nu_f = d.field_multipliers
+    f_force = (
+        np.einsum("bkn,bk->bn", d.jac, nu_f).reshape(b, n_rob, 2)
+        if nu_f.shape[1]
+        else np.zeros((b, n_rob, 2))
+    )
     info = StepInfo(
-        h=first.h,
-        mu=first.mu,
+        h=d.h,
+        mu=d.mu,
+        tangent_dim=d.tangent_dim,
         vel_des=first.vel_des,
         vel=vel_applied,
         omega=first.omega,
+        field_multipliers=nu_f,
+        field_constraint_force=f_force,
         multipliers=first.multipliers,
         constraint_force=first.force,
-        phi=first.phi,
+        phi=d.fields.value,
         saturation=first.saturation,
         velocity_residual=vres,
         holonomic_residual=proj.residual,

@@ -8,7 +8,8 @@ bounded rate, toward the direction that the formation constraints alone would al
 * unicycle: |v| ≤ v_max, |ω| ≤ ω_max;
 * differential drive: wheel speeds v ± ω b/2 within ±w_max (b the track width), so the
   forward speed limit is w_max − |ω| b/2;
-* car-like: ω = v tan δ / L with |δ| ≤ δ_max, i.e. |ω| ≤ |v| tan δ_max / L.
+* car-like: ω = v tan δ / L with |δ| ≤ δ_max, i.e. |ω| ≤ |v| tan δ_max / L, with v the
+  speed applied in the same step (the pair never turns tighter than the minimum radius).
 
 Heterogeneous teams are one :class:`VehicleSpec` with a kind per robot.
 """
@@ -140,6 +141,18 @@ class VehicleSpec:
         return self._kind_masks[kind]
 
     @functools.cached_property
+    def turn_curvature_max(self) -> np.ndarray:
+        """(N,) largest |ω|/|v| of each robot: tan δ_max / L for cars (1 / minimum turning
+        radius), inf for the others."""
+        out = np.where(self.kind == CAR, np.tan(np.minimum(self.steer_max, 1.5707)) / self.wheelbase, np.inf)
+        out.setflags(write=False)
+        return out
+
+    @functools.cached_property
+    def has_car(self) -> bool:
+        return bool(np.any(self.kind == CAR))
+
+    @functools.cached_property
     def has_diff_drive(self) -> bool:
         return bool(np.any(self.kind == DIFF_DRIVE))
 
@@ -158,10 +171,10 @@ def _wrap(a: np.ndarray) -> np.ndarray:
 def turn_rate(
     heading: np.ndarray,
     direction: np.ndarray,
-    prev_vel: np.ndarray,
     spec: VehicleSpec,
     dt: float,
     *,
+    car_speed: np.ndarray | None = None,
     eps: float = 1e-9,
 ) -> np.ndarray:
     """ω (B, N) that turns each non-holonomic robot toward ``direction`` (B, N, 2) within one step ``dt``.
@@ -169,9 +182,10 @@ def turn_rate(
     The robot aims its heading along ``direction`` or against it (driving backwards), whichever
     is the smaller turn, and turns as far as its rate bound allows: it lands exactly on the
     direction when the turn fits in one step. Bounds: unicycle ω_max; differential drive also
-    2 w_max / b (turning on the spot); car-like |v| tan δ_max / L with v the speed it already
-    has (``prev_vel``), so a car at rest cannot turn. Holonomic robots (and robots asked not to
-    move) get ω = 0.
+    2 w_max / b (turning on the spot); car-like |v| tan δ_max / L with v = ``car_speed`` (B, N),
+    the speed the car applies in this step (the law finds the pair (v, ω) that respects it, see
+    ``step._stage``), or ω_max alone when ``car_speed`` is None. Holonomic robots (and robots
+    asked not to move) get ω = 0.
     """
     speed = np.linalg.norm(direction, axis=-1)
     target = np.arctan2(direction[..., 1], direction[..., 0])
@@ -185,9 +199,8 @@ def turn_rate(
     if dd is not None:
         cap = np.where(dd, np.minimum(cap, 2.0 * spec.wheel_speed_max / spec.track_width), cap)
     car = spec._kind_mask(CAR)
-    if car is not None:
-        v_prev = np.linalg.norm(prev_vel, axis=-1)
-        cap = np.where(car, np.minimum(cap, v_prev * np.tan(spec.steer_max) / spec.wheelbase), cap)
+    if car is not None and car_speed is not None:
+        cap = np.where(car, np.minimum(cap, car_speed * spec.turn_curvature_max), cap)
     omega = np.clip(err / dt, -cap, cap)
     return np.where(spec.nonholonomic, omega, 0.0)
 

@@ -161,9 +161,10 @@ def test_serial_and_parallel_builds_agree_bit_for_bit():
     outs = []
     for build in _kernels.span_kernel:
         hh, mu = np.empty_like(g), np.empty_like(g)
-        build(g, h, mc, 0.01, 0.5, g, False, hh, mu)
-        outs.append((hh, mu))
-    assert np.array_equal(outs[0][0], outs[1][0]) and np.array_equal(outs[0][1], outs[1][1])
+        modes = np.empty((g.shape[0], g.shape[1], g.shape[1]))
+        build(g, h, mc, 0.01, 0.5, g, False, True, hh, mu, modes)
+        outs.append((hh, mu, modes))
+    assert all(np.array_equal(a, b) for a, b in zip(*outs))
     pos = RNG.normal(size=(B, N, 2))
     edges = np.array([(0, 1), (1, 2), (2, 3), (3, 4), (0, 4)])
     res = []

@@ -91,8 +91,8 @@ def test_constrained_direction_lies_in_null_space_and_matches_reduced_newton():
     da = 2 * np.arcsin(0.25)
     pos[:, 1] = 2.0 * np.stack([np.cos(a0 + da), np.sin(a0 + da)], -1)
     _, jac = stack_holonomic(cons, pos)
-    t = tangent_basis(jac)
-    assert t.shape == (b, n, n - 4)
+    t, dim = tangent_basis(jac)
+    assert t.shape == (b, n, n - 4) and np.all(dim == n - 4)
     mass = rng.uniform(0.5, 2.0, n_rob)
     j = _sym(rng, b, n)
     g = rng.normal(size=(b, n))
@@ -116,7 +116,8 @@ def test_fully_constrained_gives_zero_direction():
     from formation_env.law import PinConstraint
 
     _, jac = stack_holonomic([PinConstraint(0, np.zeros(2))], pos)
-    t = tangent_basis(jac)
+    t, dim = tangent_basis(jac)
+    assert t.shape == (1, 2, 0) and dim.tolist() == [0]
     h, mu = span_direction(np.ones((1, 2)), np.eye(2)[None], np.ones(1), tangent=t)
     assert mu.shape == (1, 0)
     np.testing.assert_array_equal(h, 0.0)

@@ -141,13 +141,13 @@ def test_car_like_team_in_a_soft_formation():
     model = FormationModel(np.ones(n), (goal, form), vehicles=veh, params=LawParams(dt=0.05))
     state = LawState.at_rest(offsets.copy()[None], np.array([[0.5, 1.0, 1.5]]))
     for _ in range(800):
-        prev_speed = np.linalg.norm(state.vel, axis=-1)
         state, info = law_step(model, state)
         h1 = state.heading
         side = -np.sin(h1) * info.vel[..., 0] + np.cos(h1) * info.vel[..., 1]
         assert np.max(np.abs(side)) <= 1e-9
-        # a car turns only while it moves: |ω| ≤ |v| tan δ_max / L at the speed it had
-        assert np.all(np.abs(info.omega) <= prev_speed * np.tan(0.5) / 0.4 + 1e-12)
+        # a car turns only while it moves: |ω| ≤ |v| tan δ_max / L at the speed it applies
+        speed = np.linalg.norm(info.vel, axis=-1)
+        assert np.all(np.abs(info.omega) <= speed * np.tan(0.5) / 0.4 * (1 + 1e-9) + 1e-12)
     err = np.linalg.norm(state.pos[0] - (np.array([2.0, 8.0]) + offsets), axis=-1)
     assert np.all(err < 0.5)
 
