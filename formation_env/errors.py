@@ -33,6 +33,10 @@ class ConfigError(FormationError):
     """A scenario configuration is invalid; the message names the dotted path."""
 
 
+class SeedError(FormationError):
+    """A seed is neither ``None`` nor a non-negative integer; the message names the argument."""
+
+
 class ActionError(FormationError):
     """An action dict or array passed to ``step`` is invalid; the message names the agent."""
 

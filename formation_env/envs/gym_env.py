@@ -16,6 +16,7 @@ import numpy as np
 from gymnasium import spaces
 
 from formation_env.config import ScenarioConfig, list_scenarios, load_config
+from formation_env.envs._seeding import check_seed
 from formation_env.envs.parallel import FormationParallelEnv, check_action_array
 
 __all__ = ["CentralizedFormationEnv", "register_envs"]
@@ -50,6 +51,7 @@ class CentralizedFormationEnv(gym.Env):
         return self._par
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        seed = check_seed(seed)
         super().reset(seed=seed)
         obs, _ = self._par.reset(seed=seed, options=options)
         return self._flat(obs), {}

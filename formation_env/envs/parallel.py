@@ -17,6 +17,7 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from formation_env.config import ScenarioConfig, load_config
+from formation_env.envs._seeding import check_seed
 from formation_env.envs.core import FormationCore
 from formation_env.errors import ActionError, ConfigError, EpisodeFinishedError
 
@@ -114,6 +115,7 @@ class FormationParallelEnv(ParallelEnv):
 
     # ------------------------------------------------------------------ episode
     def reset(self, seed: int | None = None, options: dict | None = None):
+        seed = check_seed(seed)
         if seed is not None:
             self._rng = np.random.default_rng(seed)
         if self._state is None:

@@ -24,6 +24,7 @@ import numpy as np
 from gymnasium import spaces
 
 from formation_env.config import ScenarioConfig, load_config
+from formation_env.envs._seeding import check_seed
 from formation_env.envs.core import FormationCore
 from formation_env.errors import ActionError, ConfigError
 
@@ -41,6 +42,7 @@ class FormationVecEnv(VecEnv):
     """SB3 ``VecEnv`` over ``num_envs`` copies of a scenario, one sub-env per robot."""
 
     def __init__(self, config: ScenarioConfig, num_envs: int, *, seed: int | None = None) -> None:
+        seed = check_seed(seed)  # before the (costly) core is built
         self.core = FormationCore(config, num_envs)
         self.config = config
         self.batch = self.core.num_envs
@@ -63,6 +65,7 @@ class FormationVecEnv(VecEnv):
 
     # ------------------------------------------------------------------ seeding / reset
     def seed(self, seed: int | None = None) -> Sequence[int | None]:
+        seed = check_seed(seed)
         if seed is None:
             seed = int(np.random.default_rng().integers(0, np.iinfo(np.uint32).max))
         self._row_seeds = [int(seed) + b for b in range(self.batch)]
@@ -183,4 +186,5 @@ def make_vec_env(
     """An SB3 VecEnv of ``num_envs`` batched copies of ``scenario`` (``num_envs · N`` robot sub-envs)."""
     if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer) or num_envs < 1:
         raise ConfigError(f"num_envs: expected a positive integer, got {num_envs!r}")
+    seed = check_seed(seed)
     return FormationVecEnv(load_config(scenario, overrides), int(num_envs), seed=seed)
