@@ -17,10 +17,10 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from formation_env import __version__
-from formation_env.config import _format_errors, load_config
+from formation_env.config import _format_errors, load_config, read_yaml_mapping
 from formation_env.errors import ConfigError
 
 __all__ = ["TrainRecipe", "list_recipes", "load_recipe", "train"]
@@ -69,6 +69,16 @@ class TrainRecipe(BaseModel):
     ppo: PPOConfig = PPOConfig()
     eval: EvalConfig = EvalConfig()
 
+    @field_validator("name")
+    @classmethod
+    def _plain_name(cls, v: str) -> str:
+        # the default run directory is runs/<name>: a name must not lead anywhere else
+        if v in ("", ".", "..") or "/" in v or "\\" in v or v != v.strip():
+            raise ValueError(
+                "must be a plain folder name for runs/<name> (not empty, '.' or '..', no '/' or '\\')"
+            )
+        return v
+
     @model_validator(mode="after")
     def _squash_needs_sde(self) -> TrainRecipe:
         if self.ppo.squash_output and not self.ppo.use_sde:
@@ -94,14 +104,16 @@ def load_recipe(spec: str | Path | Mapping[str, Any], **changes: Any) -> TrainRe
     if isinstance(spec, Mapping):
         raw = dict(spec)
     else:
-        p = Path(spec)
-        if not p.is_file():
-            p = _recipes_dir() / f"{spec}.yaml"
+        s, p = str(spec), Path(spec)
+        if not (
+            s.endswith((".yaml", ".yml")) or p.is_file() or (p.is_dir() and s not in list_recipes())
+        ):
+            p = _recipes_dir() / f"{s}.yaml"
             if not p.is_file():
                 raise ConfigError(
-                    f"recipe: unknown recipe {spec!r}; expected one of {list_recipes()} or a YAML path"
+                    f"recipe: unknown recipe {s!r}; expected one of {list_recipes()} or a YAML path"
                 )
-        raw = yaml.safe_load(p.read_text()) or {}
+        raw = read_yaml_mapping(p, "recipe")
     raw.update({k: v for k, v in changes.items() if v is not None})
     try:
         recipe = TrainRecipe.model_validate(raw)

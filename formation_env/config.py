@@ -482,7 +482,59 @@ class ScenarioConfig(_Strict):
                 raise ValueError(
                     f"constraints.{k} ({con.type}): robot indices must differ, got {idx}"
                 )
+        self._check_apart()  # last: it relies on the index checks above
         return self
+
+    def _check_apart(self) -> None:
+        """Slots the law drives robots to, and the nominal spawn, must keep robots apart.
+
+        Two slots closer than their robots' radii add up to (identical offsets, a spacing or
+        ring radius too small for the robots) push those robots into each other forever: the
+        formation field or the goal pulls them together, contact holds them apart. Slots
+        matter when a formation field acts between the robots or a slot goal attracts both.
+        """
+        n = self.robots.count
+        if n < 2:
+            return
+        import numpy as np
+
+        from formation_env.scenario import _rot, formation_slots  # same layer, imports this one
+
+        f, g, sp = self.formation, self.goal, self.robots.spawn
+        slots = formation_slots(self)
+        r = np.broadcast_to(np.asarray(self.robots.radius, dtype=np.float64), (n,))
+        attracted = np.zeros(n, dtype=bool)
+        attracted[list(range(n)) if g.robots == "all" else g.robots] = True
+        field = f.kind != "none" and f.graph not in ("none", [])
+        if f.shape == "offsets":
+            where, what = "formation.offsets", "slots"
+        else:
+            where = "formation.radius" if f.shape == "ring" and f.radius is not None else "formation.spacing"
+            what = f"the {f.shape} formation's slots"
+
+        def pairs(points: np.ndarray):
+            d = np.linalg.norm(points[:, None] - points[None], axis=-1)
+            for i, j in zip(*np.nonzero(np.triu(d < r[:, None] + r[None], 1))):
+                yield int(i), int(j), float(d[i, j])
+
+        for i, j, d in pairs(slots):
+            if field or (g.target == "slots" and attracted[i] and attracted[j]):
+                raise ValueError(
+                    f"{where}: {what} {i} and {j} are {d:.3g} m apart "
+                    f"({np.round(slots[i], 4).tolist()} and {np.round(slots[j], 4).tolist()}), less "
+                    f"than the robots' radii add up to ({r[i] + r[j]:.3g} m): the law would drive "
+                    f"robots {i} and {j} into each other"
+                )
+        if sp.positions is not None:
+            nominal, where = np.asarray(sp.positions, dtype=np.float64), "robots.spawn.positions"
+        else:
+            nominal = np.asarray(sp.center) + slots @ _rot(sp.angle).T
+        for i, j, d in pairs(nominal):
+            raise ValueError(
+                f"{where}: robots {i} and {j} start {d:.3g} m apart "
+                f"({np.round(nominal[i], 4).tolist()} and {np.round(nominal[j], 4).tolist()}), "
+                f"closer than their radii add up to ({r[i] + r[j]:.3g} m)"
+            )
 
 
 # ----------------------------------------------------------------------------- loading
@@ -507,15 +559,34 @@ def scenario_path(name: str) -> Path:
     return p
 
 
-def _read_yaml(path: Path) -> dict[str, Any]:
+def read_yaml_mapping(path: Path, what: str = "scenario") -> dict[str, Any]:
+    """The top-level mapping of the YAML file ``path`` (a ``what``: scenario, recipe).
+
+    Raises:
+        ConfigError: naming the file when it is a directory, unreadable, not UTF-8 text, not
+            valid YAML, empty (no document: an empty file or only comments — write ``{}`` for
+            all defaults) or not a mapping at the top level.
+    """
+    if path.is_dir():
+        raise ConfigError(f"{what}: {path} is a directory, not a YAML file")
     try:
-        data = yaml.safe_load(path.read_text())
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as exc:
+        raise ConfigError(
+            f"{path}: not UTF-8 text (byte 0x{exc.object[exc.start]:02x} at offset {exc.start}); "
+            "save the file as UTF-8"
+        ) from None
+    except OSError as exc:
+        raise ConfigError(f"{what}: cannot read {path} ({exc.strerror})") from None
+    try:
+        data = yaml.safe_load(text)
     except yaml.YAMLError as exc:
         raise ConfigError(f"{path}: not valid YAML ({exc})") from None
-    except OSError as exc:
-        raise ConfigError(f"scenario: cannot read {path} ({exc.strerror})") from None
     if data is None:
-        data = {}
+        raise ConfigError(
+            f"{path}: the file holds no YAML document (empty, or only comments); "
+            f"write '{{}}' for a {what} of all defaults"
+        )
     if not isinstance(data, dict):
         raise ConfigError(f"{path}: expected a mapping at the top level, got {type(data).__name__}")
     return data
@@ -599,9 +670,11 @@ def load_config(
         s = str(scenario)
         path = Path(s)
         if s.endswith((".yaml", ".yml")) or path.is_file():
-            raw = _read_yaml(path)
+            raw = read_yaml_mapping(path)
+        elif path.is_dir() and s not in list_scenarios():  # a shipped name wins over a folder
+            raise ConfigError(f"scenario: {path} is a directory, not a YAML file or a scenario name")
         else:
-            raw = _read_yaml(scenario_path(s))
+            raw = read_yaml_mapping(scenario_path(s))
             raw.setdefault("name", s)
     else:
         raise ConfigError(

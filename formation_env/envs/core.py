@@ -174,6 +174,7 @@ class FormationCore:
     def __init__(self, config: ScenarioConfig, num_envs: int = 1) -> None:
         if not isinstance(num_envs, int | np.integer) or isinstance(num_envs, bool) or num_envs < 1:
             raise ConfigError(f"num_envs: expected a positive integer, got {num_envs!r}")
+        from formation_env.envs._validate import check_goal_clear, check_spawn_near_constraints
         from formation_env.world import World
 
         self.config = config
@@ -191,7 +192,9 @@ class FormationCore:
                 if self.num_envs == 1
                 else World(specs, sc.radius, 1, skin=config.world.skin)
             )
+            check_spawn_near_constraints(config, sc)
             self._spawn_world.check_spawn(sc.nominal_spawn[None], np.zeros(1))
+            check_goal_clear(config, sc, self._spawn_world)
         except ConfigError:
             raise
         except FormationError as exc:
