@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import csv
 import math
+import sys
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -18,7 +19,7 @@ import numpy as np
 from formation_env.agents.policies import Policy, make_policy
 
 from formation_env.config import load_config
-from formation_env.errors import ConfigError
+from formation_env.errors import ConfigError, SeedError
 
 __all__ = ["EpisodeResult", "Summary", "evaluate", "summarize", "summary_table"]
 
@@ -80,14 +81,72 @@ def evaluate(
     seed: int = 0,
     overrides: Mapping[str, Any] | None = None,
     batch: int = 16,
+    progress: bool = False,
 ) -> list[EpisodeResult]:
-    """Run ``episodes`` seeded episodes of ``policy``; returns one :class:`EpisodeResult` each."""
-    from formation_env.envs.vec import FormationVecEnv
+    """Run ``episodes`` seeded episodes of ``policy``; returns one :class:`EpisodeResult` each.
 
-    if episodes < 1:
-        raise ConfigError(f"episodes: expected a positive integer, got {episodes}")
+    ``progress``: a bar on stderr (tqdm; a line per finished wave without it) over the steps
+    of all episodes, each counted as ``episode.max_cycles`` steps (an early end adds the rest
+    at once), with the finished episodes beside it.
+    """
+    from formation_env.envs._seeding import check_seed
+
+    if isinstance(episodes, bool) or not isinstance(episodes, int | np.integer) or episodes < 1:
+        raise ConfigError(f"episodes: expected a positive integer, got {episodes!r}")
+    if check_seed(seed) is None:
+        raise SeedError("seed: expected a non-negative integer (episode k uses seed + k), got None")
+    seed = int(seed)
     cfg = load_config(scenario, overrides)
     results: list[EpisodeResult] = []
+    bar = _ProgressBar(episodes, cfg.episode.max_cycles) if progress else None
+    try:
+        return _evaluate(cfg, policy, episodes, seed, batch, bar, results)
+    finally:
+        if bar is not None:
+            bar.close()
+
+
+class _ProgressBar:
+    """Steps of ``episodes`` episodes of ``max_cycles`` steps each on stderr, finished episodes
+    beside them: tqdm's bar, else a line per finished wave. Counting steps, not episodes, keeps
+    the bar moving while a wave's episodes run (they tend to end together)."""
+
+    def __init__(self, episodes: int, max_cycles: int) -> None:
+        self.episodes, self.done = episodes, 0
+        try:
+            from tqdm.auto import tqdm
+
+            self._bar: Any = tqdm(
+                total=episodes * max_cycles,
+                unit="step",
+                unit_scale=True,
+                desc="evaluating",
+                file=sys.stderr,
+                postfix=f"episodes 0/{episodes}",
+            )
+        except ImportError:  # tqdm comes with the train extra; without it, plain lines
+            self._bar = None
+
+    def advance(self, steps: int) -> None:
+        if self._bar is not None and steps:
+            self._bar.update(steps)
+
+    def finished(self, k: int, *, wave_done: bool) -> None:
+        self.done += k
+        if self._bar is not None:
+            self._bar.set_postfix_str(f"episodes {self.done}/{self.episodes}", refresh=False)
+        elif wave_done:
+            print(f"evaluating: {self.done}/{self.episodes} episodes", file=sys.stderr, flush=True)
+
+    def close(self) -> None:
+        if self._bar is not None:
+            self._bar.close()
+
+
+def _evaluate(cfg, policy, episodes, seed, batch, bar, results) -> list[EpisodeResult]:
+    """The waves of :func:`evaluate`, appended to ``results``."""
+    from formation_env.envs.vec import FormationVecEnv
+
     pol = None
     for start in range(0, episodes, batch):
         rows = min(batch, episodes - start)
@@ -107,7 +166,10 @@ def evaluate(
             "clear": np.full(rows, np.inf),
         }
         final: dict[int, tuple[bool, int, float]] = {}
+        reported = 0
         while live.any():
+            if bar is not None:
+                bar.advance(int(live.sum()))
             obs, _, dones, infos = venv.step(pol(obs))
             out = venv.last_output
             for b in np.flatnonzero(live):
@@ -125,6 +187,11 @@ def evaluate(
                         float(inf["episode_return"]),
                     )
                     live[b] = False
+                    if bar is not None:  # the steps this episode did not need
+                        bar.advance(cfg.episode.max_cycles - final[b][1])
+            if bar is not None and len(final) > reported:
+                bar.finished(len(final) - reported, wave_done=not live.any())
+                reported = len(final)
         for b in range(rows):
             ok, steps, ret = final[b]
             results.append(

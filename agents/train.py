@@ -4,14 +4,21 @@ A run directory gets: ``model.zip`` (final), ``best_model.zip`` (best periodic e
 ``progress.csv`` (SB3's training log), ``eval.csv`` (success rate and return on held-out seeds
 at every evaluation), ``config.yaml`` (the resolved scenario config), ``recipe.yaml`` and
 ``meta.json`` (package versions, seed, time).
+
+PPO collects and learns from whole rollouts of ``ppo.n_steps`` steps of every robot sub-env
+(``num_envs`` × robots), so a run trains ``timesteps`` rounded up to whole rollouts:
+:func:`plan_training` says how many, before anything is built. A directory that already holds
+a run is refused unless ``force`` (:func:`prepare_run_dir`).
 """
 
 from __future__ import annotations
 
 import json
+import math
 import platform
 import time
 from collections.abc import Mapping
+from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 from typing import Annotated, Any, Literal
@@ -23,7 +30,16 @@ from formation_env import __version__
 from formation_env.config import _format_errors, load_config, read_yaml_mapping
 from formation_env.errors import ConfigError
 
-__all__ = ["TrainRecipe", "list_recipes", "load_recipe", "train"]
+__all__ = [
+    "RUN_FILES",
+    "TrainRecipe",
+    "TrainingPlan",
+    "list_recipes",
+    "load_recipe",
+    "plan_training",
+    "prepare_run_dir",
+    "train",
+]
 
 
 class PPOConfig(BaseModel):
@@ -123,14 +139,105 @@ def load_recipe(spec: str | Path | Mapping[str, Any], **changes: Any) -> TrainRe
     return recipe
 
 
+@dataclass(frozen=True)
+class TrainingPlan:
+    """What a PPO run trains: ``total`` robot steps, ``rollouts`` whole rollouts of ``rollout``
+    robot steps each (``n_steps`` × ``num_envs`` envs × ``robots`` robots); ``requested`` is the
+    recipe's ``timesteps``."""
+
+    requested: int
+    total: int
+    rollout: int
+    n_steps: int
+    num_envs: int
+    robots: int
+
+    @property
+    def rollouts(self) -> int:
+        return self.total // self.rollout
+
+    @property
+    def rounded(self) -> bool:
+        return self.total != self.requested
+
+    def describe(self) -> str:
+        """One clause for the CLI: the steps trained and, if rounded, from what and why."""
+        shape = f"{self.n_steps} steps × {self.num_envs} envs × {self.robots} robots"
+        if not self.rounded:
+            return f"{self.total:,} steps ({self.rollouts} PPO rollouts of {shape})"
+        return (
+            f"{self.total:,} steps ({self.requested:,} rounded up to {self.rollouts} whole PPO "
+            f"rollout{'s' if self.rollouts != 1 else ''} of {self.rollout:,} = {shape}: PPO "
+            "collects and learns from whole rollouts only)"
+        )
+
+
+def plan_training(recipe: TrainRecipe, robots: int | None = None) -> TrainingPlan:
+    """The steps a PPO run of ``recipe`` trains (``robots``: the scenario's count, else loaded)."""
+    if robots is None:
+        robots = load_config(recipe.scenario, recipe.scenario_overrides()).robots.count
+    rollout = recipe.ppo.n_steps * recipe.num_envs * int(robots)
+    total = math.ceil(recipe.timesteps / rollout) * rollout
+    return TrainingPlan(
+        recipe.timesteps, total, rollout, recipe.ppo.n_steps, recipe.num_envs, int(robots)
+    )
+
+
+#: what a run directory holds (``formation-env demo`` adds its table and video)
+RUN_FILES = (
+    "model.zip",
+    "best_model.zip",
+    "_eval_model.zip",
+    "progress.csv",
+    "eval.csv",
+    "config.yaml",
+    "recipe.yaml",
+    "meta.json",
+    "results.md",
+    "episode.mp4",
+)
+
+
+def prepare_run_dir(out_dir: str | Path, *, force: bool = False) -> bool:
+    """Make ``out_dir`` ready for a run; returns whether it held an earlier run (now removed).
+
+    A directory holding any of :data:`RUN_FILES` is refused with a :class:`ConfigError` unless
+    ``force``; then only those files are deleted (anything else in the directory stays).
+    """
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"out: {out} exists and is not a directory")
+    old = [name for name in RUN_FILES if (out / name).exists()] if out.is_dir() else []
+    if old and not force:
+        raise ConfigError(
+            f"out: {out} already holds a training run ({', '.join(old)}); pass --force "
+            "(force=True) to replace it, or choose another --out"
+        )
+    try:
+        for name in old:
+            (out / name).unlink()
+        out.mkdir(parents=True, exist_ok=True)
+        (out / ".write_test").write_text("")
+        (out / ".write_test").unlink()
+    except OSError as exc:
+        raise ConfigError(f"out: cannot write to {out} ({exc.strerror})") from None
+    return bool(old)
+
+
 def train(
     recipe: TrainRecipe,
     out_dir: str | Path,
     *,
     progress_bar: bool = False,
     verbose: int = 0,
+    force: bool = False,
 ) -> Path:
-    """Train PPO per ``recipe`` into ``out_dir``; returns the path of the best model."""
+    """Train PPO per ``recipe`` into ``out_dir``; returns the path of the best model.
+
+    Trains :func:`plan_training`'s ``total`` steps (``timesteps`` rounded up to whole
+    rollouts), so the progress bar counts to what is trained. An ``out_dir`` that already
+    holds a run is refused unless ``force`` (:func:`prepare_run_dir`).
+    """
     import torch
     from formation_env.agents.evaluate import evaluate, summarize
     from formation_env.agents.policies import SB3Policy
@@ -142,15 +249,11 @@ def train(
     from formation_env.envs.vec import make_vec_env
 
     out = Path(out_dir)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        (out / ".write_test").write_text("")
-        (out / ".write_test").unlink()
-    except OSError as exc:
-        raise ConfigError(f"out: cannot write to {out} ({exc.strerror})") from None
+    prepare_run_dir(out, force=force)
     torch.set_num_threads(1)  # small MLPs: threads cost more than they give on 2 cores
     overrides = recipe.scenario_overrides()
     cfg = load_config(recipe.scenario, overrides)
+    plan = plan_training(recipe, cfg.robots.count)
     (out / "config.yaml").write_text(yaml.safe_dump(cfg.model_dump(), sort_keys=False))
     (out / "recipe.yaml").write_text(yaml.safe_dump(recipe.model_dump(), sort_keys=False))
     venv = VecMonitor(make_vec_env(cfg, recipe.num_envs, seed=recipe.seed))
@@ -211,7 +314,8 @@ def train(
             tmp.unlink()
 
     t0 = time.time()
-    model.learn(recipe.timesteps, callback=PeriodicEval(), progress_bar=progress_bar)
+    # whole rollouts: SB3 would round up anyway, and its bar would then end past its total
+    model.learn(plan.total, callback=PeriodicEval(), progress_bar=progress_bar)
     run_eval()
     model.save(str(out / "model.zip"))
     import stable_baselines3
@@ -223,6 +327,7 @@ def train(
         "python": platform.python_version(),
         "seed": recipe.seed,
         "timesteps": int(model.num_timesteps),
+        "timesteps_requested": recipe.timesteps,
         "wall_time_s": round(time.time() - t0, 1),
         "best_eval_success": best["success"],
     }

@@ -14,7 +14,7 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Callable, Sequence
-from typing import Any
+from typing import Any, NamedTuple
 
 from formation_env.errors import ConfigError, FormationError
 
@@ -175,11 +175,59 @@ def add_train_arguments(p: argparse.ArgumentParser) -> None:
         "--num-envs", type=int, default=None, help="batched envs (each has N robot sub-envs)"
     )
     p.add_argument("--seed", type=int, default=None, help="training seed")
-    p.add_argument("--out", default=None, help="run directory (default runs/<recipe name>)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--out",
+        default=None,
+        help="run directory (default runs/<name> in the current directory; <name> is the "
+        "recipe's, or <scenario>_<mode> with the YAML file's stem for a scenario path)",
+    )
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="replace the run already in the run directory (default: refuse to overwrite it)",
+    )
+    p.add_argument(
+        "--backend",
+        choices=tuple(TRAIN_BACKENDS),
+        default="sb3",
+        help="training library (default sb3: stable-baselines3 PPO)",
+    )
+    _add_progress_argument(p)
+
+
+def _add_progress_argument(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--progress",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="progress bar on stderr (default: on when stderr is a terminal)",
+    )
+
+
+def _progress(flag: bool | None) -> bool:
+    """``--progress`` / ``--no-progress``, else on exactly when stderr is a terminal."""
+    if flag is not None:
+        return flag
+    try:
+        return sys.stderr.isatty()
+    except (AttributeError, ValueError):  # a replaced or closed stream
+        return False
+
+
+def _status(message: str) -> None:
+    """A line on stderr saying what the command is doing (so a long step never sits silent)."""
+    print(f"formation-env: {message}", file=sys.stderr, flush=True)
+
+
+def _is_yaml_path(spec: str) -> bool:
+    from pathlib import Path
+
+    return spec.endswith((".yaml", ".yml")) or Path(spec).is_file()
 
 
 def _resolve_recipe(args: argparse.Namespace):
+    from pathlib import Path
+
     from formation_env.agents.train import list_recipes, load_recipe
 
     changes = {"timesteps": args.timesteps, "num_envs": args.num_envs, "seed": args.seed}
@@ -193,25 +241,63 @@ def _resolve_recipe(args: argparse.Namespace):
     if not args.scenario:
         raise ConfigError("train: give --scenario (and --mode) or --recipe")
     mode = args.mode or "lambda"
-    name = f"{args.scenario}_{mode}"
-    if name in list_recipes():
-        return load_recipe(name, **changes)
-    return load_recipe({"name": name, "scenario": args.scenario, "mode": mode}, **changes)
+    scenario = args.scenario
+    if _is_yaml_path(scenario):
+        # a file: the run is named by its stem, and the recipe keeps the absolute path so the
+        # saved recipe.yaml loads from anywhere; a shipped recipe of that name is not used
+        name = f"{Path(scenario).stem}_{mode}"
+        scenario = str(Path(scenario).resolve())
+    else:
+        name = f"{scenario}_{mode}"
+        if name in list_recipes():
+            return load_recipe(name, **changes)
+    return load_recipe({"name": name, "scenario": scenario, "mode": mode}, **changes)
+
+
+def _train_sb3(recipe, out, *, progress_bar: bool):
+    from formation_env.agents.train import train
+
+    return train(recipe, out, progress_bar=progress_bar)
+
+
+def _plan_sb3(recipe):
+    from formation_env.agents.train import plan_training
+
+    return plan_training(recipe)
+
+
+class TrainBackend(NamedTuple):
+    """A training library behind ``train --backend NAME``."""
+
+    #: recipe -> what will be trained, with ``describe()`` (steps, and any rounding and why)
+    plan: Callable[[Any], Any]
+    #: (recipe, run directory, progress_bar=) -> path of the best model
+    train: Callable[..., Any]
+
+
+TRAIN_BACKENDS: dict[str, TrainBackend] = {"sb3": TrainBackend(_plan_sb3, _train_sb3)}
 
 
 def run_train(args: argparse.Namespace) -> int:
     """Train PPO with a shared policy (saves the model, logs, resolved config and versions)."""
     from pathlib import Path
 
-    recipe = _resolve_recipe(args)
-    out = Path(args.out or Path("runs") / recipe.name)
-    from formation_env.agents.train import train
+    from formation_env.agents.train import prepare_run_dir
 
+    recipe = _resolve_recipe(args)
+    # relative to the current directory, whatever directory the scenario file lives in
+    out = Path(args.out) if args.out else Path("runs") / recipe.name
+    backend = TRAIN_BACKENDS[args.backend]
+    plan = backend.plan(recipe)
+    replaced = prepare_run_dir(out, force=args.force)  # refuses an earlier run unless --force
     print(
-        f"training {recipe.name}: {recipe.timesteps:,} steps on {recipe.scenario} ({recipe.mode}), "
-        f"{recipe.num_envs} envs -> {out}"
+        f"training {recipe.name}: {plan.describe()} on {recipe.scenario} ({recipe.mode}) -> {out}",
+        flush=True,
     )
-    best = train(recipe, out, progress_bar=not args.no_progress)
+    if replaced:
+        print(f"--force: the earlier run in {out} was removed", flush=True)
+    _status(f"building {recipe.num_envs} envs and the {args.backend} model")
+    best = backend.train(recipe, out, progress_bar=_progress(args.progress))
     print(f"best model: {best}; evaluation log: {out / 'eval.csv'}")
     return 0
 
@@ -240,6 +326,7 @@ def add_eval_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--set", action="append", metavar="PATH=VALUE", help="override a config field (repeatable)"
     )
+    _add_progress_argument(p)
 
 
 def _eval_scenario(scenario: str | None, policy: str):
@@ -271,7 +358,15 @@ def run_eval(args: argparse.Namespace) -> int:
         check_output_path(args.video)
     scenario = _eval_scenario(args.scenario, args.policy)
     cfg = load_config(scenario, _parse_set(args.set) or None)
-    results = evaluate(cfg, args.policy, episodes=args.episodes, seed=args.seed)
+    from formation_env.agents.policies import make_policy
+
+    if args.policy.endswith(".zip"):
+        _status(f"loading the model {args.policy} (stable-baselines3, PyTorch)")
+    policy = make_policy(args.policy, seed=args.seed)
+    _status(f"running {args.episodes} seeded episodes of {cfg.name}")
+    results = evaluate(
+        cfg, policy, episodes=args.episodes, seed=args.seed, progress=_progress(args.progress)
+    )
     label = Path(args.policy).stem if args.policy.endswith(".zip") else args.policy
     table = summary_table([summarize(results, cfg.name, label)])
     print(table)
@@ -316,19 +411,19 @@ def run_demo(args: argparse.Namespace) -> int:
     from formation_env import load_config, parallel_env
     from formation_env.agents.evaluate import evaluate, summarize, summary_table
     from formation_env.agents.policies import make_policy
-    from formation_env.agents.train import load_recipe, train
+    from formation_env.agents.train import load_recipe, plan_training, prepare_run_dir, train
     from formation_env.render import check_output_path, record_episode
 
     out = Path(args.out)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise ConfigError(f"--out: cannot create {out} ({exc.strerror})") from None
-    video = check_output_path(out / "episode.mp4")
     recipe = load_recipe(args.recipe, timesteps=args.timesteps)
+    plan = plan_training(recipe)
+    # the demo is meant to be rerun: it replaces its earlier run, and says so
+    if prepare_run_dir(out, force=True):
+        print(f"replacing the earlier run in {out}", flush=True)
+    video = check_output_path(out / "episode.mp4")
     t0 = time.time()
     print(
-        f"[1/3] training PPO ({recipe.mode}) on {recipe.scenario} for {recipe.timesteps:,} steps -> {out}",
+        f"[1/3] training PPO ({recipe.mode}) on {recipe.scenario}: {plan.describe()} -> {out}",
         flush=True,
     )
     best = train(recipe, out, progress_bar=True)
@@ -339,7 +434,11 @@ def run_demo(args: argparse.Namespace) -> int:
     for spec, label in (("pure", "pure law"), ("heuristic", "heuristic"), (str(best), "PPO")):
         rows.append(
             summarize(
-                evaluate(cfg, spec, episodes=args.episodes, seed=recipe.eval.seed), cfg.name, label
+                evaluate(
+                    cfg, spec, episodes=args.episodes, seed=recipe.eval.seed, progress=_progress(None)
+                ),
+                cfg.name,
+                label,
             )
         )
     table = summary_table(rows)
