@@ -77,8 +77,8 @@ def add_render_arguments(p: argparse.ArgumentParser) -> None:
         nargs="*",
         default=None,
         metavar="NAME",
-        help="overlays to draw: heatmap contours span velocity lidar markers text, or all / none "
-        "(default: markers text)",
+        help="overlays to draw: heatmap contours span velocity lidar markers text legend, or "
+        "all / none (default: markers text legend)",
     )
     p.add_argument(
         "--trail-length", type=int, default=60, help="trail length in frames (0: no trails)"

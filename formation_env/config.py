@@ -393,6 +393,9 @@ class EpisodeConfig(_Strict):
 class RenderConfig(_Strict):
     fps: Annotated[int, Field(ge=1, le=240)] = 20
     bounds: Box4 | None = None
+    # when robots leave the view: follow them (pan, zoom out if needed), stay fixed, or
+    # cover from the start every point a robot can reach (docs/rendering.md)
+    camera: Literal["follow", "fixed", "reach"] = "follow"
     size: Annotated[
         list[Annotated[int, Field(ge=16, le=4096)]], Field(min_length=2, max_length=2)
     ] = [512, 512]

@@ -1,8 +1,18 @@
-"""The fixed world camera: world metres (y up) ⇄ frame pixels (row 0 at the top).
+"""The world camera: world metres (y up) ⇄ frame pixels (row 0 at the top).
 
-The view is set once per renderer by the arena — ``config.render.bounds`` or, when that is
-``None``, :func:`scene_bounds` of everything that can appear in an episode — so static
-obstacles never appear to move and frames of one scenario can be compared pixel by pixel.
+A renderer's *base* view is ``config.render.bounds`` or, when that is ``None``,
+:func:`scene_bounds` of everything that can appear in an episode (obstacles, spawn, goal).
+``config.render.camera`` says what happens when robots leave it:
+
+* ``follow`` (default): the base view while every robot is in it; otherwise the smallest pan
+  of it that shows every robot (24 px inside the edge), zoomed out only when the team is
+  wider than the frame (:func:`follow_view`). It depends on the robots' positions alone, so
+  a frame is still a function of the state, and walled scenes never move.
+* ``fixed``: always the base view (robots may leave the picture).
+* ``reach``: a fixed view that also covers every point a robot can reach in an episode
+  (:func:`reach_bounds`: the spawn area grown by ``law.v_max`` × the episode's duration, cut
+  to an arena that holds the spawn): nothing ever leaves it, at the price of a smaller scale
+  in open scenes.
 """
 
 from __future__ import annotations
@@ -14,7 +24,29 @@ import numpy as np
 
 from formation_env.render.errors import RenderError
 
-__all__ = ["Camera", "check_size", "scene_bounds"]
+__all__ = [
+    "CAMERA_MODES",
+    "Camera",
+    "camera_for",
+    "check_camera_mode",
+    "check_size",
+    "follow_view",
+    "reach_bounds",
+    "scene_bounds",
+]
+
+#: what the camera does when robots leave the base view (``config.render.camera``)
+CAMERA_MODES = ("follow", "fixed", "reach")
+
+#: [px] how far inside the frame's edge the follow camera keeps every robot's disc
+FOLLOW_MARGIN_PX = 24.0
+
+
+def check_camera_mode(mode: object, name: str = "camera") -> str:
+    """``mode`` if it is one of :data:`CAMERA_MODES`, else :class:`RenderError`."""
+    if not isinstance(mode, str) or mode not in CAMERA_MODES:
+        raise RenderError(f"{name}: expected one of {list(CAMERA_MODES)}, got {mode!r}")
+    return mode
 
 
 def check_size(size: object, name: str = "size") -> tuple[int, int]:
@@ -158,8 +190,81 @@ def scene_bounds(core: object, *, margin: float = 0.5) -> tuple[float, float, fl
     return (float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1]))
 
 
-def camera_for(core: object, size: Sequence[int] | None = None) -> Camera:
-    """The fixed camera of a core: ``config.render.bounds`` or :func:`scene_bounds`, at ``size``."""
+def reach_bounds(core: object, *, margin: float = 0.5) -> tuple[float, float, float, float]:
+    """Bounds [m] of every point a robot of ``core`` can reach in an episode, and the scene.
+
+    A robot moves at most ``law.v_max`` (the law saturates every velocity, actions included),
+    so it stays within ``v_max`` × ``max_cycles`` × ``dt`` of the spawn area (jitters and its
+    radius included); an arena (``walls``) around the whole spawn area holds it inside. The
+    union with :func:`scene_bounds`, plus ``margin`` [m]. A moving obstacle that pushes a
+    robot can carry it farther; that is not covered.
+    """
+    from formation_env.config import WallsObs
+
     cfg = core.config  # type: ignore[attr-defined]
-    bounds = cfg.render.bounds if cfg.render.bounds is not None else scene_bounds(core)
-    return Camera(tuple(bounds), tuple(size) if size is not None else tuple(cfg.render.size))
+    sc = core.scenario  # type: ignore[attr-defined]
+    sp = cfg.robots.spawn
+    rmax = float(np.max(sc.radius))
+    travel = cfg.law.v_max * cfg.episode.max_cycles * cfg.law.dt
+    nominal = np.asarray(sc.nominal_spawn, dtype=np.float64)
+    jitter = np.asarray(sp.center_jitter, dtype=np.float64) + sp.jitter
+    spawn_lo, spawn_hi = nominal.min(axis=0) - jitter, nominal.max(axis=0) + jitter
+    lo, hi = spawn_lo - travel - rmax, spawn_hi + travel + rmax
+    for o in cfg.obstacles:
+        if isinstance(o, WallsObs):
+            a, b = np.asarray(o.bounds[:2]), np.asarray(o.bounds[2:])
+            if np.all(spawn_lo >= a) and np.all(spawn_hi <= b):
+                lo, hi = np.maximum(lo, a), np.minimum(hi, b)
+    s = scene_bounds(core, margin=0.0)
+    lo = np.minimum(lo, s[:2]) - margin
+    hi = np.maximum(hi, s[2:]) + margin
+    return (float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1]))
+
+
+def camera_for(
+    core: object,
+    size: Sequence[int] | None = None,
+    *,
+    mode: str | None = None,
+    bounds: Sequence[float] | None = None,
+) -> Camera:
+    """The base camera of a core at ``size`` (default ``config.render.size``).
+
+    ``bounds`` (default ``config.render.bounds``, else :func:`scene_bounds`) is the view; in
+    ``mode`` ``"reach"`` (default ``config.render.camera``) grown to cover
+    :func:`reach_bounds`. The ``follow`` mode starts from this view (:func:`follow_view`).
+    """
+    cfg = core.config  # type: ignore[attr-defined]
+    mode = check_camera_mode(cfg.render.camera if mode is None else mode)
+    if bounds is None:
+        bounds = cfg.render.bounds if cfg.render.bounds is not None else scene_bounds(core)
+    b = tuple(float(v) for v in bounds)
+    if mode == "reach" and len(b) == 4:
+        r = reach_bounds(core)
+        b = (min(b[0], r[0]), min(b[1], r[1]), max(b[2], r[2]), max(b[3], r[3]))
+    return Camera(b, tuple(size) if size is not None else tuple(cfg.render.size))
+
+
+def follow_view(
+    base: Camera, pos: np.ndarray, radius: np.ndarray | float, margin_px: float = FOLLOW_MARGIN_PX
+) -> Camera:
+    """The follow camera for robots at ``pos`` (N, 2) [m] with radii ``radius`` [m].
+
+    ``base`` itself while every robot's disc lies ``margin_px`` inside its frame; otherwise
+    the frame of ``base``'s size, panned from ``base`` as little as shows them all, at
+    ``base``'s scale, or zoomed out just enough when the team is wider than that.
+    """
+    pos = np.asarray(pos, dtype=np.float64).reshape(-1, 2)
+    rad = np.broadcast_to(np.asarray(radius, dtype=np.float64), pos.shape[:1])[:, None]
+    pad = margin_px / base.scale
+    lo = (pos - rad).min(axis=0) - pad
+    hi = (pos + rad).max(axis=0) + pad
+    v = base.view
+    if lo[0] >= v[0] and lo[1] >= v[1] and hi[0] <= v[2] and hi[1] <= v[3]:
+        return base
+    w, h = base.size
+    extent = hi - lo
+    scale = min(base.scale, w / extent[0], h / extent[1])
+    half = 0.5 * np.array([w, h]) / scale
+    c = np.clip(base.center, hi - half, lo + half)
+    return Camera((c[0] - half[0], c[1] - half[1], c[0] + half[0], c[1] + half[1]), base.size)

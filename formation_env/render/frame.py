@@ -35,7 +35,13 @@ from formation_env.law import (
     TowingConstraint,
 )
 from formation_env.render import _backend
-from formation_env.render.camera import Camera, camera_for, check_size
+from formation_env.render.camera import (
+    Camera,
+    camera_for,
+    check_camera_mode,
+    check_size,
+    follow_view,
+)
 from formation_env.render.errors import RenderError
 from formation_env.render.field import FieldMap, colorize
 
@@ -52,9 +58,10 @@ RENDER_MODES = ("rgb_array", "human")
 
 #: Optional layers, by name (``overlays=``): φ_ext heat map and contour lines, the span
 #: direction h and the applied velocity as arrows, lidar rays, collision and constraint
-#: residual markers, the text panel (scenario, step, time, return, success).
-OVERLAYS = ("heatmap", "contours", "span", "velocity", "lidar", "markers", "text")
-DEFAULT_OVERLAYS = ("markers", "text")
+#: residual markers, the text panel (scenario, step, time, return, success), and a legend
+#: of the markers drawn (bottom right, only where the frame has room for it).
+OVERLAYS = ("heatmap", "contours", "span", "velocity", "lidar", "markers", "text", "legend")
+DEFAULT_OVERLAYS = ("markers", "text", "legend")
 
 Color = tuple[int, int, int]
 
@@ -215,8 +222,10 @@ class Renderer:
         overlays: names from :data:`OVERLAYS`, ``"all"``, ``"none"`` or ``None`` (the defaults,
             :data:`DEFAULT_OVERLAYS`).
         trail_length: how many past rendered positions each robot's fading trail keeps (0: none).
-        bounds: (xmin, ymin, xmax, ymax) [m] the fixed camera must show; default
+        bounds: (xmin, ymin, xmax, ymax) [m] the base view must show; default
             ``config.render.bounds``, else :func:`~formation_env.render.scene_bounds`.
+        camera: ``"follow"``, ``"fixed"`` or ``"reach"`` (see :mod:`~formation_env.render.camera`);
+            default ``config.render.camera``. ``self.camera`` is the view of the last frame.
         fps: frames per second of the ``human`` window; default ``config.render.fps``.
         row: which batch row of the state to draw.
         heatmap_cell: the φ_ext grid's cell size [px]; default 2 for a static field (computed
@@ -239,6 +248,7 @@ class Renderer:
         fps: float | None = None,
         row: int = 0,
         heatmap_cell: int | None = None,
+        camera: str | None = None,
     ) -> None:
         if mode not in RENDER_MODES:
             raise RenderError(f"mode: expected one of {list(RENDER_MODES)}, got {mode!r}")
@@ -269,12 +279,21 @@ class Renderer:
         self.fps = float(fps)
         self.row = row
         self.trail_length = trail_length
-        self.camera = Camera(tuple(bounds), size) if bounds is not None else camera_for(core, size)
+        self.camera_mode = check_camera_mode(
+            core.config.render.camera if camera is None else camera, "camera"
+        )
+        if bounds is not None:
+            Camera(tuple(bounds), size)  # the same checks and errors as before
+        #: the view frames start from; ``camera`` differs from it only while following
+        self.base_camera = camera_for(core, size, mode=self.camera_mode, bounds=bounds)
+        self.camera = self.base_camera
         self.field: FieldMap | None = (
             FieldMap(core, self.camera, heatmap_cell)
             if self.overlays & {"heatmap", "contours"}
             else None
         )
+        self._base_field = self.field
+        self._legend: Any = None
         self._prepare_scene()
         pg = self.pg
         self._surface = pg.Surface(self.camera.size)
@@ -375,8 +394,8 @@ class Renderer:
         for tr in self._trails:
             tr.clear()
         self._last_step = -1
-        if self.field is not None:
-            self.field.reset()
+        for field in {id(f): f for f in (self.field, self._base_field) if f is not None}.values():
+            field.reset()
 
     def render(self, state: Any, last: Mapping[str, Any] | None = None) -> np.ndarray | None:
         """Draw ``state``; return the frame (``rgb_array``) or show it and return ``None`` (``human``).
@@ -469,6 +488,8 @@ class Renderer:
             for i in range(self.num_robots):
                 self._trails[i].append(pos[i].copy())
         self._last_step = step
+        if self.camera_mode == "follow":
+            self._use_camera(follow_view(self.base_camera, pos, self._radius))
 
         surf = self._surface
         surf.blit(self._background(goal_now, t), (0, 0))
@@ -490,7 +511,33 @@ class Renderer:
             self._draw_markers(surf, pos, out)
         if "text" in self.overlays:
             self._draw_text(surf, state, out)
+        if "legend" in self.overlays:
+            self._draw_legend(surf)
         return surf
+
+    def _draw_legend(self, surf: Any) -> None:
+        """The legend of the markers, bottom right (skipped where the frame has no room)."""
+        if self._legend is None:
+            self._legend = _legend_surface(self)
+        if self._legend is False:
+            return
+        w, h = self.camera.size
+        surf.blit(self._legend, (w - self._legend.get_width() - 6, h - self._legend.get_height() - 6))
+
+    def _use_camera(self, cam: Camera) -> None:
+        """Draw from ``cam`` on: the background (and any heat map grid) follow the view."""
+        if cam == self.camera:
+            return
+        self.camera = cam
+        self._static_key = None  # the cached background was drawn for the old view
+        if self._base_field is not None:
+            if cam == self.base_camera:
+                self.field = self._base_field
+            else:
+                old = self.field
+                self.field = FieldMap(self.core, cam, self._base_field.cell)
+                # keep the episode's colour scale, so colours do not jump as the view pans
+                self.field._scale = old._scale
 
     def _background(self, goal_now: np.ndarray, t: float) -> Any:
         """The cached static layers; redrawn only when the field map's inputs change."""
@@ -825,6 +872,79 @@ class Renderer:
         for r in rendered:
             surf.blit(r, (12, y))
             y += r.get_height()
+
+
+# ----------------------------------------------------------------------------- legend
+
+#: the legend fits when its panel takes at most this share of the frame's width and height
+_LEGEND_ROOM = 0.45
+
+
+def _legend_entries(r: Renderer) -> list[tuple[str, str]]:
+    """(symbol, label) rows for what ``r`` draws: symbol names understood by :func:`_legend_symbol`."""
+    cfg = r.core.config
+    rows = [("goal", "goal")]
+    if cfg.goal.target == "slots" and len(r._attracted):
+        rows.append(("slot", "slot target (robot's colour)"))
+    if r._formation:
+        rows.append(("template", "desired shape"))
+    if "span" in r.overlays:
+        rows.append(("span", "span direction h"))
+    if "velocity" in r.overlays:
+        rows.append(("velocity", "velocity"))
+    if "markers" in r.overlays:
+        rows.append(("collision", "collision this step"))
+        if r.core.scenario.model.holonomic:
+            rows.append(("violated", "constraint violated"))
+    if "text" in r.overlays:
+        rows.append(("|c|", "holonomic residual"))
+        rows.append(("|c'|", "velocity residual"))
+    return rows
+
+
+def _legend_symbol(r: Renderer, surf: Any, kind: str, c: np.ndarray, size: float) -> None:
+    """Draw the legend's symbol ``kind`` centred on pixel point ``c``, as the frame draws it."""
+    pg = r.pg
+    a = 0.42 * size
+    if kind == "goal":
+        _mark(pg, surf, GOAL, c, a, 2, diagonal=False)
+    elif kind == "slot":
+        _mark(pg, surf, _blend(r.colors[int(r._attracted[0])], BACKGROUND, 0.8), c, 0.8 * a, 2, diagonal=True)
+    elif kind == "template":
+        pg.draw.aacircle(surf, TEMPLATE, c, a, 1)
+    elif kind in ("span", "velocity"):
+        color = SPAN if kind == "span" else VELOCITY
+        tip = c + np.array([a, 0.0])
+        pg.draw.line(surf, color, c - np.array([a, 0.0]), tip - np.array([2.0, 0.0]), 2)
+        pg.draw.polygon(surf, color, [tip, tip + np.array([-5.0, 3.0]), tip + np.array([-5.0, -3.0])])
+    elif kind == "collision":
+        pg.draw.circle(surf, ALERT, c, a, 2)
+    elif kind == "violated":
+        _mark(pg, surf, ALERT, c, 0.8 * a, 2, diagonal=True)
+    else:  # a text symbol: the text panel's |c| and |c'|
+        label = r._text(kind)
+        surf.blit(label, (c[0] - label.get_width() / 2, c[1] - label.get_height() / 2))
+
+
+def _legend_surface(r: Renderer) -> Any:
+    """The legend panel (built once per renderer), or ``False`` when the frame has no room."""
+    pg = r.pg
+    rows = _legend_entries(r)
+    labels = [r._text(text) for _, text in rows]
+    line = max(16, r._font.get_linesize())
+    sym = max(22, int(1.4 * line))  # symbol column: room for "|c'|" in the panel's font
+    w = 8 + sym + 6 + max(s.get_width() for s in labels) + 8
+    h = 6 + line * len(rows) + 6
+    fw, fh = r.camera.size
+    if w > _LEGEND_ROOM * fw or h > _LEGEND_ROOM * fh:
+        return False
+    panel = pg.Surface((w, h), pg.SRCALPHA)
+    panel.fill((255, 255, 255, 210))
+    for k, ((kind, _), label) in enumerate(zip(rows, labels)):
+        y = 6 + k * line
+        _legend_symbol(r, panel, kind, np.array([8 + sym / 2, y + line / 2]), float(line))
+        panel.blit(label, (8 + sym + 6, y + (line - label.get_height()) // 2))
+    return panel
 
 
 def attach_renderer(env: Any, **options: Any) -> Renderer:
