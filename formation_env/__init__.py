@@ -45,14 +45,16 @@ def make_vec_env(
     *,
     seed: int | None = None,
     overrides: Mapping[str, Any] | None = None,
+    render_mode: str | None = None,
 ):
     """A batched stable-baselines3 VecEnv (``num_envs`` envs × N robots); see :mod:`formation_env.envs.vec`.
 
     Needs the ``train`` extra (stable-baselines3); imported lazily so ``import formation_env`` stays light.
+    ``render_mode="rgb_array"`` gives frames (``get_images``, SB3's ``VecVideoRecorder``).
     """
     from formation_env.envs.vec import make_vec_env as _make
 
-    return _make(scenario, num_envs, seed=seed, overrides=overrides)
+    return _make(scenario, num_envs, seed=seed, overrides=overrides, render_mode=render_mode)
 
 
 def warmup(*, batch: int = 64) -> float:

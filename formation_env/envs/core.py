@@ -13,6 +13,7 @@ end (§7).
 from __future__ import annotations
 
 import functools
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -384,8 +385,10 @@ class FormationCore:
         return (pos - pos.mean(axis=1, keepdims=True)) - (slots - slots.mean(axis=1, keepdims=True))
 
     # ------------------------------------------------------------------ reset
-    def initial_state(self, rngs: list[np.random.Generator]) -> CoreState:
-        """A fresh state with every row reset from its generator."""
+    def initial_state(
+        self, rngs: list[np.random.Generator], goals: Mapping[int, np.ndarray] | None = None
+    ) -> CoreState:
+        """A fresh state with every row reset from its generator (``goals`` as in :meth:`reset`)."""
         b, n = self.num_envs, self.num_robots
         zeros = np.zeros((b, n, 2))
         law = LawState.at_rest(np.zeros((b, n, 2)))
@@ -403,9 +406,11 @@ class FormationCore:
             np.zeros(b, dtype=bool),
             np.zeros(b),
         )
-        return self.reset(blank, np.ones(b, dtype=bool), rngs)
+        return self.reset(blank, np.ones(b, dtype=bool), rngs, goals)
 
-    def _sample_row(self, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _sample_row(
+        self, rng: np.random.Generator, goal_point: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         cfg = self.config
         sp = cfg.robots.spawn
         sc = self.scenario
@@ -418,6 +423,8 @@ class FormationCore:
             goal = sc.trajectory.position(np.zeros(1))[0]
         else:
             goal = np.asarray(g.point, dtype=np.float64)
+        if goal_point is not None:  # drawn above all the same: the spawn below stays the seed's
+            goal = np.asarray(goal_point, dtype=np.float64)
         last_err: FormationError | None = None
         for _ in range(100):
             shift = rng.uniform(-1.0, 1.0, 2) * np.asarray(sp.center_jitter)
@@ -452,9 +459,18 @@ class FormationCore:
         return bool(np.all(d > 0))
 
     def reset(
-        self, state: CoreState, rows: np.ndarray, rngs: list[np.random.Generator]
+        self,
+        state: CoreState,
+        rows: np.ndarray,
+        rngs: list[np.random.Generator],
+        goals: Mapping[int, np.ndarray] | None = None,
     ) -> CoreState:
-        """Reset the rows where ``rows`` (B,) is True, each from ``rngs[b]``; other rows are kept."""
+        """Reset the rows where ``rows`` (B,) is True, each from ``rngs[b]``; other rows are kept.
+
+        ``goals`` maps a row to the goal point (2,) [m] its new episode uses instead of the
+        config's (point and region goals; the API layer checks it): the spawn is the one the
+        row's generator gives anyway.
+        """
         rows = np.asarray(rows, dtype=bool)
         idx = np.flatnonzero(rows)
         if idx.size == 0:
@@ -465,7 +481,9 @@ class FormationCore:
         vel = state.law.vel.copy()
         goal = state.goal.copy()
         for b in idx:
-            pos[b], heading[b], goal[b] = self._sample_row(rngs[b])
+            pos[b], heading[b], goal[b] = self._sample_row(
+                rngs[b], None if goals is None else goals.get(int(b))
+            )
             t[b] = 0.0
             vel[b] = 0.0
         shift = state.shift.copy()

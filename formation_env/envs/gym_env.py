@@ -51,8 +51,20 @@ class CentralizedFormationEnv(gym.Env):
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
-        obs, _ = self._par.reset(seed=seed, options=options)
-        return self._flat(obs), {}
+        obs, infos = self._par.reset(seed=seed, options=options)
+        return self._flat(obs), self._team_info(infos)
+
+    def _team_info(self, infos: Mapping[str, dict[str, Any]]) -> dict[str, Any]:
+        """The team's info from the agents' (step and reset alike): theirs, success, mean terms."""
+        agents = self._par.possible_agents
+        return {
+            "agents": infos,
+            "success": bool(infos[agents[0]]["success"]),
+            "reward_terms": {
+                k: float(np.mean([infos[a]["reward_terms"][k] for a in agents]))
+                for k in infos[agents[0]]["reward_terms"]
+            },
+        }
 
     def _flat(self, obs: Mapping[str, np.ndarray]) -> np.ndarray:
         return np.concatenate([obs[a] for a in self._par.possible_agents]).astype(np.float32)
@@ -62,20 +74,12 @@ class CentralizedFormationEnv(gym.Env):
         acts = {a: arr[i] for i, a in enumerate(self._par.possible_agents)}
         obs, rew, term, trunc, infos = self._par.step(acts)
         agents = self._par.possible_agents
-        info = {
-            "agents": infos,
-            "success": bool(infos[agents[0]]["success"]),
-            "reward_terms": {
-                k: float(np.mean([infos[a]["reward_terms"][k] for a in agents]))
-                for k in infos[agents[0]]["reward_terms"]
-            },
-        }
         return (
             self._flat(obs),
             float(np.mean([rew[a] for a in agents])),
             bool(term[agents[0]]),
             bool(trunc[agents[0]]),
-            info,
+            self._team_info(infos),
         )
 
     def render(self):
@@ -85,14 +89,34 @@ class CentralizedFormationEnv(gym.Env):
         self._par.close()
 
 
+#: the registered entry point, a string so that ``gymnasium.spec(id).to_json()`` round-trips
+ENTRY_POINT = "formation_env.envs.gym_env:CentralizedFormationEnv"
+
+
 def register_envs() -> None:
-    """Register ``formation_env/<scenario>-v0`` for every shipped scenario (idempotent)."""
+    """Register ``formation_env/<scenario>-v0`` for every shipped scenario (idempotent).
+
+    The spec states ``max_episode_steps`` (the scenario's ``episode.max_cycles``): the env
+    truncates there itself, and Gymnasium's ``TimeLimit`` agrees with it.
+    """
     for name in list_scenarios():
         env_id = f"formation_env/{name}-v0"
         if env_id not in gym.registry:
             gym.register(
                 env_id,
-                entry_point=CentralizedFormationEnv,
+                entry_point=ENTRY_POINT,
                 kwargs={"scenario": name},
+                max_episode_steps=_max_cycles(name),
                 disable_env_checker=False,
             )
+
+
+def _max_cycles(name: str) -> int:
+    """``episode.max_cycles`` of a shipped scenario, read from its YAML (cheaper than loading it)."""
+    import yaml
+
+    from formation_env.config import EpisodeConfig, scenario_path
+
+    raw = yaml.safe_load(scenario_path(name).read_text(encoding="utf-8")) or {}
+    episode = raw.get("episode") or {}
+    return int(episode.get("max_cycles", EpisodeConfig.model_fields["max_cycles"].default))

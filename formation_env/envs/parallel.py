@@ -8,6 +8,7 @@ observations, reward terms in ``infos``. Invalid actions raise
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -16,13 +17,89 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
-from formation_env.config import ScenarioConfig, load_config
-from formation_env.envs.core import FormationCore
+from formation_env.config import LIMIT, ScenarioConfig, load_config
+from formation_env.envs.core import FormationCore, StepOutput
 from formation_env.errors import ActionError, ConfigError, EpisodeFinishedError
 
-__all__ = ["FormationParallelEnv", "check_action_array", "parallel_env"]
+__all__ = [
+    "RESET_OPTIONS",
+    "FormationParallelEnv",
+    "check_action_array",
+    "check_reset_options",
+    "parallel_env",
+]
 
 RENDER_MODES = ("rgb_array", "human")
+
+#: keys ``reset(options=...)`` understands (the SB3 VecEnv's ``set_options`` passes the same)
+RESET_OPTIONS = ("goal",)
+
+
+def check_reset_options(options: object, config: ScenarioConfig) -> np.ndarray | None:
+    """Validate ``reset(options=...)``; returns the episode's goal point (2,) [m] or ``None``.
+
+    Unknown keys are ignored with a warning (the ecosystem's convention); a bad value of a
+    known key raises :class:`~formation_env.errors.ConfigError` naming it.
+
+    ``options["goal"]``: the goal point (x, y) [m] of the new episode, instead of the config's
+    ``goal.point`` or a draw from ``goal.region`` (the spawn is the one the seed gives anyway).
+    Point and region goals with the straight-line progress metric only: a path goal moves by
+    itself and a geodesic progress field is computed once for the config's goal.
+    """
+    if options is None:
+        return None
+    if not isinstance(options, Mapping):
+        raise ConfigError(f"reset options: expected a dict (or None), got {type(options).__name__}")
+    unknown = sorted(str(k) for k in options if k not in RESET_OPTIONS)
+    if unknown:
+        # warned, not refused: Gymnasium and PettingZoo let an env ignore options it does not
+        # know (pettingzoo.test.parallel_api_test passes one), so wrappers may forward theirs
+        import warnings
+
+        warnings.warn(
+            f"reset options: ignoring unknown key(s) {unknown}; this env understands "
+            f"{list(RESET_OPTIONS)}",
+            UserWarning,
+            stacklevel=3,
+        )
+    if options.get("goal") is None:
+        return None
+    if config.goal.type == "path":
+        raise ConfigError(
+            f"reset options.goal: scenario {config.name!r} has a path goal (goal.type: path), "
+            "which moves by itself; a goal point applies to point and region goals"
+        )
+    if config.reward.progress_metric == "geodesic":
+        raise ConfigError(
+            f"reset options.goal: scenario {config.name!r} measures progress along a geodesic "
+            "field built once for goal.point (reward.progress_metric: geodesic); "
+            "a per-episode goal needs progress_metric: straight"
+        )
+    try:
+        goal = np.asarray(options["goal"], dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ConfigError(
+            f"reset options.goal: expected two numbers (x, y) [m], got {options['goal']!r}"
+        ) from None
+    if goal.shape != (2,) or not np.all(np.isfinite(goal)) or np.any(np.abs(goal) > LIMIT):
+        raise ConfigError(
+            f"reset options.goal: expected two finite numbers (x, y) within ±{LIMIT:g} m, "
+            f"got {options['goal']!r}"
+        )
+    return goal
+
+
+def _neutral(value: Any) -> Any:
+    """``value`` with every array zeroed (False, 0, 0.0), dicts and dataclasses walked."""
+    if isinstance(value, np.ndarray):
+        return np.zeros_like(value)
+    if isinstance(value, dict):
+        return {k: _neutral(v) for k, v in value.items()}
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return dataclasses.replace(
+            value, **{f.name: _neutral(getattr(value, f.name)) for f in dataclasses.fields(value)}
+        )
+    return value
 
 
 def check_action_array(agent: str, value: object, shape: tuple[int, ...]) -> np.ndarray:
@@ -95,6 +172,9 @@ class FormationParallelEnv(ParallelEnv):
         self._state = None
         self._finished = False
         self._renderer: Any = None
+        #: options of the renderer (``attach_renderer``), kept to rebuild it after unpickling
+        self._renderer_options: dict[str, Any] = {}
+        self._neutral_output: StepOutput | None = None
         self._last: dict[str, Any] = {}
 
     # ------------------------------------------------------------------ spaces
@@ -114,19 +194,27 @@ class FormationParallelEnv(ParallelEnv):
 
     # ------------------------------------------------------------------ episode
     def reset(self, seed: int | None = None, options: dict | None = None):
+        """Start an episode; ``options`` as :func:`check_reset_options` (``{"goal": (x, y)}``).
+
+        Reset infos carry the keys of step infos with neutral values (zeros, ``False``; no step
+        has happened yet), built by the same code, so wrappers that take their info layout from
+        ``reset`` (TorchRL's ``PettingZooWrapper``) keep every key.
+        """
+        goal = check_reset_options(options, self.config)
         if seed is not None:
             self._rng = np.random.default_rng(seed)
+        goals = None if goal is None else {0: goal}
         if self._state is None:
-            self._state = self.core.initial_state([self._rng])
+            self._state = self.core.initial_state([self._rng], goals)
         else:
-            self._state = self.core.reset(self._state, np.ones(1, bool), [self._rng])
+            self._state = self.core.reset(self._state, np.ones(1, bool), [self._rng], goals)
         self.agents = list(self.possible_agents)
         self._finished = False
         self._last = {}
         if self._renderer is not None:
             self._renderer.reset()
         obs = self.core.observe(self._state)[0]
-        infos = {a: {} for a in self.agents}
+        infos = self._infos(self._neutral(), self.agents, list(range(len(self.agents))))
         if self.render_mode == "human":
             self.render()
         return {a: obs[i] for i, a in enumerate(self.agents)}, infos
@@ -185,8 +273,21 @@ class FormationParallelEnv(ParallelEnv):
             self.render()
         return observations, rewards, terminations, truncations, infos
 
+    def _neutral(self) -> StepOutput:
+        """A :class:`StepOutput` shaped like a real one with every value zero (cached per env).
+
+        Reset infos are :meth:`_infos` of this, so they carry every key step infos carry,
+        including keys added to :meth:`_infos` later. Made from one throw-away zero-action step
+        of the fresh state (``core.step`` is pure: nothing changes).
+        """
+        if self._neutral_output is None:
+            zero = np.zeros((1, self.core.num_robots, self.core.action_dim))
+            _, out = self.core.step(self._state, zero)
+            self._neutral_output = _neutral(out)
+        return self._neutral_output
+
     def _infos(self, out, agents: list[str], index: list[int]) -> dict[str, dict[str, Any]]:
-        """Per-agent infos (the keys of :meth:`_info`), read from ``out`` with one conversion per array."""
+        """Per-agent infos, read from ``out`` with one conversion per array (step and reset infos)."""
         terms = {k: v[0].tolist() for k, v in out.terms.items()}
         clear = out.clearance[0].tolist()
         coll = out.collisions[0].tolist()
@@ -230,16 +331,23 @@ class FormationParallelEnv(ParallelEnv):
             return None
         if self._state is None:
             raise EpisodeFinishedError("render: call reset() first")
-        if self._renderer is None:
+        if self._renderer is None:  # built on demand: first render, and again after unpickling
             from formation_env.render import Renderer
 
-            self._renderer = Renderer(self.core, mode=self.render_mode)
+            self._renderer = Renderer(self.core, mode=self.render_mode, **self._renderer_options)
         return self._renderer.render(self._state, self._last)
 
     def close(self) -> None:
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
+
+    def __getstate__(self) -> dict[str, Any]:
+        # the renderer holds pygame surfaces (and a window): not picklable, and rebuilt on demand
+        # by the next render() with the same options; trails start afresh
+        state = self.__dict__.copy()
+        state["_renderer"] = None
+        return state
 
 
 def parallel_env(

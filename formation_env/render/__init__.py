@@ -8,11 +8,13 @@
     record_episode(env, "random", "episode.mp4", seed=1)   # mp4 or gif by suffix
 
 pygame and imageio load lazily; without them a :class:`MissingDependencyError` names the
-``formation_env[render]`` extra. ``rgb_array`` never needs a display.
+``formation_env[render]`` extra. ``rgb_array`` never needs a display; ``human`` without one
+warns once and draws offscreen.
 """
 
 from __future__ import annotations
 
+from formation_env.render._backend import HeadlessDisplayWarning
 from formation_env.render.camera import Camera, camera_for, check_size, scene_bounds
 from formation_env.render.errors import DisplayUnavailableError, MissingDependencyError, RenderError
 from formation_env.render.field import FieldMap, probe_potential
@@ -39,6 +41,7 @@ __all__ = [
     "Camera",
     "DisplayUnavailableError",
     "FieldMap",
+    "HeadlessDisplayWarning",
     "MissingDependencyError",
     "Recording",
     "RenderError",

@@ -9,18 +9,29 @@ from __future__ import annotations
 
 import os
 import sys
+import warnings
 from types import ModuleType
 from typing import Any
 
-from formation_env.render.errors import DisplayUnavailableError, MissingDependencyError
+from formation_env.render.errors import MissingDependencyError
 
-__all__ = ["HEADLESS_HUMAN_ENV", "display_problem", "load_imageio", "load_pygame", "open_window"]
-
-#: Set to ``1`` to let ``render_mode="human"`` run on SDL's dummy video driver (tests, CI):
-#: the whole window code path runs, nothing is shown.
-HEADLESS_HUMAN_ENV = "FORMATION_ENV_HEADLESS_HUMAN"
+__all__ = [
+    "HeadlessDisplayWarning",
+    "display_problem",
+    "load_imageio",
+    "load_pygame",
+    "open_window",
+]
 
 _HEADLESS_DRIVERS = ("dummy", "offscreen")
+
+#: whether this process set ``SDL_VIDEODRIVER`` itself (no display on Linux), as opposed to the user
+_DRIVER_SET_HERE = False
+_WARNED = False
+
+
+class HeadlessDisplayWarning(UserWarning):
+    """``render_mode="human"`` found no display: no window opens, rendering goes on offscreen."""
 
 
 def _no_display_on_linux() -> bool:
@@ -31,12 +42,14 @@ def _no_display_on_linux() -> bool:
 
 def load_pygame() -> ModuleType:
     """Import pygame (pygame-ce) for offscreen drawing, or raise :class:`MissingDependencyError`."""
+    global _DRIVER_SET_HERE
     if "pygame" not in sys.modules:
         os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
-        if _no_display_on_linux():
+        if _no_display_on_linux() and "SDL_VIDEODRIVER" not in os.environ:
             # no display can exist here, so pinning SDL to its dummy driver costs nothing and keeps
             # any later display initialisation (ours or a caller's) from failing on a missing X server
-            os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+            os.environ["SDL_VIDEODRIVER"] = "dummy"
+            _DRIVER_SET_HERE = True
     try:
         import pygame
     except ImportError as exc:
@@ -62,29 +75,50 @@ def load_imageio() -> Any:
 
 
 def display_problem() -> str | None:
-    """Why no window can be opened here, or ``None`` if one probably can."""
-    if os.environ.get(HEADLESS_HUMAN_ENV) == "1":
+    """Why no window can be shown here, or ``None`` if one probably can (or the user chose none).
+
+    An ``SDL_VIDEODRIVER=dummy``/``offscreen`` that the user set is their choice, honoured
+    without comment: the window opens on that driver, nothing is shown.
+    """
+    driver = os.environ.get("SDL_VIDEODRIVER", "").lower()
+    if driver in _HEADLESS_DRIVERS and not _DRIVER_SET_HERE:
         return None
     if _no_display_on_linux():
         return "no display is available (neither DISPLAY nor WAYLAND_DISPLAY is set)"
-    driver = os.environ.get("SDL_VIDEODRIVER", "").lower()
-    if driver in _HEADLESS_DRIVERS:
-        return f"SDL_VIDEODRIVER={driver!r} is a headless video driver (no display)"
     return None
 
 
+def _warn_once(message: str) -> None:
+    global _WARNED
+    if _WARNED:
+        return
+    _WARNED = True
+    warnings.warn(message, HeadlessDisplayWarning, stacklevel=4)
+
+
 def open_window(pygame: ModuleType, size: tuple[int, int], title: str) -> Any:
-    """Open the ``human`` window, or raise :class:`DisplayUnavailableError` saying why not."""
-    hint = "; use render_mode='rgb_array' (frames as arrays) or formation_env.render.record_episode"
+    """Open the ``human`` window; where none can be shown, warn once and go on offscreen.
+
+    As Gymnasium's own environments do on a machine without a display, ``human`` mode keeps
+    working: frames are drawn as usual and :meth:`~formation_env.render.Renderer.render`
+    returns ``None``. The first time in a process it warns (:class:`HeadlessDisplayWarning`)
+    why no window opens and what to use instead. Returns the window surface, or ``None``.
+    """
+    hint = (
+        "; rendering goes on offscreen. For frames use render_mode='rgb_array', for video "
+        "formation_env.render.record_episode (or set SDL_VIDEODRIVER=dummy to choose "
+        "headless human mode without this warning)"
+    )
     problem = display_problem()
     if problem is not None:
-        raise DisplayUnavailableError(f"render_mode='human' needs a display, but {problem}{hint}")
+        _warn_once(f"render_mode='human': no window opens, because {problem}{hint}")
     try:
         pygame.display.init()
         window = pygame.display.set_mode(size)
     except pygame.error as exc:
-        raise DisplayUnavailableError(
-            f"render_mode='human' could not open a window ({exc}){hint}"
-        ) from None
+        _warn_once(
+            f"render_mode='human': no window opens, because pygame could not open one ({exc}){hint}"
+        )
+        return None
     pygame.display.set_caption(title)
     return window

@@ -12,7 +12,8 @@ class RenderError(FormationError):
 
 
 class DisplayUnavailableError(RenderError):
-    """``render_mode="human"`` was asked for where no display can be opened."""
+    """No display for ``render_mode="human"``. Kept for code that catches it: human mode now
+    warns (:class:`~formation_env.render.HeadlessDisplayWarning`) and draws offscreen instead."""
 
 
 class MissingDependencyError(RenderError, ImportError):

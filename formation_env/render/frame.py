@@ -223,8 +223,9 @@ class Renderer:
             once), 4 when obstacles or the goal move (recomputed every frame).
 
     Frames are ``uint8`` arrays (H, W, 3) with world y up. Missing pygame raises
-    :class:`~formation_env.render.MissingDependencyError`; ``human`` mode without a display
-    raises :class:`~formation_env.render.DisplayUnavailableError`.
+    :class:`~formation_env.render.MissingDependencyError`. ``human`` mode without a display
+    warns once (:class:`~formation_env.render.HeadlessDisplayWarning`) and keeps drawing
+    offscreen, as Gymnasium's environments do; ``SDL_VIDEODRIVER=dummy`` is honoured.
     """
 
     def __init__(
@@ -832,7 +833,8 @@ def attach_renderer(env: Any, **options: Any) -> Renderer:
 
     ``env`` is a :class:`~formation_env.FormationParallelEnv` (or a Gymnasium / PettingZoo
     wrapper around one, or the centralised Gymnasium env) with a ``render_mode``; its
-    ``render()`` then uses this renderer instead of the default one. Returns the renderer.
+    ``render()`` then uses this renderer instead of the default one, and the env keeps the
+    options to rebuild it the same way after unpickling. Returns the renderer.
     """
     par = _parallel(env)
     if par.render_mode is None:
@@ -843,16 +845,23 @@ def attach_renderer(env: Any, **options: Any) -> Renderer:
     if par._renderer is not None:
         par._renderer.close()
     par._renderer = renderer
+    par._renderer_options = dict(options)
     return renderer
 
 
-def _parallel(env: Any) -> Any:
-    """The :class:`~formation_env.FormationParallelEnv` inside ``env`` (wrappers, AEC, Gymnasium)."""
-    from formation_env.envs.parallel import FormationParallelEnv
+def _is_renderable(env: Any) -> bool:
+    """Duck-typed: a formation env that renders one core row (``core``, ``core_state``, a renderer slot)."""
+    return all(hasattr(env, a) for a in ("core", "core_state", "_renderer", "render_mode"))
 
+
+def _parallel(env: Any) -> Any:
+    """The :class:`~formation_env.FormationParallelEnv` inside ``env`` (wrappers, AEC, Gymnasium).
+
+    Found by what it has, not by its class, so this layer imports nothing from the envs above it.
+    """
     seen = 0
     cur = env
-    while not isinstance(cur, FormationParallelEnv) and seen < 32:
+    while not _is_renderable(cur) and seen < 32:
         nxt = (
             getattr(cur, "parallel_env", None)
             or getattr(cur, "env", None)
@@ -862,7 +871,7 @@ def _parallel(env: Any) -> Any:
             break
         cur = nxt
         seen += 1
-    if not isinstance(cur, FormationParallelEnv):
+    if not _is_renderable(cur):
         raise RenderError(
             f"expected a formation_env environment (parallel, AEC or Gymnasium), got {type(env).__name__}"
         )

@@ -16,6 +16,7 @@ from pettingzoo.test import (
 )
 
 import formation_env
+from formation_env.render import HeadlessDisplayWarning
 
 SCENARIOS = formation_env.list_scenarios()
 
@@ -70,6 +71,7 @@ def test_state(name):
 
 @pytest.mark.parametrize("name", SCENARIOS)
 def test_gymnasium_check_env(name):
+    """With the render check: it remakes the env in every render mode, human included, headless."""
     from gymnasium.utils.env_checker import check_env
 
     env = gymnasium.make(f"formation_env/{name}-v0", max_cycles=50).unwrapped
@@ -77,7 +79,10 @@ def test_gymnasium_check_env(name):
         warnings.simplefilter(
             "error", category=UserWarning
         )  # the checker's complaints are failures here
-        check_env(env, skip_render_check=True)
+        # ... but not the one the env gives where no display exists (human mode draws offscreen)
+        warnings.simplefilter("ignore", category=HeadlessDisplayWarning)
+        check_env(env)
+
 
 
 @pytest.mark.parametrize("name", SCENARIOS)

@@ -49,8 +49,8 @@ def pixel(frame: np.ndarray, px: np.ndarray) -> tuple[int, int, int]:
 
 @pytest.fixture
 def headless_human(monkeypatch):
-    """Let render_mode='human' run on SDL's dummy driver (the whole window code path, nothing shown)."""
-    from formation_env.render._backend import HEADLESS_HUMAN_ENV
+    """render_mode='human' on SDL's dummy driver, chosen as a user would (the window code path runs)."""
+    from formation_env.render import _backend
 
     monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")
-    monkeypatch.setenv(HEADLESS_HUMAN_ENV, "1")
+    monkeypatch.setattr(_backend, "_DRIVER_SET_HERE", False)

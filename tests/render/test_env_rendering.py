@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import functools
+import warnings
 
 import gymnasium
 import numpy as np
@@ -10,16 +11,19 @@ import pytest
 from pettingzoo.test import render_test
 
 import formation_env
-from formation_env.render import attach_renderer
+from formation_env.render import HeadlessDisplayWarning, attach_renderer
 
 SCENARIOS = formation_env.list_scenarios()
 
 
 @pytest.mark.parametrize("name", SCENARIOS)
-def test_pettingzoo_render_test(name, headless_human):
-    # render_test drives the AEC form through every render mode, "human" included (on the
-    # dummy video driver here), and checks rgb_array frames are uint8 (H, W, 3)
-    render_test(functools.partial(formation_env.env, name, max_cycles=20))
+def test_pettingzoo_render_test(name):
+    # render_test drives the AEC form through every render mode, "human" included (headless
+    # here, with no variable of ours: human mode warns and draws offscreen), and checks
+    # rgb_array frames are uint8 (H, W, 3)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", category=HeadlessDisplayWarning)
+        render_test(functools.partial(formation_env.env, name, max_cycles=20))
 
 
 def test_rgb_array_frame_default_size_and_type():

@@ -5,6 +5,7 @@ from __future__ import annotations
 import shutil
 import subprocess
 import sys
+import warnings
 
 import imageio.v3 as iio
 import numpy as np
@@ -15,13 +16,12 @@ from formation_env.cli import COMMANDS, main
 from formation_env.envs import core as core_module
 from formation_env.errors import ConfigError, FormationError
 from formation_env.render import (
-    DisplayUnavailableError,
+    HeadlessDisplayWarning,
     MissingDependencyError,
     Renderer,
     RenderError,
     record_episode,
 )
-from formation_env.render._backend import HEADLESS_HUMAN_ENV
 
 
 def test_cli_writes_mp4_with_expected_frames_and_size(tmp_path, capsys):
@@ -251,25 +251,85 @@ def test_unknown_render_mode_is_a_config_error():
         formation_env.parallel_env("corridor", render_mode="ascii")
 
 
-def test_human_mode_without_display_fails_clearly(monkeypatch):
-    monkeypatch.delenv(HEADLESS_HUMAN_ENV, raising=False)
+def test_human_mode_without_display_warns_once_and_draws_offscreen(monkeypatch):
+    from formation_env.render import _backend
+
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
-    env = formation_env.parallel_env("corridor", render_mode="human")
-    with pytest.raises(DisplayUnavailableError, match="rgb_array") as info:
-        env.reset(seed=0)  # human mode renders on reset
-    assert isinstance(info.value, FormationError)
-    if sys.platform.startswith("linux"):
-        assert "DISPLAY" in str(info.value)
-    # a display variable, but SDL's headless driver
-    monkeypatch.setenv("DISPLAY", ":99")
+    # as on a headless Linux machine where the user set nothing: the driver is the one we pinned
     monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")
-    with pytest.raises(DisplayUnavailableError, match="dummy"):
-        Renderer(env.core, mode="human")
-    # rgb_array is unaffected
-    env2 = formation_env.parallel_env("corridor", render_mode="rgb_array")
-    env2.reset(seed=0)
-    assert env2.render().shape == (384, 768, 3)
+    monkeypatch.setattr(_backend, "_DRIVER_SET_HERE", True)
+    monkeypatch.setattr(_backend, "_WARNED", False)
+    if not sys.platform.startswith("linux"):
+        pytest.skip("no-display detection by DISPLAY / WAYLAND_DISPLAY is Linux's")
+    env = formation_env.parallel_env("corridor", render_mode="human", overrides={"render.fps": 240})
+    with pytest.warns(HeadlessDisplayWarning, match="rgb_array") as record:
+        env.reset(seed=0)  # human mode renders on reset
+    assert len(record) == 1
+    message = str(record[0].message)
+    assert (
+        "DISPLAY" in message and "record_episode" in message and "SDL_VIDEODRIVER=dummy" in message
+    )
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # once: neither later frames nor a second env warn again
+        env.step({a: np.zeros(2, np.float32) for a in env.agents})
+        assert env.render() is None
+        env2 = formation_env.parallel_env("paper_circle", render_mode="human")
+        env2.reset(seed=0)
+        assert env2.render() is None
+    # observations do not depend on the render mode, with or without a display
+    plain = formation_env.parallel_env("corridor")
+    obs, _ = plain.reset(seed=0)
+    obs_h, _ = formation_env.parallel_env("corridor", render_mode="human").reset(seed=0)
+    assert all(np.array_equal(obs[a], obs_h[a]) for a in obs)
+    env.close()
+    env2.close()
+
+
+def test_explicit_dummy_driver_is_honoured_without_a_warning(monkeypatch):
+    from formation_env.render import _backend
+
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")
+    monkeypatch.setattr(_backend, "_DRIVER_SET_HERE", False)  # the user's choice
+    monkeypatch.setattr(_backend, "_WARNED", False)
+    env = formation_env.parallel_env("corridor", render_mode="human", overrides={"render.fps": 240})
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        env.reset(seed=0)
+    assert env._renderer._window is not None  # a window on the dummy driver: the window path ran
+    import pygame
+
+    assert pygame.display.get_driver() == "dummy"
+    env.close()
+
+
+def test_human_mode_headless_in_a_fresh_process():
+    """What a user sees: no display, no SDL or formation_env variable, the ecosystem's checkers."""
+    import os
+
+    code = (
+        "import functools, warnings\n"
+        "import gymnasium, formation_env\n"
+        "from gymnasium.utils.env_checker import check_env\n"
+        "from pettingzoo.test import render_test\n"
+        "check_env(gymnasium.make('formation_env/paper_circle-v0', max_cycles=20).unwrapped)\n"
+        "render_test(functools.partial(formation_env.env, 'paper_circle', max_cycles=20))\n"
+        "print('checks passed')\n"
+    )
+    env = {
+        k: v
+        for k, v in os.environ.items()
+        if k not in ("DISPLAY", "WAYLAND_DISPLAY", "SDL_VIDEODRIVER")
+        and not k.startswith("FORMATION_ENV")
+    }
+    proc = subprocess.run(
+        [sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert "checks passed" in proc.stdout
+    if sys.platform.startswith("linux"):
+        assert proc.stderr.count("no window opens") == 1, proc.stderr
 
 
 def test_human_mode_runs_on_a_dummy_display(headless_human):
