@@ -147,7 +147,8 @@ def saved_config(model: str | Path) -> Path | None:
 
 
 def make_policy(spec: str | Policy, *, seed: int = 0) -> Policy:
-    """``"pure"``, ``"random"``, ``"heuristic"``, a path to an SB3 zip, or a Policy instance."""
+    """``"pure"``, ``"random"``, ``"heuristic"``, a path to an SB3 zip or an RLlib checkpoint
+    directory (:class:`~formation_env.agents.rllib.RLlibPolicy`), or a Policy instance."""
     if isinstance(spec, Policy):
         return spec
     if spec == "pure":
@@ -158,6 +159,12 @@ def make_policy(spec: str | Policy, *, seed: int = 0) -> Policy:
         return HeuristicPolicy()
     if isinstance(spec, str | Path) and (str(spec).endswith(".zip") or Path(spec).is_file()):
         return SB3Policy(spec)
+    if isinstance(spec, str | Path) and Path(spec).is_dir():
+        from formation_env.agents.rllib import RLlibPolicy, is_rllib_checkpoint
+
+        if is_rllib_checkpoint(spec):
+            return RLlibPolicy(spec)
     raise ConfigError(
-        f"policy: expected 'pure', 'random', 'heuristic' or a path to a model .zip, got {spec!r}"
+        "policy: expected 'pure', 'random', 'heuristic', a path to a model .zip or an RLlib "
+        f"checkpoint directory, got {spec!r}"
     )

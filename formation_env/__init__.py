@@ -9,7 +9,7 @@ gym_env = gymnasium.make("formation_env/corridor-v0")  # one controller for the 
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -57,12 +57,18 @@ def make_vec_env(
     return _make(scenario, num_envs, seed=seed, overrides=overrides, render_mode=render_mode)
 
 
-def warmup(*, batch: int = 64) -> float:
+def warmup(
+    *,
+    batch: int = 64,
+    scenarios: Sequence[str | Path | Mapping[str, Any] | ScenarioConfig] | None = None,
+) -> float:
     """Compile (or load from numba's disk cache) the kernels every scenario uses; returns seconds.
 
     The first use of a kernel on a machine compiles it (about a minute for all of them, once:
     the code is cached on disk). Call this to pay that up front, for example before starting
-    several processes that would otherwise all compile at once.
+    several processes that would otherwise all compile at once (RLlib's env runners, pytest
+    workers). ``scenarios`` limits it to the kernels those scenarios use (default: all shipped
+    scenarios, plus lidar).
     """
     import time
 
@@ -71,8 +77,11 @@ def warmup(*, batch: int = 64) -> float:
     from formation_env.envs.core import FormationCore
 
     t0 = time.perf_counter()
-    configs = [load_config(name) for name in list_scenarios()]
-    configs.append(load_config("corridor", {"observation.lidar.rays": 4}))  # the lidar kernels
+    if scenarios is not None:
+        configs = [load_config(s) for s in scenarios]
+    else:
+        configs = [load_config(name) for name in list_scenarios()]
+        configs.append(load_config("corridor", {"observation.lidar.rays": 4}))  # the lidar kernels
     for cfg in configs:
         for b in (1, batch):  # the serial and the parallel builds
             core = FormationCore(cfg, b)

@@ -177,6 +177,28 @@ def add_train_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=None, help="training seed")
     p.add_argument("--out", default=None, help="run directory (default runs/<recipe name>)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--backend",
+        choices=("sb3", "rllib"),
+        default="sb3",
+        help="sb3 (default: the batched VecEnv) or rllib (Ray RLlib PPO; needs formation_env[rllib])",
+    )
+    p.add_argument(
+        "--num-env-runners",
+        type=int,
+        default=0,
+        help="rllib: env runner processes (0: sample in the driver; default 0)",
+    )
+    p.add_argument(
+        "--central-critic",
+        action="store_true",
+        help="rllib: value function on the global state() (centralised critic)",
+    )
+    p.add_argument(
+        "--ray-address",
+        default=None,
+        help="rllib: join this Ray cluster (default: $RAY_ADDRESS, else a local Ray)",
+    )
 
 
 def _resolve_recipe(args: argparse.Namespace):
@@ -204,6 +226,8 @@ def run_train(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     recipe = _resolve_recipe(args)
+    if args.backend == "rllib":
+        return _run_train_rllib(args, recipe)
     out = Path(args.out or Path("runs") / recipe.name)
     from formation_env.agents.train import train
 
@@ -213,6 +237,34 @@ def run_train(args: argparse.Namespace) -> int:
     )
     best = train(recipe, out, progress_bar=not args.no_progress)
     print(f"best model: {best}; evaluation log: {out / 'eval.csv'}")
+    return 0
+
+
+def _run_train_rllib(args: argparse.Namespace, recipe) -> int:
+    from pathlib import Path
+
+    from formation_env.agents.rllib import train_rllib
+
+    if args.num_env_runners < 0:
+        raise ConfigError(
+            f"--num-env-runners: expected a non-negative integer, got {args.num_env_runners}"
+        )
+    out = Path(args.out or Path("runs") / f"{recipe.name}_rllib")
+    print(
+        f"training {recipe.name} with RLlib: {recipe.timesteps:,} steps on {recipe.scenario} "
+        f"({recipe.mode}), {args.num_env_runners} env runner(s)"
+        + (", centralised critic" if args.central_critic else "")
+        + f" -> {out}"
+    )
+    ckpt = train_rllib(
+        recipe,
+        out,
+        num_env_runners=args.num_env_runners,
+        central_critic=args.central_critic,
+        address=args.ray_address,
+        verbose=not args.no_progress,
+    )
+    print(f"checkpoint: {ckpt}; evaluation: {out / 'eval.csv'}")
     return 0
 
 
@@ -228,7 +280,8 @@ def add_eval_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--policy",
         default="pure",
-        help="pure | random | heuristic | path to a model .zip (default pure)",
+        help="pure | random | heuristic | path to a model .zip | an RLlib checkpoint directory "
+        "(default pure)",
     )
     p.add_argument("--episodes", type=int, default=100, help="episodes (default 100)")
     p.add_argument(
@@ -245,9 +298,11 @@ def add_eval_arguments(p: argparse.ArgumentParser) -> None:
 def _eval_scenario(scenario: str | None, policy: str):
     if scenario is not None:
         return scenario
+    from pathlib import Path
+
     from formation_env.agents.policies import saved_config
 
-    saved = saved_config(policy) if policy.endswith(".zip") else None
+    saved = saved_config(policy) if policy.endswith(".zip") or Path(policy).is_dir() else None
     if saved is not None:
         return str(saved)
     raise ConfigError("--scenario: required (no config saved next to the policy to take it from)")
@@ -273,6 +328,8 @@ def run_eval(args: argparse.Namespace) -> int:
     cfg = load_config(scenario, _parse_set(args.set) or None)
     results = evaluate(cfg, args.policy, episodes=args.episodes, seed=args.seed)
     label = Path(args.policy).stem if args.policy.endswith(".zip") else args.policy
+    if Path(args.policy).is_dir():  # an RLlib checkpoint: runs/<name>/checkpoint
+        label = Path(args.policy).resolve().parent.name
     table = summary_table([summarize(results, cfg.name, label)])
     print(table)
     if args.csv:
@@ -361,7 +418,7 @@ def run_demo(args: argparse.Namespace) -> int:
 def add_bench_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "which",
-        choices=("law", "world", "env", "vec", "render"),
+        choices=("law", "world", "env", "vec", "render", "rllib"),
         help="which benchmark script to run",
     )
     p.add_argument("rest", nargs=argparse.REMAINDER, help="arguments passed to the script")

@@ -38,7 +38,7 @@ from formation_env.scenario import Scenario, obstacle_specs
 
 __all__ = ["CoreState", "FormationCore", "StepOutput", "observation_layout"]
 
-#: names of the reward terms, in the order ``StepOutput.terms`` and ``infos["reward_terms"]`` list them
+#: names of the reward terms, in the order ``StepOutput.terms`` and the infos' ``reward_<term>`` keys list them
 REWARD_TERMS = ("progress", "formation", "collision", "residual", "energy", "success")
 
 

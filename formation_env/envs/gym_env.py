@@ -16,7 +16,7 @@ import numpy as np
 from gymnasium import spaces
 
 from formation_env.config import ScenarioConfig, list_scenarios, load_config
-from formation_env.envs.parallel import FormationParallelEnv, check_action_array
+from formation_env.envs.parallel import FormationParallelEnv, check_action_array, reward_terms
 
 __all__ = ["CentralizedFormationEnv", "register_envs"]
 
@@ -57,13 +57,11 @@ class CentralizedFormationEnv(gym.Env):
     def _team_info(self, infos: Mapping[str, dict[str, Any]]) -> dict[str, Any]:
         """The team's info from the agents' (step and reset alike): theirs, success, mean terms."""
         agents = self._par.possible_agents
+        terms = [reward_terms(infos[a]) for a in agents]
         return {
             "agents": infos,
             "success": bool(infos[agents[0]]["success"]),
-            "reward_terms": {
-                k: float(np.mean([infos[a]["reward_terms"][k] for a in agents]))
-                for k in infos[agents[0]]["reward_terms"]
-            },
+            "reward_terms": {k: float(np.mean([t[k] for t in terms])) for k in terms[0]},
         }
 
     def _flat(self, obs: Mapping[str, np.ndarray]) -> np.ndarray:

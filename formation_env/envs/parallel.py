@@ -27,6 +27,7 @@ __all__ = [
     "check_action_array",
     "check_reset_options",
     "parallel_env",
+    "reward_terms",
 ]
 
 RENDER_MODES = ("rgb_array", "human")
@@ -87,6 +88,11 @@ def check_reset_options(options: object, config: ScenarioConfig) -> np.ndarray |
             f"got {options['goal']!r}"
         )
     return goal
+
+
+def reward_terms(info: Mapping[str, Any]) -> dict[str, float]:
+    """The weighted reward terms of one agent's info, by name (``info["reward_progress"]`` → ``"progress"``)."""
+    return {k[len("reward_") :]: v for k, v in info.items() if k.startswith("reward_")}
 
 
 def _neutral(value: Any) -> Any:
@@ -287,7 +293,11 @@ class FormationParallelEnv(ParallelEnv):
         return self._neutral_output
 
     def _infos(self, out, agents: list[str], index: list[int]) -> dict[str, dict[str, Any]]:
-        """Per-agent infos, read from ``out`` with one conversion per array (step and reset infos)."""
+        """Per-agent infos, read from ``out`` with one conversion per array (step and reset infos).
+
+        Flat: every value a number or a bool (TorchRL makes one tensor per key and cannot take
+        a nested dict); the reward terms are ``reward_<term>`` (:func:`reward_terms` collects them).
+        """
         terms = {k: v[0].tolist() for k, v in out.terms.items()}
         clear = out.clearance[0].tolist()
         coll = out.collisions[0].tolist()
@@ -298,7 +308,7 @@ class FormationParallelEnv(ParallelEnv):
         success = bool(self._state.success[0])
         return {
             a: {
-                "reward_terms": {k: v[i] for k, v in terms.items()},
+                **{f"reward_{k}": v[i] for k, v in terms.items()},
                 "holonomic_residual": hres,
                 "velocity_residual": vres,
                 "clearance": clear[i],

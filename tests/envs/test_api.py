@@ -16,6 +16,7 @@ from pettingzoo.test import (
 )
 
 import formation_env
+from formation_env.envs.parallel import reward_terms
 from formation_env.render import HeadlessDisplayWarning
 
 SCENARIOS = formation_env.list_scenarios()
@@ -84,7 +85,6 @@ def test_gymnasium_check_env(name):
         check_env(env)
 
 
-
 @pytest.mark.parametrize("name", SCENARIOS)
 def test_sb3_check_env(name):
     from stable_baselines3.common.env_checker import check_env
@@ -115,7 +115,6 @@ def test_agents_and_metadata():
 
 
 REQUIRED_INFO = {
-    "reward_terms",
     "holonomic_residual",
     "velocity_residual",
     "clearance",
@@ -137,7 +136,8 @@ def test_infos_carry_diagnostics(name):
         _, rew, _, _, infos = env.step(acts)
     for a, info in infos.items():
         assert REQUIRED_INFO <= set(info)
-        assert set(info["reward_terms"]) == {
+        assert all(isinstance(v, bool | int | float) for v in info.values())  # flat (TorchRL)
+        assert set(reward_terms(info)) == {
             "progress",
             "formation",
             "collision",
@@ -145,8 +145,6 @@ def test_infos_carry_diagnostics(name):
             "energy",
             "success",
         }
-        np.testing.assert_allclose(
-            sum(info["reward_terms"].values()), rew[a], rtol=1e-12, atol=1e-12
-        )
+        np.testing.assert_allclose(sum(reward_terms(info).values()), rew[a], rtol=1e-12, atol=1e-12)
         assert info["holonomic_residual"] <= 1e-9 and info["velocity_residual"] <= 1e-9
         assert info["clearance"] >= -1e-9

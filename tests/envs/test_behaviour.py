@@ -99,7 +99,7 @@ def test_success_bonus_is_paid_once_per_episode():
     bonus, successes = 0.0, 0
     while env.agents:
         _, _, _, _, infos = env.step({a: np.zeros(2, np.float32) for a in env.agents})
-        bonus += infos["robot_0"]["reward_terms"]["success"]
+        bonus += infos["robot_0"]["reward_success"]
         successes += infos["robot_0"]["success"]
     assert successes > 10  # the team does track the goal within tolerance for many steps
     assert bonus == env.config.reward.success  # ... but is paid once

@@ -15,7 +15,7 @@ import pytest
 from gymnasium.envs.registration import EnvSpec
 
 import formation_env
-from formation_env.envs.parallel import FormationParallelEnv
+from formation_env.envs.parallel import FormationParallelEnv, reward_terms
 from formation_env.envs.vec import SubEnvError
 from formation_env.errors import ConfigError
 from formation_env.render import attach_renderer
@@ -42,10 +42,10 @@ def test_reset_infos_carry_the_step_info_keys_with_neutral_values(name):
     for a in env.possible_agents:
         r, s = reset_infos[a], step_infos[a]
         assert set(r) == set(s)
-        assert set(r["reward_terms"]) == set(s["reward_terms"])
         for k, v in r.items():
             assert type(v) is type(s[k]), k  # same types: TorchRL builds its spec from these
-        assert all(v == 0.0 for v in r["reward_terms"].values())
+        assert set(reward_terms(r)) == set(reward_terms(s)) and len(reward_terms(r)) == 6
+        assert all(v == 0.0 for v in reward_terms(r).values())
         assert r["collisions"] == 0 and r["success"] is False and r["clearance"] == 0.0
 
 
