@@ -165,6 +165,6 @@ def make_policy(spec: str | Policy, *, seed: int = 0) -> Policy:
         if is_rllib_checkpoint(spec):
             return RLlibPolicy(spec)
     raise ConfigError(
-        "policy: expected 'pure', 'random', 'heuristic', a path to a model .zip or an RLlib "
-        f"checkpoint directory, got {spec!r}"
+        "policy: expected 'pure', 'random', 'heuristic' or a path to a model .zip (SB3) or an "
+        f"RLlib checkpoint directory, got {spec!r}"
     )
