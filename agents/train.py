@@ -16,6 +16,7 @@ from __future__ import annotations
 import json
 import math
 import platform
+import shutil
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -196,6 +197,8 @@ RUN_FILES = (
     "results.md",
     "episode.mp4",
 )
+#: directories a run holds (RLlib's checkpoint)
+RUN_DIRS = ("checkpoint",)
 
 
 def prepare_run_dir(out_dir: str | Path, *, force: bool = False) -> bool:
@@ -207,7 +210,7 @@ def prepare_run_dir(out_dir: str | Path, *, force: bool = False) -> bool:
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise ConfigError(f"out: {out} exists and is not a directory")
-    old = [name for name in RUN_FILES if (out / name).exists()] if out.is_dir() else []
+    old = [name for name in (*RUN_FILES, *RUN_DIRS) if (out / name).exists()] if out.is_dir() else []
     if old and not force:
         raise ConfigError(
             f"out: {out} already holds a training run ({', '.join(old)}); pass --force "
@@ -215,7 +218,10 @@ def prepare_run_dir(out_dir: str | Path, *, force: bool = False) -> bool:
         )
     try:
         for name in old:
-            (out / name).unlink()
+            if (out / name).is_dir():
+                shutil.rmtree(out / name)
+            else:
+                (out / name).unlink()
         out.mkdir(parents=True, exist_ok=True)
         (out / ".write_test").write_text("")
         (out / ".write_test").unlink()

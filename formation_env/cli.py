@@ -188,9 +188,26 @@ def add_train_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--backend",
-        choices=tuple(TRAIN_BACKENDS),
+        choices=(*TRAIN_BACKENDS, "rllib"),
         default="sb3",
-        help="training library (default sb3: stable-baselines3 PPO)",
+        help="training library: sb3 (default: stable-baselines3 PPO on the batched VecEnv) or "
+        "rllib (Ray RLlib PPO; needs formation_env[rllib])",
+    )
+    p.add_argument(
+        "--num-env-runners",
+        type=int,
+        default=0,
+        help="rllib: env runner processes (0: sample in the driver; default 0)",
+    )
+    p.add_argument(
+        "--central-critic",
+        action="store_true",
+        help="rllib: value function on the global state() (centralised critic)",
+    )
+    p.add_argument(
+        "--ray-address",
+        default=None,
+        help="rllib: join this Ray cluster (default: $RAY_ADDRESS, else a local Ray)",
     )
     _add_progress_argument(p)
 
@@ -285,6 +302,8 @@ def run_train(args: argparse.Namespace) -> int:
     from formation_env.agents.train import prepare_run_dir
 
     recipe = _resolve_recipe(args)
+    if args.backend == "rllib":
+        return _run_train_rllib(args, recipe)
     # relative to the current directory, whatever directory the scenario file lives in
     out = Path(args.out) if args.out else Path("runs") / recipe.name
     backend = TRAIN_BACKENDS[args.backend]
@@ -302,6 +321,37 @@ def run_train(args: argparse.Namespace) -> int:
     return 0
 
 
+def _run_train_rllib(args: argparse.Namespace, recipe) -> int:
+    from pathlib import Path
+
+    from formation_env.agents.rllib import train_rllib
+    from formation_env.agents.train import prepare_run_dir
+
+    if args.num_env_runners < 0:
+        raise ConfigError(
+            f"--num-env-runners: expected a non-negative integer, got {args.num_env_runners}"
+        )
+    out = Path(args.out) if args.out else Path("runs") / f"{recipe.name}_rllib"
+    if prepare_run_dir(out, force=args.force):
+        print(f"--force: the earlier run in {out} was removed", flush=True)
+    print(
+        f"training {recipe.name} with RLlib: {recipe.timesteps:,} steps on {recipe.scenario} "
+        f"({recipe.mode}), {args.num_env_runners} env runner(s)"
+        + (", centralised critic" if args.central_critic else "")
+        + f" -> {out}"
+    )
+    ckpt = train_rllib(
+        recipe,
+        out,
+        num_env_runners=args.num_env_runners,
+        central_critic=args.central_critic,
+        address=args.ray_address,
+        verbose=_progress(args.progress),
+    )
+    print(f"checkpoint: {ckpt}; evaluation: {out / 'eval.csv'}")
+    return 0
+
+
 # ----------------------------------------------------------------------------- eval
 
 
@@ -314,7 +364,8 @@ def add_eval_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--policy",
         default="pure",
-        help="pure | random | heuristic | path to a model .zip (default pure)",
+        help="pure | random | heuristic | path to a model .zip | an RLlib checkpoint directory "
+        "(default pure)",
     )
     p.add_argument("--episodes", type=int, default=100, help="episodes (default 100)")
     p.add_argument(
@@ -332,9 +383,11 @@ def add_eval_arguments(p: argparse.ArgumentParser) -> None:
 def _eval_scenario(scenario: str | None, policy: str):
     if scenario is not None:
         return scenario
+    from pathlib import Path
+
     from formation_env.agents.policies import saved_config
 
-    saved = saved_config(policy) if policy.endswith(".zip") else None
+    saved = saved_config(policy) if policy.endswith(".zip") or Path(policy).is_dir() else None
     if saved is not None:
         return str(saved)
     raise ConfigError("--scenario: required (no config saved next to the policy to take it from)")
@@ -368,6 +421,8 @@ def run_eval(args: argparse.Namespace) -> int:
         cfg, policy, episodes=args.episodes, seed=args.seed, progress=_progress(args.progress)
     )
     label = Path(args.policy).stem if args.policy.endswith(".zip") else args.policy
+    if Path(args.policy).is_dir():  # an RLlib checkpoint: runs/<name>/checkpoint
+        label = Path(args.policy).resolve().parent.name
     table = summary_table([summarize(results, cfg.name, label)])
     print(table)
     if args.csv:
@@ -460,7 +515,7 @@ def run_demo(args: argparse.Namespace) -> int:
 def add_bench_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "which",
-        choices=("law", "world", "env", "vec", "render"),
+        choices=("law", "world", "env", "vec", "render", "rllib"),
         help="which benchmark script to run",
     )
     p.add_argument("rest", nargs=argparse.REMAINDER, help="arguments passed to the script")
