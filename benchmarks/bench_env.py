@@ -1,11 +1,13 @@
 """PettingZoo ``parallel_env`` throughput beside MPE2's ``simple_spread`` in the same run.
 
-    python benchmarks/bench_env.py [--steps 2000]
+    python benchmarks/bench_env.py [--steps 2000] [--repeats 3] [--quick]
 
 Steps each env with random actions (sampled up front, so sampling is not timed) and
 auto-reset, and prints env-steps/s (one step = all agents acting once), the median of
 repeats, with the ratio against MPE2 at the same agent count. MPE2 is measured only if
-installed (``pip install mpe2``).
+installed (``pip install mpe2``), as ``simple_spread_v4`` (mpe2 ≥ 1.2) or ``simple_spread_v3``
+(before), whichever it has; the table says which. ``benchmarks/bench_peers.py`` has the full
+set of issue 15's rows.
 """
 
 from __future__ import annotations
@@ -44,20 +46,31 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--steps", type=int, default=2000)
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--quick", action="store_true", help="smoke run: a few steps, one repeat")
     args = ap.parse_args()
+    if args.quick:
+        args.steps, args.repeats = 20, 1
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from _peers import INSTALL, _mpe2_spread
+    from _util import print_table
+
     rows = []
     mpe = {}
     try:
-        from mpe2 import simple_spread_v3
-
+        spread = _mpe2_spread()
+    except ImportError:
+        rows.append(["mpe2 simple_spread", "–", f"not installed ({INSTALL['mpe2']})", "–"])
+    else:
+        version = spread.__name__.split(".")[-1]
         for n in (3, 4, 10, 20):
             mpe[n] = _throughput(
-                lambda n=n: simple_spread_v3.parallel_env(N=n, max_cycles=25, continuous_actions=True),
+                lambda n=n: spread.parallel_env(N=n, max_cycles=25, continuous_actions=True),
                 args.steps, args.repeats,
             )
-            rows.append(["mpe2 simple_spread", n, f"{mpe[n]:,.0f}", "1.00"])
-    except ImportError:
-        pass
+            rows.append([f"mpe2 {version}", n, f"{mpe[n]:,.0f}", "1.00"])
     runs = (
         ("corridor", 4, None),
         ("corridor", 3, {"robots.count": 3}),
@@ -73,12 +86,6 @@ def main() -> None:
         ratio = f"{rate / mpe[n]:.2f}" if n in mpe else "n/a"
         label = f"formation_env {name}" + (f" ({n} robots)" if ov else "")
         rows.append([label, n, f"{rate:,.0f}", ratio])
-    import sys
-    from pathlib import Path
-
-    sys.path.insert(0, str(Path(__file__).resolve().parent))
-    from _util import print_table
-
     print_table(["env", "agents", "env-steps/s", "ratio vs MPE2 at the same agent count"], rows)
 
 

@@ -4,12 +4,13 @@
 
 1. ``make_vec_env`` env-steps/s (one env-step = every robot of one env acting once) for 4
    robots (corridor) at B ∈ {1, 64, 1024} and 10 robots (swarm with robots.count=10) at
-   B = 1024, with random actions. The reference in the issue is VMAS
-   navigation, 4 agents, CPU, B = 1024: 50k env-steps/s measured on this kind of machine.
+   B = 1024, with random actions. VMAS and JaxMARL, measured in the same run, are in
+   ``benchmarks/bench_peers.py``.
 2. SB3 PPO training transitions/s on corridor (B = 16 envs × 4 robots) beside SB3 PPO on
    MPE2 ``simple_spread`` (N = 4, 16 envs via SuperSuit) with the same network and rollout
    size (n_steps = 128 × 64 sub-envs = 8192 transitions, batch 1024, 5 epochs), if mpe2 and
-   supersuit are installed.
+   supersuit are installed (``simple_spread_v4`` in mpe2 ≥ 1.2, ``simple_spread_v3`` before:
+   whichever it has; the table says which).
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _peers import INSTALL, _mpe2_spread
 from _util import print_table
 
 import formation_env
@@ -69,7 +71,6 @@ def main() -> None:
     for b in (1, 64, 1024):
         rows.append(["corridor", 4, b, f"{vec_rate('corridor', b, steps[b]):,.0f}"])
     rows.append(["swarm, 10 robots", 10, 1024, f"{vec_rate('swarm', 1024, steps[1024], {'robots.count': 10}):,.0f}"])
-    rows.append(["VMAS navigation (reference, not run here)", 4, 1024, "50,000"])
     print("make_vec_env env-steps/s (random actions):\n")
     print_table(["scenario", "robots", "B", "env-steps/s"], rows)
 
@@ -79,18 +80,21 @@ def main() -> None:
     prow.append(["formation_env corridor (4 robots, 16 envs)", f"{ours:,.0f}", "1.00"])
     try:
         import supersuit as ss
-        from mpe2 import simple_spread_v3
+
+        spread = _mpe2_spread()
+    except ImportError:
+        prow.append([f"MPE2 / SuperSuit not installed ({INSTALL['mpe2']} supersuit)", "–", "–"])
+    else:
+        version = spread.__name__.split(".")[-1]
 
         def mpe():
-            env = simple_spread_v3.parallel_env(N=4, max_cycles=25, continuous_actions=True)
+            env = spread.parallel_env(N=4, max_cycles=25, continuous_actions=True)
             return ss.concat_vec_envs_v1(ss.pettingzoo_env_to_vec_env_v1(env), 16, num_cpus=0,
                                          base_class="stable_baselines3")
 
         theirs = ppo_rate(mpe, total)
-        prow.append(["MPE2 simple_spread via SuperSuit (4 agents, 16 envs)", f"{theirs:,.0f}", f"{theirs / ours:.2f}"])
+        prow.append([f"MPE2 {version} via SuperSuit (4 agents, 16 envs)", f"{theirs:,.0f}", f"{theirs / ours:.2f}"])
         prow[0][2] = f"{ours / theirs:.2f} × MPE2"
-    except ImportError:
-        prow.append(["MPE2 / SuperSuit not installed", "–", "–"])
     print(f"\nSB3 PPO training, {total:,} transitions, same network and rollout size:\n")
     print_table(["env", "transitions/s", "ratio"], prow)
 

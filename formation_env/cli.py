@@ -515,8 +515,9 @@ def run_demo(args: argparse.Namespace) -> int:
 def add_bench_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "which",
-        choices=("law", "world", "env", "vec", "render", "rllib"),
-        help="which benchmark script to run",
+        choices=("law", "world", "env", "vec", "render", "rllib", "peers", "profile"),
+        help="which benchmark script to run (peers: issue 15's table beside MPE2, VMAS, navground, "
+        "JaxMARL; profile: one step split into its phases)",
     )
     p.add_argument("rest", nargs=argparse.REMAINDER, help="arguments passed to the script")
 
@@ -526,7 +527,8 @@ def run_bench(args: argparse.Namespace) -> int:
     import runpy
     from pathlib import Path
 
-    script = Path(__file__).resolve().parent.parent / "benchmarks" / f"bench_{args.which}.py"
+    name = "profile_step.py" if args.which == "profile" else f"bench_{args.which}.py"
+    script = Path(__file__).resolve().parent.parent / "benchmarks" / name
     if not script.is_file():
         raise ConfigError(f"bench: {script} not found (benchmarks ship with the source checkout)")
     sys.argv = [str(script), *args.rest]
