@@ -53,7 +53,7 @@ ALL = (
 #: top-level phases, in step order: (module or class path, attribute, name)
 TOP = (
     ("formation_env.envs.core:FormationCore", "decode", "decode actions"),
-    ("formation_env.envs.core", "_law_step", "law step"),
+    ("formation_env.envs.core", "law_step", "law step"),
     ("formation_env.world:World", "resolve", "collision resolve"),
     ("formation_env.envs.core", "holonomic_residuals", "holonomic residuals"),
     ("formation_env.envs.core:FormationCore", "_diagnose", "diagnosis for observation"),
@@ -70,10 +70,9 @@ INNER = (
     ("formation_env.law.step", "evaluate_fields", "fields"),
     ("formation_env.law.constraints:_HolonomicStack", "jacobian", "constraint Jacobians"),
     ("formation_env.law.constraints:_HolonomicStack", "residual", "constraint residuals"),
-    ("formation_env.law.step", "_tangent_basis", "tangent basis"),
-    ("formation_env.law.step", "_span_tangent", "span / eigensolve"),
+    ("formation_env.law.span", "_mass_scaled_tangent", "tangent basis"),
+    ("formation_env.law.step", "_span_modes", "span / eigensolve"),
     ("formation_env.law.step", "_span_compiled", "span / eigensolve"),
-    ("formation_env.law.step", "span_direction", "span / eigensolve"),
     ("formation_env.envs.core:FormationCore", "_curvature", "curvature (robot blocks)"),
     ("formation_env.law.step", "project_velocity", "velocity projection"),
     ("formation_env.law.step", "turn_rate", "turn rate (non-holonomic)"),
