@@ -80,10 +80,11 @@ def one_form(a: np.ndarray, theta: np.ndarray) -> tuple[np.ndarray, float, int]:
             return p, end / scale, 0
     left, right = lo, hi
     iters = 0
-    for iters in range(1, 200):  # ψ decreasing on (lo, hi): positive left of the root
+    for _ in range(200):  # ψ decreasing on (lo, hi): positive left of the root
         mid = 0.5 * (left + right)
         if mid <= left or mid >= right:
             break
+        iters += 1
         if psi(mid) > 0.0:
             left = mid
         else:
@@ -158,7 +159,7 @@ def _al_solve(a: np.ndarray, forms: list[np.ndarray], start: np.ndarray, tol: fl
                 break
             p = _tr_step(g, h, radius)
 
-            def merit(x: np.ndarray) -> float:
+            def merit(x: np.ndarray, lam=lam, rho=rho) -> float:
                 rr = np.array([x @ f @ x for f in forms])
                 return 0.5 * float((x - a) @ (x - a)) + float(lam @ rr) + 0.5 * rho * float(rr @ rr)
 

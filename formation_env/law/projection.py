@@ -106,7 +106,7 @@ def project_velocity(
     several). ``gn_iters`` is kept for compatibility; ``gn_tol`` is the tolerance of the
     nonlinear rows in velocity units (relative to max(1, |Ẋ_des|)).
     """
-    b, n = vel_des.shape
+    b = vel_des.shape[0]
     k_lin = linear_rows.shape[1]
     if k_lin == 0 and not nonlinear and modes is None:  # nothing to meet: the desired velocity
         return VelocityProjection(

@@ -8,6 +8,8 @@ the result is the constrained saddle-free Newton step and gᵀẊ = −τ Ẋᵀ
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 
@@ -118,7 +120,7 @@ def _random_team(rng):
     hol, vel = [], []
     holo = [i for i in range(n) if kinds[i] == HOLONOMIC]
     if len(holo) >= 2 and rng.random() < 0.7:  # a towing chain over the holonomic robots
-        for a, b_ in zip(holo[:-1], holo[1:]):
+        for a, b_ in itertools.pairwise(holo):
             hol.append(DistanceConstraint(a, b_, 0.8))
             vel.append(TowingConstraint(b_, a))
     elif holo and rng.random() < 0.5:

@@ -137,7 +137,7 @@ def test_equal_speed_pair_reaches_the_goal(with_row):
     zero = {a: np.zeros(2, np.float32) for a in env.possible_agents}
     steps = 0
     while env.agents:
-        _, _, term, trunc, infos = env.step({a: zero[a] for a in env.agents})
+        _, _, term, _trunc, infos = env.step({a: zero[a] for a in env.agents})
         steps += 1
         assert infos["robot_0"]["velocity_residual"] <= 1e-9
         if any(term.values()):

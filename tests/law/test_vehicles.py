@@ -57,5 +57,5 @@ def test_a_car_gets_to_a_goal_ahead_of_it():
     model = _car([4.0, 1.5])
     state = LawState.at_rest(np.zeros((1, 1, 2)), np.array([[0.0]]))
     for _ in range(400):
-        state, info = law_step(model, state)
+        state, _ = law_step(model, state)
     assert np.linalg.norm(state.pos[0, 0] - [4.0, 1.5]) < 0.1
