@@ -80,8 +80,18 @@ class SpawnConfig(_Strict):
 VehicleKind = Literal["holonomic", "unicycle", "diff_drive", "car"]
 
 
+#: the largest team: the local scheme's step is O(N) (law.scheme: local), measured up to this
+#: size in docs/benchmarks.md; the global scheme's is O(N³) and stops at GLOBAL_SCHEME_MAX_ROBOTS
+MAX_ROBOTS = 10_000
+#: the largest team the global scheme takes: one eigenproblem of size 2N per step (at 200
+#: robots, n = 400, about 40 ms with LAPACK)
+GLOBAL_SCHEME_MAX_ROBOTS = 200
+#: teams with more robots than this default to law.scheme: local (docs/law.md, "Local scheme")
+LOCAL_SCHEME_FROM = 64
+
+
 class RobotsConfig(_Strict):
-    count: Annotated[int, Field(ge=1, le=200)] = 3
+    count: Annotated[int, Field(ge=1, le=MAX_ROBOTS)] = 3
     radius: PosFloat | list[PosFloat] = 0.15
     mass: PosFloat | list[PosFloat] = 1.0
     vehicle: VehicleKind | list[VehicleKind] = "holonomic"
@@ -347,6 +357,9 @@ class LawConfig(_Strict):
     tau: PosFloat = 0.5
     mu_floor: PosFloat = 0.05
     v_max: PosFloat = 1.0
+    # step 3 over the whole team, or per constrained group on the diagonal blocks of J (the
+    # local scheme, O(N)); unset: "local" for teams above LOCAL_SCHEME_FROM robots, else "global"
+    scheme: Literal["global", "local"] = "global"
 
 
 class ControlConfig(_Strict):
@@ -429,10 +442,30 @@ class ScenarioConfig(_Strict):
     render: RenderConfig = RenderConfig()
     world: WorldConfig = WorldConfig()
 
+    @model_validator(mode="before")
+    @classmethod
+    def _default_scheme(cls, data: Any) -> Any:
+        """An unset ``law.scheme`` is "local" for teams above :data:`LOCAL_SCHEME_FROM` robots."""
+        if not isinstance(data, dict):
+            return data
+        law = data.get("law")
+        if law is not None and (not isinstance(law, dict) or "scheme" in law):
+            return data
+        robots = data.get("robots")
+        count = robots.get("count") if isinstance(robots, dict) else None
+        if isinstance(count, int) and not isinstance(count, bool) and count > LOCAL_SCHEME_FROM:
+            return {**data, "law": {**(law or {}), "scheme": "local"}}
+        return data
+
     @model_validator(mode="after")
     def _cross_checks(self) -> ScenarioConfig:
         n = self.robots.count
         r = self.robots
+        if self.law.scheme == "global" and n > GLOBAL_SCHEME_MAX_ROBOTS:
+            raise ValueError(
+                f"law.scheme: 'global' solves one eigenproblem of size 2N = {2 * n} per step (O(N³)); it "
+                f"takes at most {GLOBAL_SCHEME_MAX_ROBOTS} robots, robots.count is {n}: use law.scheme: local"
+            )
         for name in ("radius", "mass", "vehicle"):
             v = getattr(r, name)
             if isinstance(v, list) and len(v) != n:
@@ -520,10 +553,11 @@ class ScenarioConfig(_Strict):
             where = "formation.radius" if f.shape == "ring" and f.radius is not None else "formation.spacing"
             what = f"the {f.shape} formation's slots"
 
+        from formation_env.law.neighbours import close_pairs  # O(N log N): teams of thousands
+
         def pairs(points: np.ndarray):
-            d = np.linalg.norm(points[:, None] - points[None], axis=-1)
-            for i, j in zip(*np.nonzero(np.triu(d < r[:, None] + r[None], 1))):
-                yield int(i), int(j), float(d[i, j])
+            for i, j in close_pairs(points, r):
+                yield int(i), int(j), float(np.linalg.norm(points[j] - points[i]))
 
         for i, j, d in pairs(slots):
             if field or (g.target == "slots" and attracted[i] and attracted[j]):

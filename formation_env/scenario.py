@@ -119,13 +119,13 @@ def formation_edges(cfg: ScenarioConfig, slots: np.ndarray) -> np.ndarray:
         e = {(i, i + 1) for i in range(n - 1)} | ({(0, n - 1)} if n > 2 else set())
     elif g == "star":
         e = {(0, i) for i in range(1, n)}
-    else:  # knn
+    else:  # knn: each slot's k nearest slots (ties by index), fixed by the config's slots
+        from formation_env.law.neighbours import nearest
+
         k = min(cfg.formation.knn, n - 1)
-        d = np.linalg.norm(slots[:, None] - slots[None], axis=-1) + np.diag(np.full(n, np.inf))
-        e = set()
-        for i in range(n):
-            for j in np.argsort(d[i], kind="stable")[:k]:
-                e.add((min(i, int(j)), max(i, int(j))))
+        nb = nearest(slots[None], k)[0]
+        pairs = np.stack([np.repeat(np.arange(n), k), nb.reshape(-1)], 1)
+        return np.unique(np.sort(pairs, axis=1), axis=0).astype(np.intp).reshape(-1, 2)
     return np.array(sorted(e), dtype=np.intp).reshape(-1, 2)
 
 
@@ -201,6 +201,7 @@ class Scenario:
             integrator=law.integrator,
             tau=law.tau,
             mu_floor=law.mu_floor,
+            scheme=law.scheme,
         )
         model = FormationModel(mass, (), tuple(hol), tuple(vel), vehicles, params)
         goal_w = np.ones(n)

@@ -22,6 +22,7 @@ import numpy as np
 from formation_env import _jit
 from formation_env.config import ScenarioConfig
 from formation_env.envs import _kernels as _env_kernels
+from formation_env.envs import _swarm_kernels
 from formation_env.errors import ConfigError, FormationError
 from formation_env.law import (
     Diagnosis,
@@ -34,10 +35,15 @@ from formation_env.law import (
 from formation_env.law import _kernels as _law_kernels
 from formation_env.law.constraints import holonomic_residuals
 from formation_env.law.fields import FieldEval
+from formation_env.law.local import robot_curvature
+from formation_env.law.neighbours import close_pairs, nearest
 from formation_env.law.span import Span
 from formation_env.scenario import Scenario, obstacle_specs
 
 __all__ = ["CoreState", "FormationCore", "StepOutput", "observation_layout"]
+
+#: above this many robots the per-row neighbour queries use a grid (O(N log N), same answers)
+_LARGE_TEAM = 32
 
 #: names of the reward terms, in the order ``StepOutput.terms`` and the infos' ``reward_<term>`` keys list them
 REWARD_TERMS = ("progress", "formation", "collision", "residual", "energy", "success")
@@ -341,6 +347,8 @@ class FormationCore:
 
     def _curvature(self, hess: np.ndarray) -> np.ndarray:
         """(B, N, 2) eigenvalues of each robot's own block M_i⁻¹ J_ii of the Hessian (B, 2N, 2N)."""
+        if hess.ndim == 2:  # law.scheme: local: the group blocks J_GG, flat (B, H)
+            return robot_curvature(hess, self.model)
         b, n = hess.shape[0], self.num_robots
         if _jit.enabled():
             curv = np.empty((b, n, 2))
@@ -481,6 +489,8 @@ class FormationCore:
 
     def _robots_apart(self, pos: np.ndarray) -> bool:
         r = self.scenario.radius
+        if self.num_robots > _LARGE_TEAM:  # O(N log N): no N × N distance matrix
+            return close_pairs(pos, r).shape[0] == 0
         d = np.linalg.norm(pos[:, None] - pos[None], axis=-1) - (r[:, None] + r[None])
         np.fill_diagonal(d, np.inf)
         return bool(np.all(d > 0))
@@ -781,6 +791,14 @@ class FormationCore:
         out = np.empty((b, n, self.obs_dim), dtype=np.float32)
         spectrum = bool(cfg.observation.spectrum)
         mu_min = np.nan_to_num(state.mu[:, 0]) if state.mu.shape[1] else np.zeros(b)
+        if n > _LARGE_TEAM and cfg.observation.neighbours != "all":  # neighbours on a grid
+            nbr = nearest(pos, self._k_neigh) if self._k_neigh else np.zeros((b, n, 0), np.int64)
+            _jit.pick(_swarm_kernels.observe_nbr_kernel, b)(
+                pos, goal_now, self.scenario.slots, state.shift, law.vel, law.heading, fe, nbr,
+                rays, lid.rays, state.h, state.local_curv, mu_min, spectrum,
+                float(cfg.observation.clip), out,
+            )  # fmt: skip
+            return out
         _jit.pick(_env_kernels.observe_kernel, b)(
             pos,
             goal_now,
@@ -819,7 +837,12 @@ class FormationCore:
         out[..., 8:10] = self._team_errors(pos, goal_now, state.shift)[1] if fe is None else fe
         col = 10
         k = self._k_neigh
-        if k > 0:
+        if k > 0 and n > _LARGE_TEAM and cfg.observation.neighbours != "all":  # O(N) memory
+            nbr = nearest(pos, k)
+            rel = np.take_along_axis(pos[:, None, :, :], nbr[..., None], axis=2) - pos[:, :, None, :]
+            out[..., col : col + 2 * k] = rel.reshape(b, n, 2 * k)
+            col += 2 * k
+        elif k > 0:
             rel = pos[:, None, :, :] - pos[:, :, None, :]  # rel[b, i, j] = x_j − x_i
             rel = rel[:, self._off_diag].reshape(b, n, n - 1, 2)
             if cfg.observation.neighbours != "all":

@@ -28,7 +28,9 @@ import numpy as np
 from formation_env import _jit
 from formation_env.errors import NonFiniteError, ShapeError
 from formation_env.law import _kernels
+from formation_env.law import _local_kernels as _lk
 from formation_env.law._checks import as_float_array, check_indices, check_positive
+from formation_env.law.blocks import GroupLayout
 
 __all__ = [
     "CentroidGoal",
@@ -46,6 +48,7 @@ __all__ = [
     "StaticTarget",
     "Trajectory",
     "UniformField",
+    "evaluate_field_blocks",
     "evaluate_fields",
     "firas",
     "trusted_inputs",
@@ -142,11 +145,28 @@ class _Accumulator:
         return FieldEval(self.val, self.grad, self.hess, self._grad_t)
 
 
+class _BlockAccumulator(_Accumulator):
+    """:class:`_Accumulator` whose ``hess`` holds the group blocks (B, H) of a
+    :class:`~formation_env.law.blocks.GroupLayout` instead of the dense Hessian."""
+
+    def __init__(self, b: int, n: int, total: int) -> None:
+        self.val = np.zeros(b)
+        self.grad = np.zeros((b, n))
+        self.hess = np.zeros((b, total))
+        self._grad_t = None
+
+
 class FieldTerm:
     """Base class of field terms. Subclasses implement :meth:`evaluate`.
 
     Terms with a compiled kernel also override :meth:`accumulate`, which adds the same
     value, gradient and Hessian into running sums without building per-term arrays.
+
+    The local scheme needs only the diagonal blocks J_GG of the Hessian, one per constrained
+    group (:class:`~formation_env.law.blocks.GroupLayout`): :meth:`evaluate_blocks` returns them
+    (numpy; by default cut out of :meth:`evaluate`'s dense Hessian, which is their definition)
+    and :meth:`accumulate_blocks` adds them into running sums (compiled where a block kernel
+    exists). The shipped terms compute the blocks directly, in O(N + E) per row.
     """
 
     def evaluate(self, pos: np.ndarray, ctx: FieldContext) -> FieldEval:
@@ -154,6 +174,17 @@ class FieldTerm:
 
     def accumulate(self, pos: np.ndarray, ctx: FieldContext, acc: _Accumulator) -> None:
         acc.add(self.evaluate(pos, ctx))
+
+    def evaluate_blocks(self, pos: np.ndarray, ctx: FieldContext, layout: GroupLayout) -> FieldEval:
+        """Value (B,), gradient (B, n), the group blocks (B, H) of the Hessian (in ``hess``) and
+        ∂g/∂t (B, n) or ``None``."""
+        fe = self.evaluate(pos, ctx)
+        return FieldEval(fe.value, fe.grad, layout.from_dense(fe.hess), fe.grad_t)
+
+    def accumulate_blocks(
+        self, pos: np.ndarray, ctx: FieldContext, acc: _Accumulator, layout: GroupLayout
+    ) -> None:
+        acc.add(self.evaluate_blocks(pos, ctx, layout))
 
 
 def evaluate_fields(terms: Sequence[FieldTerm], pos: np.ndarray, ctx: FieldContext) -> FieldEval:
@@ -176,9 +207,43 @@ def evaluate_fields(terms: Sequence[FieldTerm], pos: np.ndarray, ctx: FieldConte
     return total
 
 
+def evaluate_field_blocks(
+    terms: Sequence[FieldTerm], pos: np.ndarray, ctx: FieldContext, layout: GroupLayout
+) -> FieldEval:
+    """:func:`evaluate_fields` for the local scheme: the same value, gradient and ∂g/∂t, and in
+    ``hess`` the diagonal blocks J_GG of the Hessian, flat (B, H) as ``layout`` lays them out
+    (DESIGN §4, "Local scheme"). Compiled terms add into shared sums (with the kernels on);
+    otherwise each term's numpy :meth:`FieldTerm.evaluate_blocks` is summed."""
+    pos = _check_pos(pos, None, "evaluate_field_blocks")
+    b, n_rob = pos.shape[0], pos.shape[1]
+    if n_rob != layout.num_robots:
+        raise ShapeError(
+            f"evaluate_field_blocks: pos has {n_rob} robots, the group layout {layout.num_robots}"
+        )
+    n = 2 * n_rob
+    if _jit.enabled():
+        acc = _BlockAccumulator(b, n, layout.total)
+        for term in terms:
+            term.accumulate_blocks(pos, ctx, acc, layout)
+        return acc.result()
+    total = FieldEval(np.zeros(b), np.zeros((b, n)), np.zeros((b, layout.total)), None)
+    for term in terms:
+        total = total + term.evaluate_blocks(pos, ctx, layout)
+    return total
+
+
 # ----------------------------------------------------------------------------- helpers
 
 _I2 = np.eye(2)
+
+
+def _pair_grad_sparse(i: np.ndarray, j: np.ndarray, ge: np.ndarray, n_rob: int) -> np.ndarray:
+    """:func:`_pair_grad` by scatter-adds, O(E) (no N × E incidence matrix)."""
+    b = ge.shape[0]
+    out = np.zeros((b, n_rob, 2))
+    np.add.at(out, (slice(None), j), ge)
+    np.add.at(out, (slice(None), i), -ge)
+    return out.reshape(b, 2 * n_rob)
 
 
 def _block_diag(blocks: np.ndarray) -> np.ndarray:
@@ -577,6 +642,42 @@ class GoalAttraction(FieldTerm):
             pos, slots, w, r, vel, moving, acc.val, acc.grad, acc.hess, gt
         )
 
+    def evaluate_blocks(self, pos: np.ndarray, ctx: FieldContext, layout: GroupLayout) -> FieldEval:
+        n_rob = self.offsets.shape[-2]
+        pos = _check_pos(pos, n_rob, "GoalAttraction")
+        b = pos.shape[0]
+        t = _check_t(ctx, b, "GoalAttraction")
+        val, grad, hess = _huber(pos - self.slot_targets(t), self.huber_radius)
+        w = self.stiffness * (np.ones(n_rob) if self.weights is None else self.weights)
+        hess = w[:, None, None] * hess
+        grad_t = None
+        if self.target.moving:
+            grad_t = -np.einsum("bnij,bj->bni", hess, self.target.velocity(t)).reshape(b, -1)
+        blocks = np.zeros((b, layout.total))
+        layout.add_robot_blocks(blocks, hess)
+        return FieldEval(np.sum(w * val, axis=-1), (w[:, None] * grad).reshape(b, -1), blocks, grad_t)
+
+    def accumulate_blocks(
+        self, pos: np.ndarray, ctx: FieldContext, acc: _Accumulator, layout: GroupLayout
+    ) -> None:
+        n_rob = self.offsets.shape[-2]
+        pos = _check_pos(pos, n_rob, "GoalAttraction")
+        b = pos.shape[0]
+        t = _check_t(ctx, b, "GoalAttraction")
+        moving = self.target.moving
+        slots = self.slot_targets(t) if moving else _cached(self, ("slots", b), self.slot_targets, t)
+        w = _cached(
+            self,
+            "w",
+            lambda: self.stiffness * (np.ones(n_rob) if self.weights is None else self.weights),
+        )
+        r = -1.0 if self.huber_radius is None else float(self.huber_radius)
+        vel = self.target.velocity(t) if moving else slots[:, 0]
+        gt = acc.grad_t if moving else acc.grad
+        _jit.pick(_lk.goal_blocks_kernel, b)(
+            pos, slots, w, r, vel, moving, acc.val, acc.grad, acc.hess, *layout.kernel_args(), gt
+        )
+
 
 @dataclass(frozen=True)
 class CentroidGoal(FieldTerm):
@@ -643,6 +744,56 @@ class CentroidGoal(FieldTerm):
             acc.hess,
             gt,
         )
+
+    def evaluate_blocks(self, pos: np.ndarray, ctx: FieldContext, layout: GroupLayout) -> FieldEval:
+        n_rob = self.mass.shape[0]
+        pos = _check_pos(pos, n_rob, "CentroidGoal")
+        b = pos.shape[0]
+        t = _check_t(ctx, b, "CentroidGoal")
+        wgt = self.mass / self.mass.sum()
+        e = np.einsum("n,bnd->bd", wgt, pos) - self.target.position(t)
+        val, ge, he = _huber(e, self.huber_radius)
+        k = self.stiffness
+        grad = k * wgt[None, :, None] * ge[:, None, :]
+        blocks = np.zeros((b, layout.total))
+        # the block of group G is k w_G w_Gᵀ ⊗ He: every ordered pair of robots of one group
+        p, q = _same_group_pairs(layout)
+        blocks[:, layout.entry(p, q)] += k * (wgt[p] * wgt[q])[None, :, None, None] * he[:, None]
+        grad_t = None
+        if self.target.moving:
+            gt = -k * np.einsum("bij,bj->bi", he, self.target.velocity(t))
+            grad_t = (wgt[None, :, None] * gt[:, None, :]).reshape(b, -1)
+        return FieldEval(k * val, grad.reshape(b, -1), blocks, grad_t)
+
+    def accumulate_blocks(
+        self, pos: np.ndarray, ctx: FieldContext, acc: _Accumulator, layout: GroupLayout
+    ) -> None:
+        n_rob = self.mass.shape[0]
+        pos = _check_pos(pos, n_rob, "CentroidGoal")
+        b = pos.shape[0]
+        t = _check_t(ctx, b, "CentroidGoal")
+        target = np.ascontiguousarray(self.target.position(t))
+        moving = self.target.moving
+        vel = self.target.velocity(t) if moving else target
+        r = -1.0 if self.huber_radius is None else float(self.huber_radius)
+        gt = acc.grad_t if moving else acc.grad
+        _jit.pick(_lk.centroid_blocks_kernel, b)(
+            pos, self.mass / self.mass.sum(), target, float(self.stiffness), r, vel, moving,
+            acc.val, acc.grad, acc.hess, *layout.kernel_args(), layout.start, layout.members, gt,
+        )  # fmt: skip
+
+
+def _same_group_pairs(layout: GroupLayout) -> tuple[np.ndarray, np.ndarray]:
+    """Every ordered pair (p, q) of robots in one group, p = q included (cached per layout)."""
+    cache = layout.__dict__.setdefault("_pairs_cache", {})
+    if "same" not in cache:
+        ps, qs = [], []
+        for g in range(layout.num_groups):
+            r = layout.group_robots(g)
+            ps.append(np.repeat(r, r.size))
+            qs.append(np.tile(r, r.size))
+        cache["same"] = (np.concatenate(ps), np.concatenate(qs)) if ps else (np.zeros(0, np.int64),) * 2
+    return cache["same"]
 
 
 def _check_geometry(geo: ObstacleGeometry, b: int, n_rob: int):
@@ -761,6 +912,52 @@ class ObstacleRepulsion(FieldTerm):
             acc.grad_t if moving else acc.grad,
         )
 
+    def evaluate_blocks(self, pos: np.ndarray, ctx: FieldContext, layout: GroupLayout) -> FieldEval:
+        n_rob = self.radius.shape[0]
+        pos = _check_pos(pos, n_rob, "ObstacleRepulsion")
+        b = pos.shape[0]
+        geo = ctx.obstacles
+        blocks = np.zeros((b, layout.total))
+        if geo is None:
+            return FieldEval(np.zeros(b), np.zeros((b, 2 * n_rob)), blocks)
+        dist, u, rho, m = _check_geometry(geo, b, n_rob)
+        if dist.shape[-1] == 0:
+            return FieldEval(np.zeros(b), np.zeros((b, 2 * n_rob)), blocks)
+        d = dist - self.radius[None, :, None]
+        u = np.where(m[..., None], u, 0.0)
+        p0, p1, p2 = firas(d, self.eta, self.d0, self.min_clearance)
+        p0, p1, p2 = np.where(m, p0, 0.0), np.where(m, p1, 0.0), np.where(m, p2, 0.0)
+        uu = u[..., :, None] * u[..., None, :]
+        inv_rho = np.where(np.isfinite(rho) & m, 1.0 / np.where(rho > 0, rho, np.inf), 0.0)
+        per = p2[..., None, None] * uu + (p1 * inv_rho)[..., None, None] * (_I2 - uu)
+        grad_t = None
+        if geo.velocity is not None:
+            w = np.where(m[..., None], np.asarray(geo.velocity, dtype=np.float64), 0.0)
+            grad_t = -np.einsum("bnkij,bnkj->bni", per, w).reshape(b, -1)
+        layout.add_robot_blocks(blocks, per.sum(axis=2))
+        grad = np.sum(p1[..., None] * u, axis=2)
+        return FieldEval(p0.sum(axis=(1, 2)), grad.reshape(b, -1), blocks, grad_t)
+
+    def accumulate_blocks(
+        self, pos: np.ndarray, ctx: FieldContext, acc: _Accumulator, layout: GroupLayout
+    ) -> None:
+        n_rob = self.radius.shape[0]
+        pos = _check_pos(pos, n_rob, "ObstacleRepulsion")
+        b = pos.shape[0]
+        geo = ctx.obstacles
+        if geo is None:
+            return
+        dist, u, rho, m = _check_geometry(geo, b, n_rob)
+        if dist.shape[-1] == 0:
+            return
+        moving = geo.velocity is not None
+        vel = np.ascontiguousarray(geo.velocity, dtype=np.float64) if moving else u
+        _jit.pick(_lk.obstacle_blocks_kernel, b)(
+            dist, u, rho, np.asarray(m, dtype=bool), self.radius, float(self.eta), float(self.d0),
+            float(self.min_clearance), vel, moving, acc.val, acc.grad, acc.hess, *layout.kernel_args(),
+            acc.grad_t if moving else acc.grad,
+        )  # fmt: skip
+
 
 @dataclass(frozen=True)
 class UniformField(FieldTerm):
@@ -789,6 +986,15 @@ class UniformField(FieldTerm):
         val = -np.einsum("n,bnd,bd->b", self.weights, pos, f)
         grad = -self.weights[None, :, None] * f[:, None, :]
         return FieldEval(val, grad.reshape(b, -1), np.zeros((b, 2 * n_rob, 2 * n_rob)))
+
+    def evaluate_blocks(self, pos: np.ndarray, ctx: FieldContext, layout: GroupLayout) -> FieldEval:
+        n_rob = self.weights.shape[0]
+        pos = _check_pos(pos, n_rob, "UniformField")
+        b = pos.shape[0]
+        f = _bcast("UniformField.force", self.force, (b, 2))
+        val = -np.einsum("n,bnd,bd->b", self.weights, pos, f)
+        grad = -self.weights[None, :, None] * f[:, None, :]
+        return FieldEval(val, grad.reshape(b, -1), np.zeros((b, layout.total)))
 
 
 # ----------------------------------------------------------------------------- internal fields
@@ -858,6 +1064,40 @@ class DisplacementFormation(FieldTerm):
             pos, self.edges, *params, acc.val, acc.grad, acc.hess
         )
 
+    def evaluate_blocks(self, pos: np.ndarray, ctx: FieldContext, layout: GroupLayout) -> FieldEval:
+        pos = _check_pos(pos, self.num_robots, "DisplacementFormation")
+        b, n_rob = pos.shape[0], self.num_robots
+        i, j = self.edges[:, 0], self.edges[:, 1]
+        rot = _rot(_bcast("DisplacementFormation.rotation", self.rotation, (b,)))
+        s = _bcast("DisplacementFormation.scale", self.scale, (b,))
+        off = _bcast("DisplacementFormation.offsets", self.offsets, (b, len(i), 2))
+        target = s[:, None, None] * np.einsum("bij,bej->bei", rot, off)
+        w = _bcast("DisplacementFormation.weights", self.weights, (b, len(i)))
+        r = pos[:, j] - pos[:, i] - target
+        val = 0.5 * np.sum(w * np.sum(r * r, axis=-1), axis=-1)
+        blocks = np.zeros((b, layout.total))
+        layout.add_pair_blocks(blocks, i, j, w[..., None, None] * _I2)
+        return FieldEval(val, _pair_grad_sparse(i, j, w[..., None] * r, n_rob), blocks)
+
+    def accumulate_blocks(
+        self, pos: np.ndarray, ctx: FieldContext, acc: _Accumulator, layout: GroupLayout
+    ) -> None:
+        pos = _check_pos(pos, self.num_robots, "DisplacementFormation")
+        b, ne = pos.shape[0], self.edges.shape[0]
+        params = _cached(
+            self,
+            ("bcast", b),
+            lambda: (
+                _bcast("DisplacementFormation.offsets", self.offsets, (b, ne, 2)),
+                _bcast("DisplacementFormation.weights", self.weights, (b, ne)),
+                _bcast("DisplacementFormation.scale", self.scale, (b,)),
+                _bcast("DisplacementFormation.rotation", self.rotation, (b,)),
+            ),
+        )
+        _jit.pick(_lk.displacement_blocks_kernel, b)(
+            pos, self.edges, *params, acc.val, acc.grad, acc.hess, *layout.kernel_args()
+        )
+
 
 @dataclass(frozen=True)
 class DistanceFormation(FieldTerm):
@@ -908,12 +1148,45 @@ class DistanceFormation(FieldTerm):
             pos, self.edges, *params, acc.val, acc.grad, acc.hess
         )
 
+    def evaluate_blocks(self, pos: np.ndarray, ctx: FieldContext, layout: GroupLayout) -> FieldEval:
+        pos = _check_pos(pos, self.num_robots, "DistanceFormation")
+        b, n_rob = pos.shape[0], self.num_robots
+        i, j = self.edges[:, 0], self.edges[:, 1]
+        w = _bcast("DistanceFormation.weights", self.weights, (b, len(i)))
+        d = _bcast("DistanceFormation.distances", self.distances, (b, len(i)))
+        e = pos[:, j] - pos[:, i]
+        q = np.sum(e * e, axis=-1) - d * d
+        ke = w[..., None, None] * (q[..., None, None] * _I2 + 2.0 * e[..., :, None] * e[..., None, :])
+        blocks = np.zeros((b, layout.total))
+        layout.add_pair_blocks(blocks, i, j, ke)
+        val = 0.25 * np.sum(w * q * q, axis=-1)
+        return FieldEval(val, _pair_grad_sparse(i, j, (w * q)[..., None] * e, n_rob), blocks)
+
+    def accumulate_blocks(
+        self, pos: np.ndarray, ctx: FieldContext, acc: _Accumulator, layout: GroupLayout
+    ) -> None:
+        pos = _check_pos(pos, self.num_robots, "DistanceFormation")
+        b, ne = pos.shape[0], self.edges.shape[0]
+        params = _cached(
+            self,
+            ("bcast", b),
+            lambda: (
+                _bcast("DistanceFormation.distances", self.distances, (b, ne)),
+                _bcast("DistanceFormation.weights", self.weights, (b, ne)),
+            ),
+        )
+        _jit.pick(_lk.distance_blocks_kernel, b)(
+            pos, self.edges, *params, acc.val, acc.grad, acc.hess, *layout.kernel_args()
+        )
+
 
 @dataclass(frozen=True)
 class RobotRepulsion(FieldTerm):
     """FIRAS repulsion on pairwise clearances d_ij = |x_j − x_i| − r_i − r_j (internal field).
 
-    ``pairs`` (E, 2) defaults to every pair.
+    ``pairs`` (E, 2) defaults to every pair (``None``: the list is built only where a dense
+    Hessian is asked for; the group blocks of the local scheme visit only the pairs within
+    d0 + r_i + r_j of each other, found on a grid, so a swarm's repulsion costs O(N)).
     """
 
     radius: np.ndarray
@@ -933,17 +1206,23 @@ class RobotRepulsion(FieldTerm):
                 f"eta={self.eta}, d0={self.d0}, min_clearance={self.min_clearance}"
             )
         n = r.shape[0]
-        if self.pairs is None:
-            ii, jj = np.triu_indices(n, 1)
-            pairs = np.stack([ii, jj], 1).astype(np.intp)
-        else:
-            pairs = _edges("RobotRepulsion.pairs", self.pairs, n)
-        object.__setattr__(self, "pairs", pairs)
+        if self.pairs is not None:
+            object.__setattr__(self, "pairs", _edges("RobotRepulsion.pairs", self.pairs, n))
+
+    @functools.cached_property
+    def pair_list(self) -> np.ndarray:
+        """(E, 2) the pairs the term sums over: ``pairs``, or every pair i < j."""
+        if self.pairs is not None:
+            return self.pairs
+        ii, jj = np.triu_indices(self.radius.shape[0], 1)
+        out = np.stack([ii, jj], 1).astype(np.intp)
+        out.setflags(write=False)
+        return out
 
     def evaluate(self, pos: np.ndarray, ctx: FieldContext) -> FieldEval:
         n_rob = self.radius.shape[0]
         pos = _check_pos(pos, n_rob, "RobotRepulsion")
-        i, j = self.pairs[:, 0], self.pairs[:, 1]
+        i, j = self.pair_list[:, 0], self.pair_list[:, 1]
         e = pos[:, j] - pos[:, i]
         dist = np.sqrt(np.sum(e * e, axis=-1))
         safe = np.where(dist > 0, dist, 1.0)
@@ -959,7 +1238,7 @@ class RobotRepulsion(FieldTerm):
         pos = _check_pos(pos, self.radius.shape[0], "RobotRepulsion")
         _jit.pick(_kernels.repulsion_kernel, pos.shape[0])(
             pos,
-            self.pairs,
+            self.pair_list,
             self.radius,
             float(self.eta),
             float(self.d0),
@@ -968,3 +1247,62 @@ class RobotRepulsion(FieldTerm):
             acc.grad,
             acc.hess,
         )
+
+    #: pairs evaluated at once by the numpy reference of the blocks (bounds its memory)
+    _CHUNK = 1 << 18
+
+    def evaluate_blocks(self, pos: np.ndarray, ctx: FieldContext, layout: GroupLayout) -> FieldEval:
+        n_rob = self.radius.shape[0]
+        pos = _check_pos(pos, n_rob, "RobotRepulsion")
+        b = pos.shape[0]
+        val = np.zeros(b)
+        grad = np.zeros((b, n_rob, 2))
+        blocks = np.zeros((b, layout.total))
+        pairs = self.pairs
+        if pairs is None:  # every pair, a chunk of rows of the upper triangle at a time
+            chunks = _upper_pair_chunks(n_rob, self._CHUNK)
+        else:
+            chunks = (pairs[k : k + self._CHUNK] for k in range(0, len(pairs), self._CHUNK))
+        for chunk in chunks:
+            i, j = chunk[:, 0], chunk[:, 1]
+            e = pos[:, j] - pos[:, i]
+            dist = np.sqrt(np.sum(e * e, axis=-1))
+            near = np.any(dist - self.radius[i] - self.radius[j] < self.d0, axis=0)
+            if not np.any(near):  # beyond d0 the FIRAS term is exactly zero
+                continue
+            i, j, e, dist = i[near], j[near], e[:, near], dist[:, near]
+            safe = np.where(dist > 0, dist, 1.0)
+            u = e / safe[..., None]
+            p0, p1, p2 = firas(dist - self.radius[i] - self.radius[j], self.eta, self.d0, self.min_clearance)
+            uu = u[..., :, None] * u[..., None, :]
+            ke = p2[..., None, None] * uu + (p1 / safe)[..., None, None] * (_I2 - uu)
+            ge = p1[..., None] * u
+            val += p0.sum(-1)
+            np.add.at(grad, (slice(None), j), ge)
+            np.add.at(grad, (slice(None), i), -ge)
+            layout.add_pair_blocks(blocks, i, j, ke)
+        return FieldEval(val, grad.reshape(b, -1), blocks)
+
+    def accumulate_blocks(
+        self, pos: np.ndarray, ctx: FieldContext, acc: _Accumulator, layout: GroupLayout
+    ) -> None:
+        pos = _check_pos(pos, self.radius.shape[0], "RobotRepulsion")
+        pairs = self.pairs if self.pairs is not None else np.zeros((0, 2), dtype=np.intp)
+        _jit.pick(_lk.repulsion_blocks_kernel, pos.shape[0])(
+            pos, pairs, self.pairs is None, self.radius, float(self.eta), float(self.d0),
+            float(self.min_clearance), acc.val, acc.grad, acc.hess, *layout.kernel_args(),
+        )  # fmt: skip
+
+
+def _upper_pair_chunks(n: int, chunk: int) -> Iterator[np.ndarray]:
+    """The pairs i < j of n robots in lexicographic order, in pieces of about ``chunk`` pairs."""
+    i0 = 0
+    while i0 < n - 1:
+        i1, count = i0, 0
+        while i1 < n - 1 and (count == 0 or count + (n - 1 - i1) <= chunk):
+            count += n - 1 - i1
+            i1 += 1
+        ii = np.concatenate([np.full(n - 1 - i, i) for i in range(i0, i1)])
+        jj = np.concatenate([np.arange(i + 1, n) for i in range(i0, i1)])
+        yield np.stack([ii, jj], 1).astype(np.intp)
+        i0 = i1

@@ -66,6 +66,9 @@ class LawParams:
     gauss_newton_tol: float = 1e-12
     rank_tol: float = 1e-9
     car_iterations: int = 60  # fixed-point iterations of a car's (speed, turn) pair, step 7
+    #: step 3 over the whole team ("global") or per constrained group on J's diagonal blocks
+    #: ("local", DESIGN §4 "Local scheme"; :mod:`formation_env.law.local`)
+    scheme: str = "global"
 
     def __post_init__(self) -> None:
         for name in ("dt", "tau", "mu_floor", "projection_tol", "gauss_newton_tol", "rank_tol"):
@@ -80,6 +83,8 @@ class LawParams:
             raise ShapeError(
                 f"LawParams.integrator: expected 'euler' or 'rk4', got {self.integrator!r}"
             )
+        if self.scheme not in ("global", "local"):
+            raise ShapeError(f"LawParams.scheme: expected 'global' or 'local', got {self.scheme!r}")
 
 
 def constraint_groups(
@@ -197,8 +202,14 @@ class FormationModel:
         )
 
     def project(self, pos: np.ndarray):
-        """Project ``pos`` (B, N, 2) onto the holonomic constraints; see :func:`project_positions`."""
+        """Project ``pos`` (B, N, 2) onto the holonomic constraints; see :func:`project_positions`
+        (in the local scheme group by group, which is the same projection: no constraint joins
+        two groups)."""
         p = self.params
+        if p.scheme == "local" and self.holonomic:
+            from formation_env.law import local
+
+            return local.project(self, pos)
         return project_positions(
             pos,
             self.mass_coord,
@@ -335,6 +346,10 @@ def _diagnose(
     geometry_fn: GeometryFn | None,
 ) -> Diagnosis:
     p = model.params
+    if p.scheme == "local":  # steps 1–3 per constrained group (DESIGN §4, "Local scheme")
+        from formation_env.law import local
+
+        return local.diagnose(model, fields, pos, t, geometry_fn)
     b, n_rob = pos.shape[:2]
     geo = None
     if geometry_fn is not None:
@@ -544,6 +559,10 @@ def _stage(
 ) -> _Stage:
     """Steps 1–7 of the law at one state: the velocity and turn rate to integrate over ``dt``."""
     p = model.params
+    if p.scheme == "local":  # steps 3 and 5 group by group, the rest unchanged
+        from formation_env.law import local
+
+        return local.stage(model, fields, pos, heading, t, lam, vel_override, geometry_fn, dt, diag)
     b, n_rob = pos.shape[:2]
     mc = model.mass_coord
     d = diag if diag is not None else _diagnose(model, fields, pos, t, geometry_fn)
@@ -728,6 +747,10 @@ def _law_step_free(model, state, lam, vel_override, terms, geometry_fn, diagnosi
 def _reproject(model, st: _Stage, vel_avg, pos, heading):
     """RK4's averaged velocity, projected back onto every velocity row at the step's start (in
     the first stage's metric) and saturated again: the velocity the step applies."""
+    if model.params.scheme == "local":
+        from formation_env.law import local
+
+        return local.reproject(model, st, vel_avg, pos, heading)
     b, n_rob = pos.shape[:2]
     plan = model._plan
     p = model.params

@@ -643,7 +643,7 @@ def test_robot_repulsion(pairs):
     radius = np.array([0.2, 0.35, 0.1, 0.25])
     pos = _pair_config(radius, seed=21)
     term = RobotRepulsion(radius, OBS_ETA, OBS_D0, pairs=pairs, min_clearance=OBS_DMIN)
-    ii, jj = term.pairs[:, 0], term.pairs[:, 1]
+    ii, jj = term.pair_list[:, 0], term.pair_list[:, 1]
     clear = np.linalg.norm(pos[:, jj] - pos[:, ii], axis=-1) - radius[ii] - radius[jj]
     assert np.any(clear < OBS_DMIN) and np.any((clear > OBS_DMIN) & (clear < OBS_D0))
     assert np.any(clear > OBS_D0)
