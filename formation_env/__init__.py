@@ -82,6 +82,7 @@ def warmup(
     else:
         configs = [load_config(name) for name in list_scenarios()]
         configs.append(load_config("corridor", {"observation.lidar.rays": 4}))  # the lidar kernels
+        configs.append(load_config("swarm", {"robots.count": 40}))  # large teams' neighbour grid
     for cfg in configs:
         for b in (1, batch):  # the serial and the parallel builds
             core = FormationCore(cfg, b)

@@ -308,15 +308,19 @@ class FormationParallelEnv(ParallelEnv):
         hres = float(out.holonomic_residual[0])
         vres = float(out.velocity_residual[0])
         success = bool(self._state.success[0])
-        # one row of values per agent, zipped with the keys: the same dicts as a literal per agent,
-        # at a third of the cost for a swarm of a thousand agents
-        keys = (*(f"reward_{k}" for k in terms), "holonomic_residual", "velocity_residual",
-                "clearance", "collisions", "saturation", "formation_error", "success")  # fmt: skip
-        n = len(clear)
-        cols = (*terms.values(), [hres] * n, [vres] * n, clear, coll, sat, ferr, [success] * n)
-        if index != list(range(n)):
-            cols = tuple([c[i] for i in index] for c in cols)
-        return {a: dict(zip(keys, row)) for a, row in zip(agents, zip(*cols))}
+        return {
+            a: {
+                **{f"reward_{k}": v[i] for k, v in terms.items()},
+                "holonomic_residual": hres,
+                "velocity_residual": vres,
+                "clearance": clear[i],
+                "collisions": int(coll[i]),
+                "saturation": sat[i],
+                "formation_error": ferr[i],
+                "success": success,
+            }
+            for a, i in zip(agents, index)
+        }
 
     # ------------------------------------------------------------------ extras
     def state(self) -> np.ndarray:

@@ -416,8 +416,8 @@ def _repulsion_blocks(pos, pairs, all_pairs, radius, eta, d0, dmin, val, grad, b
         for i in range(n):
             px[i] = pos[b, i, 0]
             py[i] = pos[b, i, 1]
-        if all_pairs:
-            ii, jj, ne = _near_all(px, py, radius, d0)
+        if all_pairs:  # a margin over d0: the FIRAS term itself decides which pairs count
+            ii, jj, ne = _near_all(px, py, radius, d0 * (1.0 + 1e-9) + 1e-12)
         else:
             ne = pairs.shape[0]
             ii = np.ascontiguousarray(pairs[:, 0])

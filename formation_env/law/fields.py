@@ -1259,11 +1259,17 @@ class RobotRepulsion(FieldTerm):
         grad = np.zeros((b, n_rob, 2))
         blocks = np.zeros((b, layout.total))
         pairs = self.pairs
-        if pairs is None:  # every pair, a chunk of rows of the upper triangle at a time
-            chunks = _upper_pair_chunks(n_rob, self._CHUNK)
+        if pairs is None:  # every pair within reach (with a margin: FIRAS decides), row by row
+            from formation_env.law.neighbours import close_pairs
+
+            reach = self.d0 * (1.0 + 1e-9) + 1e-12
+            near = [close_pairs(pos[r], self.radius, reach) for r in range(b)]
+            chunks = [np.unique(np.concatenate(near), axis=0)] if b > 1 else near
         else:
-            chunks = (pairs[k : k + self._CHUNK] for k in range(0, len(pairs), self._CHUNK))
+            chunks = [pairs[k : k + self._CHUNK] for k in range(0, len(pairs), self._CHUNK)]
         for chunk in chunks:
+            if len(chunk) == 0:
+                continue
             i, j = chunk[:, 0], chunk[:, 1]
             e = pos[:, j] - pos[:, i]
             dist = np.sqrt(np.sum(e * e, axis=-1))
@@ -1292,17 +1298,3 @@ class RobotRepulsion(FieldTerm):
             pos, pairs, self.pairs is None, self.radius, float(self.eta), float(self.d0),
             float(self.min_clearance), acc.val, acc.grad, acc.hess, *layout.kernel_args(),
         )  # fmt: skip
-
-
-def _upper_pair_chunks(n: int, chunk: int) -> Iterator[np.ndarray]:
-    """The pairs i < j of n robots in lexicographic order, in pieces of about ``chunk`` pairs."""
-    i0 = 0
-    while i0 < n - 1:
-        i1, count = i0, 0
-        while i1 < n - 1 and (count == 0 or count + (n - 1 - i1) <= chunk):
-            count += n - 1 - i1
-            i1 += 1
-        ii = np.concatenate([np.full(n - 1 - i, i) for i in range(i0, i1)])
-        jj = np.concatenate([np.arange(i + 1, n) for i in range(i0, i1)])
-        yield np.stack([ii, jj], 1).astype(np.intp)
-        i0 = i1

@@ -48,10 +48,12 @@ def close_pairs(points: np.ndarray, radius: np.ndarray | float = 0.0, reach: flo
             np.ascontiguousarray(pts[:, 0]), np.ascontiguousarray(pts[:, 1]), r, float(reach)
         )
     found = []
+    x, y = pts[:, 0], pts[:, 1]
     for i0 in range(0, n, _ROWS):
         i1 = min(n, i0 + _ROWS)
-        e = pts[None, :, :] - pts[i0:i1, None, :]  # e[a, j] = x_j − x_(i0 + a)
-        d = np.sqrt(np.sum(e * e, axis=-1))
+        ex = x[None, :] - x[i0:i1, None]  # e[a, j] = x_j − x_(i0 + a)
+        ey = y[None, :] - y[i0:i1, None]
+        d = np.sqrt(ex * ex + ey * ey)
         hit = d < reach + r[i0:i1, None] + r[None, :]
         hit &= np.arange(n)[None, :] > np.arange(i0, i1)[:, None]
         a, j = np.nonzero(hit)
