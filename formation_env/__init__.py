@@ -9,6 +9,7 @@ gym_env = gymnasium.make("formation_env/corridor-v0")  # one controller for the 
 
 from __future__ import annotations
 
+import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -61,6 +62,7 @@ def warmup(
     *,
     batch: int = 64,
     scenarios: Sequence[str | Path | Mapping[str, Any] | ScenarioConfig] | None = None,
+    processes: int | None = None,
 ) -> float:
     """Compile (or load from numba's disk cache) the kernels every scenario uses; returns seconds.
 
@@ -69,12 +71,13 @@ def warmup(
     several processes that would otherwise all compile at once (RLlib's env runners, pytest
     workers). ``scenarios`` limits it to the kernels those scenarios use (default: all shipped
     scenarios, plus lidar).
+
+    ``processes`` (default: 2 where the machine has 2 cores or more): the serial builds (one env)
+    are compiled here while a child process compiles the parallel builds (``batch`` envs) into the
+    same disk cache — two disjoint sets of kernels, so on 2 cores the cold compile takes about half
+    the time. Nothing is compiled twice except a few small helpers both builds inline.
     """
     import time
-
-    import numpy as np
-
-    from formation_env.envs.core import FormationCore
 
     t0 = time.perf_counter()
     if scenarios is not None:
@@ -82,15 +85,53 @@ def warmup(
     else:
         configs = [load_config(name) for name in list_scenarios()]
         configs.append(load_config("corridor", {"observation.lidar.rays": 4}))  # the lidar kernels
-    for cfg in configs:
+    from formation_env import _jit
+
+    if processes is None:
+        processes = min(2, os.cpu_count() or 1)
+    before = _jit.compiles
+    if processes >= 2 and _jit.enabled():
+        _warm(configs[:1], 1)  # a warm cache compiles nothing here: no child process needed then
+    if processes >= 2 and _jit.enabled() and _jit.compiles > before:
+        import json
+        import subprocess
+        import sys
+
+        payload = json.dumps([c.model_dump(mode="json") for c in configs])
+        code = "import sys, json, formation_env; formation_env._warm(json.loads(sys.stdin.read()), %d)" % batch
+        env = {**os.environ, "FORMATION_ENV_QUIET": "1"}  # this process has said it compiles
+        child = subprocess.Popen([sys.executable, "-c", code], stdin=subprocess.PIPE, text=True, env=env)
+        try:
+            child.stdin.write(payload)
+            child.stdin.close()
+            _warm(configs[1:], 1)
+        finally:
+            rc = child.wait()
+        if rc != 0:  # the child's failure is not fatal: compile its share here
+            _warm(configs, batch)
+    elif processes >= 2 and _jit.enabled():
+        _warm(configs[1:], 1)
+        _warm(configs, batch)
+    else:
         for b in (1, batch):  # the serial and the parallel builds
-            core = FormationCore(cfg, b)
-            state = core.initial_state([np.random.default_rng(k) for k in range(b)])
-            acts = np.zeros((b, core.num_robots, core.action_dim))
-            for _ in range(2):
-                state, _ = core.step(state, acts)
-                core.observe(state)
+            _warm(configs, b)
     return time.perf_counter() - t0
+
+
+def _warm(configs: Sequence[Any], batch: int) -> None:
+    """Run two steps and observations of each scenario at batch size ``batch`` (compiles its kernels)."""
+    import numpy as np
+
+    from formation_env.envs.core import FormationCore
+
+    for cfg in configs:
+        cfg = load_config(cfg) if not isinstance(cfg, ScenarioConfig) else cfg
+        core = FormationCore(cfg, batch)
+        state = core.initial_state([np.random.default_rng(k) for k in range(batch)])
+        acts = np.zeros((batch, core.num_robots, core.action_dim))
+        for _ in range(2):
+            state, _ = core.step(state, acts)
+            core.observe(state)
 
 
 def runtime_info() -> dict[str, Any]:

@@ -99,6 +99,8 @@ _quiet = os.environ.get("FORMATION_ENV_QUIET", "0") not in ("", "0")
 _announced = False
 _announce_lock = threading.Lock()
 _announce_stream = None  # where the notice goes (None: sys.stderr at the time)
+#: kernels of this package compiled in this process (disk-cache misses)
+compiles = 0
 
 
 def enabled() -> bool:
@@ -145,10 +147,12 @@ if _nb is not None:
         """Announces the first compilation (a disk-cache miss) of one of this package's kernels."""
 
         def on_start(self, event) -> None:
+            global compiles
             data = event.data or {}
             disp = data.get("dispatcher")
             mod = getattr(getattr(disp, "py_func", None), "__module__", "") or ""
             if mod.startswith("formation_env"):
+                compiles += 1
                 _announce()
 
         def on_end(self, event) -> None:

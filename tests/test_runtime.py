@@ -51,3 +51,22 @@ def test_set_quiet_switches_the_notice():
         assert _jit.set_quiet(previous) is True
     finally:
         _jit.set_quiet(previous)
+
+
+def test_warmup_compiles_both_builds_in_two_processes(tmp_path):
+    """From an empty cache, warmup(processes=2) leaves every kernel of the scenario cached: a
+    second process then compiles nothing (the child's parallel builds reached the disk cache)."""
+    env = dict(os.environ)
+    env["NUMBA_CACHE_DIR"] = str(tmp_path / "cache")
+    env.pop("FORMATION_ENV_QUIET", None)
+    code = (
+        "import formation_env; from formation_env import _jit;"
+        "formation_env.warmup(scenarios=['paper_circle'], processes=%d); print('compiled', _jit.compiles)"
+    )
+    first = subprocess.run([sys.executable, "-c", code % 2], env=env, capture_output=True, text=True, timeout=900)
+    assert first.returncode == 0, first.stderr
+    assert int(first.stdout.split()[-1]) > 0
+    assert first.stderr.count(_jit.COMPILE_MESSAGE) == 1  # the child is quiet
+    again = subprocess.run([sys.executable, "-c", code % 1], env=env, capture_output=True, text=True, timeout=900)
+    assert again.returncode == 0, again.stderr
+    assert int(again.stdout.split()[-1]) == 0, "the second run compiled kernels: the child's builds were not cached"
