@@ -98,7 +98,7 @@ def warmup(
         import sys
 
         payload = json.dumps([c.model_dump(mode="json") for c in configs])
-        code = "import sys, json, formation_env; formation_env._warm(json.loads(sys.stdin.read()), %d)" % batch
+        code = f"import sys, json, formation_env; formation_env._warm(json.loads(sys.stdin.read()), {batch})"
         env = {**os.environ, "FORMATION_ENV_QUIET": "1"}  # this process has said it compiles
         child = subprocess.Popen([sys.executable, "-c", code], stdin=subprocess.PIPE, text=True, env=env)
         try:
