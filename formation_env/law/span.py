@@ -29,7 +29,7 @@ import numpy as np
 
 from formation_env import _jit
 from formation_env.errors import ShapeError
-from formation_env.law import _kernels
+from formation_env.law import _eig, _kernels
 from formation_env.law._checks import as_float_array, check_positive
 
 __all__ = ["Span", "span_direction", "span_modes", "tangent_basis"]
@@ -104,8 +104,14 @@ def _coord_mass(mass: np.ndarray, b: int, n: int) -> np.ndarray:
 
 
 def _span_compiled(grad, hess, mc, mu_floor, tau, grad_t, want_modes=False):
-    """The T = I case by the compiled kernel (inputs already checked): (h, mu, modes or None)."""
+    """The T = I case by the compiled kernel (inputs already checked): (h, mu, modes or None);
+    above the eigensolver's crossover (:mod:`formation_env.law._eig`) by LAPACK."""
     b, n = grad.shape
+    if _eig.use_lapack(n):
+        mu, modes = _free_modes(hess, np.broadcast_to(mc, (b, n)), _eig.lapack_eigh)
+        q = grad / tau if grad_t is None else grad / tau + grad_t
+        h = _weighted(q, modes, np.maximum(np.abs(mu), mu_floor))
+        return h, mu, (modes if want_modes else None)
     h = np.empty((b, n))
     mu = np.empty((b, n))
     modes = np.empty((b, n, n)) if want_modes else np.empty((1, 1, 1))
@@ -122,11 +128,11 @@ def _weighted(q: np.ndarray, modes: np.ndarray, curv: np.ndarray) -> np.ndarray:
     return -np.einsum("bnm,bm->bn", modes, coef)
 
 
-def _free_modes(hess: np.ndarray, mc: np.ndarray):
+def _free_modes(hess: np.ndarray, mc: np.ndarray, eigh=np.linalg.eigh):
     """Modes of the pencil (J, M) in the whole space: μ (B, n) ascending, U (B, n, n), UᵀMU = I."""
     s = 1.0 / np.sqrt(mc)
     c = s[:, :, None] * hess * s[:, None, :]
-    mu, w = np.linalg.eigh(0.5 * (c + c.transpose(0, 2, 1)))
+    mu, w = eigh(0.5 * (c + c.transpose(0, 2, 1)))
     return mu, s[:, :, None] * w
 
 

@@ -1,0 +1,90 @@
+"""Which symmetric eigensolver for which size (issue 15 item 2).
+
+The package's own solver (:func:`formation_env.law._kernels._sym_eig`, EISPACK's tred2/tql2
+compiled per batch row) beats LAPACK on the small matrices of a team: no workspace queries, no
+copies, nothing to dispatch. Its O(n³) loops are scalar, though, and from a few dozen
+coordinates LAPACK (``numpy.linalg.eigh``: blocked Householder reduction and divide and conquer)
+is faster: measured on a 2-core machine, 2.7 against 7.8 µs at n = 6, 143 against 130 µs at
+n = 40, 33 against 7 ms at n = 200 (``benchmarks/bench_eig.py`` prints the table and the
+crossover). :data:`EIG_CROSSOVER` is that crossover; :func:`sym_eig_auto` and the span's T = I
+path (:func:`formation_env.law.span._span_compiled`) dispatch on it, so the compiled path and the
+large-matrix path share one rule. Code that needs an eigensolver inside a compiled kernel (small
+constrained blocks) calls ``_sym_eig`` directly and should keep below the crossover.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import glob
+import os
+
+import numpy as np
+
+from formation_env import _jit
+from formation_env.law import _kernels
+
+__all__ = ["EIG_CROSSOVER", "lapack_eigh", "sym_eig_auto", "use_lapack"]
+
+#: matrices of more rows than this go to LAPACK (numpy.linalg.eigh); re-measure with
+#: ``python benchmarks/bench_eig.py`` when either solver changes
+EIG_CROSSOVER = 40
+
+
+def _openblas_local_threads():
+    """numpy's OpenBLAS ``openblas_set_num_threads_local`` (OpenBLAS ≥ 0.3.27: per calling thread,
+    returns the previous count), or ``None`` where numpy links another BLAS."""
+    libs = os.path.join(os.path.dirname(np.__file__), os.pardir, "numpy.libs")
+    for path in sorted(glob.glob(os.path.join(libs, "*openblas*"))):
+        try:
+            fn = ctypes.CDLL(path).openblas_set_num_threads_local
+        except (OSError, AttributeError):
+            continue
+        fn.argtypes, fn.restype = [ctypes.c_int], ctypes.c_int
+        return fn
+    return None
+
+
+_set_local_threads = _openblas_local_threads()
+
+
+def lapack_eigh(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``numpy.linalg.eigh`` with numpy's BLAS on one thread for the call (where it can be told so).
+
+    The package's parallelism is numba's; BLAS threads beside it (or beside other processes on a
+    shared machine) oversubscribe the cores: measured on a loaded 2-core machine, n = 30 took
+    32 ms with OpenBLAS's default threads and 0.1 ms on one.
+    """
+    if _set_local_threads is None:
+        return np.linalg.eigh(a)
+    before = _set_local_threads(1)
+    try:
+        return np.linalg.eigh(a)
+    finally:
+        _set_local_threads(before)
+
+
+def use_lapack(n: int) -> bool:
+    """Whether an n × n symmetric eigenproblem goes to LAPACK (else the compiled tred2/tql2)."""
+    return n > EIG_CROSSOVER or not _jit.enabled()
+
+
+def _eig_rows(a, w, v):  # pragma: no cover - compiled
+    nb, n = a.shape[0], a.shape[1]
+    for b in _jit.prange(nb):
+        _kernels._sym_eig(a[b], w[b], v[b], np.empty(n))
+
+
+_eig_kernel = _jit.kernel(_eig_rows)
+
+
+def sym_eig_auto(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Eigenvalues (B, n) ascending and orthonormal eigenvectors (B, n, n) (columns) of the
+    symmetric matrices ``a`` (B, n, n), by the solver that is faster at this size."""
+    a = np.ascontiguousarray(a, dtype=np.float64)
+    b, n = a.shape[0], a.shape[-1]
+    if use_lapack(n):
+        return lapack_eigh(a)
+    w, v = np.empty((b, n)), np.empty((b, n, n))
+    _jit.pick(_eig_kernel, b)(a, w, v)
+    return w, v
+

@@ -1,0 +1,69 @@
+"""The eigensolver chosen by size (``formation_env.law._eig``): the compiled tred2/tql2 below the
+crossover, LAPACK above, one BLAS thread per LAPACK call; the span's T = I path on either side
+equals the numpy reference."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from formation_env import _jit
+from formation_env.law import _eig, span_direction
+
+RNG = np.random.default_rng(3)
+
+
+@pytest.mark.parametrize("n", [3, _eig.EIG_CROSSOVER, _eig.EIG_CROSSOVER + 1, 90])
+@pytest.mark.parametrize("b", [1, 70])
+def test_sym_eig_auto_is_an_eigendecomposition(n, b):
+    a = RNG.normal(size=(b, n, n))
+    a = a + a.transpose(0, 2, 1)
+    w, v = _eig.sym_eig_auto(a)
+    np.testing.assert_allclose(w, np.linalg.eigvalsh(a), rtol=1e-11, atol=1e-11)
+    assert np.all(np.diff(w, axis=1) >= 0)
+    np.testing.assert_allclose(v.transpose(0, 2, 1) @ v, np.broadcast_to(np.eye(n), (b, n, n)), atol=1e-11)
+    np.testing.assert_allclose(a @ v, v * w[:, None, :], atol=1e-10 * (1 + np.abs(w).max()))
+
+
+def test_the_crossover_picks_the_solver(monkeypatch):
+    assert not _eig.use_lapack(_eig.EIG_CROSSOVER) or not _jit.enabled()
+    assert _eig.use_lapack(_eig.EIG_CROSSOVER + 1)
+    monkeypatch.setattr(_jit, "_enabled", False)
+    assert _eig.use_lapack(4)  # the numpy reference is LAPACK at every size
+
+
+@pytest.mark.skipif(_eig._set_local_threads is None, reason="numpy's BLAS is not OpenBLAS")
+def test_lapack_runs_on_one_blas_thread_and_restores_the_count():
+    seen = []
+    real = _eig._set_local_threads
+
+    def spy(k):
+        prev = real(k)
+        seen.append((k, prev))
+        return prev
+
+    outer = real(3)  # this thread's count before: 3
+    try:
+        _eig._set_local_threads = spy
+        _eig.lapack_eigh(np.eye(5)[None])
+    finally:
+        _eig._set_local_threads = real
+        back = real(outer)
+    assert seen == [(1, 3), (3, 1)] and back == 3
+
+
+@pytest.mark.skipif(not _jit.enabled(), reason="numba kernels switched off")
+@pytest.mark.parametrize("n", [_eig.EIG_CROSSOVER, 2 * _eig.EIG_CROSSOVER])
+def test_span_on_either_side_of_the_crossover_matches_numpy(monkeypatch, n):
+    b = 4
+    a = RNG.normal(size=(b, n, n))
+    h = a + a.transpose(0, 2, 1)
+    g = RNG.normal(size=(b, n))
+    m = RNG.uniform(0.5, 3.0, (b, n // 2))
+    gt = RNG.normal(size=(b, n))
+    got = span_direction(g, h, m, mu_floor=0.05, tau=0.7, grad_t=gt)
+    monkeypatch.setattr(_jit, "_enabled", False)
+    want = span_direction(g, h, m, mu_floor=0.05, tau=0.7, grad_t=gt)
+    scale = 1 + np.abs(want[0]).max()
+    np.testing.assert_allclose(got[0], want[0], rtol=1e-9, atol=1e-9 * scale)
+    np.testing.assert_allclose(got[1], want[1], rtol=1e-10, atol=1e-10)
