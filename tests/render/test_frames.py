@@ -88,10 +88,15 @@ def _pymunk_distance(env, t, pts, moving_only=False):
 )
 def test_obstacles_are_drawn_where_pymunk_says(name, t):
     env, states = rollout(name, 0)
-    r = Renderer(env.core, size=(400, 400), overlays="none", trail_length=0)
+    # the swarm's course is laid out for 1,000 robots (40 m): frame its pillars, and put its 20
+    # robots 10 m on from their spawn, in front of them
+    bounds = (-1.0, -6.0, 14.0, 6.0) if name == "swarm" else None
+    r = Renderer(env.core, size=(400, 400), overlays="none", trail_length=0, bounds=bounds)
     core = env.core
     # robots at their nominal spawn, clear of every obstacle
-    state = with_positions(states[0][0], core.scenario.nominal_spawn, t=t)
+    spawn = core.scenario.nominal_spawn + (np.array([10.0, 0.0]) if name == "swarm" else 0.0)
+    assert core.world.clearance(spawn[None], np.full(1, t)).min() > 0
+    state = with_positions(states[0][0], spawn, t=t)
     frame = r.render(state, {})
     cam = r.camera
     rows, cols = np.mgrid[1:400:3, 1:400:3]
