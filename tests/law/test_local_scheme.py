@@ -516,3 +516,25 @@ def test_local_step_kernels_match_the_numpy_reference(monkeypatch):
 def test_scheme_is_validated():
     with pytest.raises(ShapeError, match=r"LawParams\.scheme: expected 'global' or 'local', got 'block'"):
         LawParams(scheme="block")
+
+
+def test_the_team_saturation_safeguard_is_the_global_one():
+    # robot 0 descends fast and is slowed hardest by its speed limit; robot 1, stiffly attracted
+    # and turned by λ almost half a turn, climbs at a speed under its limit: per-group factors
+    # would make the team climb (qᵀẊ: −1600 + 47.5 before, −20 + 47.5 after), so both schemes give
+    # every robot the smallest factor (robot 2 on a circle: not a free team)
+    mass = np.ones(3)
+    goal = GoalAttraction(1.0, StaticTarget(np.array([0.0, 0.0])), np.zeros((3, 2)), weights=np.array([1.0, 200.0, 1.0]))
+    veh = VehicleSpec.uniform(3, v_max=0.5)
+    cons = (CircleConstraint(2, np.array([50.0, 0.0]), 1.0),)
+    pos = np.array([[[20.0, 0.0], [0.0, 0.25], [51.0, 0.0]]])
+    lam = lambda_blocks(np.ones((1, 3)), np.array([[0.0, 0.9 * np.pi, 0.0]]))
+    out = {}
+    for scheme in ("global", "local"):
+        model = FormationModel(mass, (goal,), cons, (), veh, LawParams(tau=0.5, scheme=scheme))
+        out[scheme] = law_step(model, LawState.at_rest(pos), lam=lam)
+    sat = out["local"][1].saturation[0]
+    assert np.allclose(sat, sat.min()) and sat.min() < 0.1  # the safeguard acted
+    _assert_steps_equal(out["global"], out["local"], 1e-12)
+    q = goal.weights[:, None] * pos[0] / 0.5
+    assert float(np.sum(q * out["local"][1].vel[0])) <= 0.0
