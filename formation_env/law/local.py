@@ -48,7 +48,17 @@ from formation_env.law.constraints import _holonomic_stack
 from formation_env.law.fields import FieldContext, FieldEval, evaluate_field_blocks
 from formation_env.law.projection import PositionProjection, project_positions
 from formation_env.law.span import Span, _span_modes
-from formation_env.law.vehicles import VehicleSpec
+from formation_env.law.step import (
+    Diagnosis,
+    FormationModel,
+    _check_geometry_output,
+    _keep_descent,
+    _project,
+    _Stage,
+    _stage,
+    velocity_residual,
+)
+from formation_env.law.vehicles import VehicleSpec, speed_limits
 
 __all__ = ["LocalSpan", "group_layout", "local_plan", "robot_curvature"]
 
@@ -100,7 +110,7 @@ class _Template:
     multiplier columns of step 5, ``groups`` (K,) group labels."""
 
     robots: np.ndarray
-    model: object  # FormationModel (imported lazily: step imports this module's callers)
+    model: FormationModel  # one group of the structure, its robots relabelled, global scheme
     coords: np.ndarray
     hrows: np.ndarray
     mcols: np.ndarray
@@ -148,8 +158,6 @@ def local_plan(model) -> LocalPlan:
 
 
 def _build_plan(model) -> LocalPlan:
-    from formation_env.law.step import FormationModel
-
     n = model.num_robots
     layout = GroupLayout(model.groups)
     # rows of the team's stacks, constraint by constraint (the global scheme's order)
@@ -322,8 +330,6 @@ def _spans(model, plan: LocalPlan, fe: FieldEval, pos: np.ndarray) -> tuple:
 def diagnose(model, fields, pos: np.ndarray, t: np.ndarray, geometry_fn):
     """Steps 1–3 in the local scheme: a :class:`~formation_env.law.step.Diagnosis` whose fields
     hold the group blocks (B, H) in ``hess`` and whose span is a :class:`LocalSpan`."""
-    from formation_env.law.step import Diagnosis, _check_geometry_output
-
     plan = local_plan(model)
     b, n_rob = pos.shape[:2]
     geo = None
@@ -384,9 +390,14 @@ class _Parts:
     stages: tuple
 
 
-def _sub_diagnosis(plan, tp, span, jac_t, fe: FieldEval, b: int):
-    from formation_env.law.step import Diagnosis
+@dataclass(frozen=True)
+class _LocalStage(_Stage):
+    """The team's stage in the local scheme, with its groups' stages (``parts``)."""
 
+    parts: _Parts = _Parts(())
+
+
+def _sub_diagnosis(plan, tp, span, jac_t, fe: FieldEval, b: int):
     bk = b * tp.count
     sub_fe = FieldEval(
         np.zeros(bk),
@@ -400,8 +411,6 @@ def _sub_diagnosis(plan, tp, span, jac_t, fe: FieldEval, b: int):
 def stage(model, fields, pos, heading, t, lam, vel_override, geometry_fn, dt, diag=None):
     """Steps 1–7 at one state in the local scheme (see the module docstring); returns the
     global scheme's ``_Stage`` for the team, with the groups' own stages attached."""
-    from formation_env.law.step import _stage
-
     plan = local_plan(model)
     b, n_rob = pos.shape[:2]
     d = diag if diag is not None else diagnose(model, fields, pos, t, geometry_fn)
@@ -453,8 +462,6 @@ def _team_descent(plan, stages, pos, vel, sat, vres, q):
     """Step 6's safeguard on the whole team (``step._keep_descent``): each group's stage saturated
     it by one factor s_G; where that turns a descending team (qᵀẊ ≤ 0 before saturation) into a
     climbing one, every robot of that row takes the row's smallest factor instead."""
-    from formation_env.law.step import velocity_residual
-
     b = vel.shape[0]
     v = vel.reshape(b, -1)
     after = np.einsum("bn,bn->b", q, v)
@@ -486,9 +493,6 @@ def reproject(model, st, vel_avg, pos, heading):
     """RK4's re-projection (``step._reproject``): the averaged velocity projected back onto
     every velocity row group by group (in each group's first-stage metric), then saturated by
     group with step 6's safeguard on the whole team."""
-    from formation_env.law.step import _keep_descent, _project, velocity_residual
-    from formation_env.law.vehicles import speed_limits
-
     plan = local_plan(model)
     p = model.params
     b, n_rob = pos.shape[:2]
@@ -544,28 +548,3 @@ def project(model, pos: np.ndarray) -> PositionProjection:
         res = np.maximum(res, pr.residual.reshape(b, k).max(axis=1))
         iters = np.maximum(iters, pr.iterations.reshape(b, k).max(axis=1))
     return PositionProjection(out, res, iters)
-
-
-def _local_stage_class():
-    from formation_env.law.step import _Stage
-
-    @dataclass(frozen=True)
-    class _LocalStage(_Stage):
-        parts: _Parts = _Parts(())
-
-    return _LocalStage
-
-
-class _Lazy:
-    """``_LocalStage`` is a subclass of step's ``_Stage``, defined on first use (step imports
-    this module lazily, so this one cannot import step at its top)."""
-
-    cls = None
-
-    def __call__(self, *args):
-        if _Lazy.cls is None:
-            _Lazy.cls = _local_stage_class()
-        return _Lazy.cls(*args)
-
-
-_LocalStage = _Lazy()
