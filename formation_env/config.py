@@ -268,6 +268,93 @@ ObstacleConfig = Annotated[
 ]
 
 
+# ----------------------------------------------------------------------------- procedural layouts
+
+Range = Annotated[list[NonNegFloat], Field(min_length=2, max_length=2)]
+Count = Annotated[list[Annotated[int, Field(ge=0, le=64)]], Field(min_length=2, max_length=2)]
+Fraction = Annotated[list[Annotated[float, Field(ge=0, le=1)]], Field(min_length=2, max_length=2)]
+Angle = Annotated[float, Field(ge=0, le=math.pi)]
+
+
+def _ordered_pair(v: list, what: str) -> list:
+    if v[0] > v[1]:
+        raise ValueError(f"{what} must be [min, max] with min <= max, got {v}")
+    return v
+
+
+class _Family(_Strict):
+    @field_validator("*")
+    @classmethod
+    def _ranges(cls, v: Any, info: Any) -> Any:
+        if isinstance(v, list) and len(v) == 2 and all(isinstance(x, int | float) for x in v):
+            return _ordered_pair(v, info.field_name)
+        return v
+
+
+class TrapsConfig(_Family):
+    """U-, L- and V-shaped traps across the line from the spawn to the goal, opening toward the
+    spawn (see :mod:`formation_env.envs.procedural`)."""
+
+    count: Count = [1, 1]
+    kinds: list[Literal["u", "l", "v"]] = Field(default=["u", "l", "v"], min_length=1)
+    width: Range = [2.2, 3.4]  # opening width across the trap [m]
+    depth: Range = [1.2, 2.0]  # arm length, opening to back wall [m]
+    thickness: PosFloat = 0.15
+    along: Fraction = [0.35, 0.65]  # back wall's position, fraction of the spawn-goal distance
+    across: Annotated[list[Real], Field(min_length=2, max_length=2)] = [-0.5, 0.5]  # [m]
+    orientation: Angle = 0.5  # largest turn of the opening away from facing the spawn [rad]
+
+
+class PillarsConfig(_Family):
+    """Circular pillars scattered over the arena between the spawn and the goal."""
+
+    count: Count = [0, 4]
+    radius: Range = [0.15, 0.3]
+    along: Fraction = [0.15, 0.9]
+
+
+class WallsConfig(_Family):
+    """Walls across the arena, from side to side, each with one gap at a random place."""
+
+    count: Count = [0, 0]
+    gap: Range = [1.2, 2.0]  # width of the opening [m]
+    thickness: PosFloat = 0.15
+    along: Fraction = [0.25, 0.75]
+    angle: Angle = 0.3  # largest tilt away from perpendicular to the spawn-goal line [rad]
+
+
+class LayoutConfig(_Strict):
+    """Obstacles drawn per episode (``kind: procedural``) inside a walled arena.
+
+    At every reset a layout seed is drawn from the episode's generator — an odd number for
+    ``split: heldout``, an even one for ``split: train`` — and the layout is a pure function
+    of it (and of ``seed_offset``). Fixed ``obstacles`` of the scenario are added to every
+    layout. Every layout leaves a free path from the spawn to the goal (checked on a grid) and
+    no obstacle within ``keepout`` of the spawn area or the goal slots.
+    """
+
+    kind: Literal["procedural"]
+    arena: Box4  # xmin ymin xmax ymax: inner faces of the arena walls
+    arena_thickness: PosFloat = 0.1
+    traps: TrapsConfig = TrapsConfig()
+    pillars: PillarsConfig = PillarsConfig()
+    walls: WallsConfig = WallsConfig()
+    density: Annotated[float, Field(ge=0, le=8)] = 1.0  # multiplies every family's count
+    keepout: NonNegFloat = 0.3  # free margin around the spawn area and the goal slots [m]
+    path_clearance: PosFloat | None = None  # default: the largest robot radius + 0.05 [m]
+    check_resolution: Annotated[float, Field(ge=0.02, le=1.0)] = 0.1
+    max_attempts: Annotated[int, Field(ge=1, le=1000)] = 30
+    seed_offset: Annotated[int, Field(ge=0, le=2**62)] = 0
+    split: Literal["heldout", "train"] = "heldout"
+
+    @field_validator("arena")
+    @classmethod
+    def _arena(cls, v: list[float]) -> list[float]:
+        if not (v[0] < v[2] and v[1] < v[3]):
+            raise ValueError("arena must be [xmin, ymin, xmax, ymax] with xmin < xmax and ymin < ymax")
+        return v
+
+
 # ----------------------------------------------------------------------------- goal, fields, law
 
 
@@ -411,6 +498,7 @@ class ScenarioConfig(_Strict):
     formation: FormationConfig = FormationConfig()
     constraints: list[ConstraintConfig] = []
     obstacles: list[ObstacleConfig] = []
+    layout: LayoutConfig | None = None  # per-episode obstacles (procedural layouts)
     goal: GoalConfig = GoalConfig()
     fields: FieldsConfig = FieldsConfig()
     law: LawConfig = LawConfig()
@@ -460,6 +548,18 @@ class ScenarioConfig(_Strict):
                 raise ValueError("reward.progress_metric: 'geodesic' needs a fixed goal (goal.type: point)")
             if any(o.motion is not None for o in self.obstacles):
                 raise ValueError("reward.progress_metric: 'geodesic' needs static obstacles (one has a motion)")
+        if self.layout is not None:
+            lay = self.layout
+            x0, y0, x1, y1 = lay.arena
+            if self.goal.type != "point":
+                raise ValueError("layout: procedural layouts need a fixed goal (goal.type: point)")
+            if any(o.motion is not None for o in self.obstacles):
+                raise ValueError("layout: procedural layouts take static obstacles only (one has a motion)")
+            for what, (px, py) in (("robots.spawn.center", r.spawn.center), ("goal.point", self.goal.point)):
+                if not (x0 < px < x1 and y0 < py < y1):
+                    raise ValueError(f"layout.arena: {what} {[px, py]} lies outside the arena {lay.arena}")
+            if math.dist(r.spawn.center, self.goal.point) == 0:
+                raise ValueError("layout: the spawn centre and the goal coincide")
         if isinstance(self.goal.robots, list):
             if not self.goal.robots:
                 raise ValueError("goal.robots: must list at least one robot (or be 'all')")

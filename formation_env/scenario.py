@@ -212,7 +212,7 @@ class Scenario:
                 )
         static: list[FieldTerm] = []
         fc = cfg.fields
-        if fc.obstacle is not None and cfg.obstacles:
+        if fc.obstacle is not None and (cfg.obstacles or cfg.layout is not None):
             static.append(
                 ObstacleRepulsion(
                     fc.obstacle.eta, fc.obstacle.d0, radius, fc.obstacle.min_clearance

@@ -182,15 +182,30 @@ class FormationCore:
         sc = self.scenario
         self.num_robots = n = sc.num_robots
         self.model = sc.model
+        #: procedural layouts (``config.layout``): the generator, and each row's layout seed and
+        #: layout (redrawn at every reset of the row); None for fixed obstacles
+        self.procedural = None
+        self.layout_seeds = np.full(self.num_envs, -1, dtype=np.int64)
+        self.row_layouts: list[Any] = [None] * self.num_envs
         try:
             specs = obstacle_specs(config)
-            self.world = World(specs, sc.radius, self.num_envs, skin=config.world.skin)
-            # one row at t = 0 to check spawns (each reset row is drawn on its own)
-            self._spawn_world = (
-                self.world
-                if self.num_envs == 1
-                else World(specs, sc.radius, 1, skin=config.world.skin)
-            )
+            if config.layout is not None:
+                from formation_env.envs.procedural import LayoutGenerator
+                from formation_env.envs.row_worlds import RowWorlds
+
+                self.procedural = LayoutGenerator(config, sc.slots, sc.nominal_spawn, sc.radius, specs)
+                self.world = RowWorlds(
+                    self.procedural.base, sc.radius, self.num_envs, skin=config.world.skin
+                )
+                self._spawn_world = self.world.row(0)
+            else:
+                self.world = World(specs, sc.radius, self.num_envs, skin=config.world.skin)
+                # one row at t = 0 to check spawns (each reset row is drawn on its own)
+                self._spawn_world = (
+                    self.world
+                    if self.num_envs == 1
+                    else World(specs, sc.radius, 1, skin=config.world.skin)
+                )
             self._spawn_world.check_spawn(sc.nominal_spawn[None], np.zeros(1))
         except ConfigError:
             raise
@@ -200,7 +215,7 @@ class FormationCore:
         self._obstacle_reach = (
             rep.d0 if rep is not None else 1.0
         )  # FIRAS influence on the clearance
-        self._needs_geometry = bool(config.obstacles) and rep is not None
+        self._needs_geometry = bool(config.obstacles or config.layout) and rep is not None
         # the world's own answers need no re-checking by the law: trusted geometry functions for
         # the batch and for one row (partial re-diagnosis at resets)
         self._geo_fn = self._row_geo_fn = None
@@ -228,7 +243,11 @@ class FormationCore:
         self.max_cycles = config.episode.max_cycles
         self._field_cache: tuple[bytes, tuple] | None = None
         self._geodesic = None
-        if config.reward.progress_metric == "geodesic":
+        if config.reward.progress_metric == "geodesic" and self.procedural is not None:
+            from formation_env.envs.geodesic import RowGeodesicFields
+
+            self._geodesic = RowGeodesicFields(self.num_envs)  # one field per row's layout
+        elif config.reward.progress_metric == "geodesic":
             from formation_env.envs.geodesic import geodesic_field
 
             goal = np.asarray(config.goal.point, dtype=np.float64)
@@ -248,6 +267,8 @@ class FormationCore:
     # ------------------------------------------------------------------ helpers
     def _arena_bounds(self) -> tuple[float, float, float, float]:
         """The render bounds, or a box around spawn, goal and obstacles with a margin."""
+        if self.config.layout is not None:
+            return tuple(self.config.layout.arena)
         if self.config.render.bounds is not None:
             return tuple(self.config.render.bounds)
         pts = [
@@ -324,7 +345,7 @@ class FormationCore:
         ``state``'s diagnosis, which is of the same state (a batch row never depends on another)."""
         b = law.pos.shape[0]
         diag = state.diag
-        if diag is None or idx.size * 32 > b or self.mode == "shaping":
+        if diag is None or idx.size * 32 > b or self.mode == "shaping" or self.procedural is not None:
             return self._diagnose(law, goal, shift, stiff)
         geo_fn = self._row_geo_fn  # the one-row world answers for one row at a time
         h, mu, curv = state.h.copy(), state.mu.copy(), state.local_curv.copy()
@@ -405,8 +426,35 @@ class FormationCore:
         )
         return self.reset(blank, np.ones(b, dtype=bool), rngs)
 
-    def _sample_row(self, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _draw_layout(self, b: int, rng: np.random.Generator) -> None:
+        """Row ``b``'s new procedural layout: a seed from ``rng`` in the config's split, its
+        obstacles in the row's world and, for the geodesic reward, its distance field."""
+        from formation_env.envs.procedural import draw_layout_seed
+
+        seed = draw_layout_seed(rng, self.config.layout.split)
+        layout = self.procedural.generate(seed)
+        world = self.world.set_row(b, self.procedural.base + layout.specs)
+        self.layout_seeds[b] = seed
+        self.row_layouts[b] = layout
+        if self._geodesic is not None:
+            from formation_env.envs.geodesic import geodesic_field
+
+            self._geodesic.set_row(
+                b,
+                geodesic_field(
+                    world.table,
+                    np.asarray(self.config.goal.point, dtype=np.float64),
+                    self._arena_bounds(),
+                    self.config.reward.geodesic_resolution,
+                    0.5 * float(self.scenario.radius.max()),
+                ),
+            )
+
+    def _sample_row(
+        self, rng: np.random.Generator, b: int | None = None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         cfg = self.config
+        spawn_world = self._spawn_world if self.procedural is None or b is None else self.world.row(b)
         sp = cfg.robots.spawn
         sc = self.scenario
         n = self.num_robots
@@ -427,7 +475,7 @@ class FormationCore:
             except FormationError as exc:
                 last_err = exc
                 continue
-            clear = self._spawn_world.clearance(pos[None], np.zeros(1))[0]
+            clear = spawn_world.clearance(pos[None], np.zeros(1))[0]
             if np.all(clear > 1e-3) and self._robots_apart(pos):
                 break
         else:
@@ -465,7 +513,9 @@ class FormationCore:
         vel = state.law.vel.copy()
         goal = state.goal.copy()
         for b in idx:
-            pos[b], heading[b], goal[b] = self._sample_row(rngs[b])
+            if self.procedural is not None:
+                self._draw_layout(b, rngs[b])
+            pos[b], heading[b], goal[b] = self._sample_row(rngs[b], b)
             t[b] = 0.0
             vel[b] = 0.0
         shift = state.shift.copy()

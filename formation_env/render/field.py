@@ -143,6 +143,9 @@ class FieldMap:
     def key(self, goal: np.ndarray, t: float) -> bytes:
         """What the field depends on now: the goal point and, if any, moving obstacles' poses."""
         parts = [np.asarray(goal, dtype=np.float64).tobytes()]
+        seeds = getattr(self.core, "layout_seeds", None)  # procedural layouts: row 0's obstacles
+        if seeds is not None:
+            parts.append(np.asarray(seeds[:1]).tobytes())
         if self._movers:
             parts.append(self.core.world.part_displacement(float(t))[0].tobytes())  # type: ignore[attr-defined]
         return b"".join(parts)

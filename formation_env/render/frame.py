@@ -308,7 +308,8 @@ class Renderer:
         world = core.world
         sc = core.scenario
         moving_elements = {e for e, el in enumerate(world.elements) if el.motion.moving}
-        shapes = world.part_shapes(0)
+        shapes = world.part_shapes(self.row)
+        self._layout_drawn = self._layout_seed()
         elem = np.asarray(world.part_element)
         self._static_shapes: list[_Shape] = []
         self._moving_shapes: list[tuple[int, _Shape]] = []  # (part index, shape)
@@ -492,9 +493,17 @@ class Renderer:
             self._draw_text(surf, state, out)
         return surf
 
+    def _layout_seed(self) -> int:
+        """The drawn row's procedural layout seed (-1 for fixed obstacles)."""
+        seeds = getattr(self.core, "layout_seeds", None)
+        return -1 if seeds is None else int(seeds[self.row])
+
     def _background(self, goal_now: np.ndarray, t: float) -> Any:
         """The cached static layers; redrawn only when the field map's inputs change."""
+        if self._layout_seed() != self._layout_drawn:  # a new procedural layout
+            self._prepare_scene()
         key = b"" if self.field is None else self.field.key(goal_now, t)
+        key += self._layout_drawn.to_bytes(8, "little", signed=True)
         if self._static is not None and key == self._static_key:
             return self._static
         pg = self.pg
