@@ -14,6 +14,7 @@ from formation_env.envs.core import FormationCore
 from formation_env.errors import ConfigError
 
 __all__ = [
+    "GainSchedulePolicy",
     "HeuristicPolicy",
     "Policy",
     "PurePolicy",
@@ -21,6 +22,7 @@ __all__ = [
     "SB3Policy",
     "make_policy",
     "saved_config",
+    "start_from_law",
 ]
 
 
@@ -67,17 +69,17 @@ class RandomPolicy(Policy):
         return self.rng.uniform(-1.0, 1.0, (obs.shape[0], self.action_dim)).astype(np.float32)
 
 
-class HeuristicPolicy(Policy):
-    """λ gain scheduling plus a wall-following steer when the span direction stalls (``lambda`` mode).
+class GainSchedulePolicy(Policy):
+    """λ gain scheduling plus a one-sided steer when the span direction stalls (``lambda`` mode).
 
-    The law's h shrinks as goal attraction and obstacle repulsion come into balance; a robot far
-    from its target whose |h| has dropped well below what the goal alone would give is about to
-    stall in a local minimum. Then it raises its gain (σ → σ_max) and steers h sideways (α → α_max,
-    always to the same side, so the team follows the wall together) in proportion to the stall.
-    Close to the target it keeps the pure law. In other modes it falls back to the pure law.
+    The first hand-written baseline (called ``heuristic`` before issue 14): a robot far from
+    its target whose |h| has dropped well below what the goal alone would give is about to
+    stall in a local minimum; it then raises its gain (σ → σ_max) and steers h sideways
+    (α → α_max, always to the same side) in proportion to the stall. It acts only once h has
+    shrunk, which inside a trap is too late: there λ has nothing left to scale.
     """
 
-    name = "heuristic"
+    name = "gain_schedule"
 
     def __init__(self, stall_ratio: float = 0.35, side: float = 1.0) -> None:
         self.stall_ratio = stall_ratio
@@ -97,6 +99,280 @@ class HeuristicPolicy(Policy):
         stall = np.where(dist > 2 * self.config.goal.tolerance, stall, 0.0)
         act[:, 0] = stall  # σ from 1 up to σ_max
         act[:, 1] = self.side * stall  # α from 0 up to ±α_max
+        return act
+
+
+def _wrap(a: np.ndarray) -> np.ndarray:
+    return (a + np.pi) % (2 * np.pi) - np.pi
+
+
+class HeuristicPolicy(Policy):
+    """Escape from potential-field local minima with virtual sub-goals (``lambda`` mode).
+
+    The classic remedy for the local minima of potential fields: keep the law while the way to
+    the goal is open; when an obstacle too wide for the field's repulsion to take the team
+    round blocks it, go first to a *virtual sub-goal* beside the obstacle's nearer edge, and
+    from there on (a new sub-goal if the way is still blocked) — early, while h still carries
+    the team: at the balance point inside a trap h vanishes, and with it anything λ can do
+    (DESIGN §6).
+
+    Each robot decides from its own observation, for the team: it places itself relative to
+    the team's centroid (its ``neighbours`` block) and the goal (``goal_offset``), so that
+    teammates seeing the same obstacle pick nearly the same sub-goal and keep their formation.
+
+    1. The way: the corridor from the centroid to the goal, as wide as the team (its
+       farthest robot from the centroid) + a robot radius + ``margin``, up to the lidar range
+       less the team's extent (so every teammate sees what triggers it) or the goal.
+    2. Blocked: a lidar hit (in the centroid's frame, widened by half the gap between rays)
+       lies in it. From the blocking ray the hits are followed to both sides while
+       neighbouring hits are closer than ``link`` × the ray gap (one obstacle); their ends are
+       the obstacle's edges. If the nearer edge (the left one unless the right is nearer by
+       ``side_bias`` rad) lies less than ``min_turn`` off the way, the obstacle is narrow and
+       the law passes it; otherwise the sub-goal is that edge pushed out sideways by the
+       corridor's half-width. It is kept (in the goal's frame) until the centroid comes
+       within ``reach`` of it or passes it (it then lies behind, away from the goal), the way
+       to the goal opens, or ``patience`` steps pass.
+    3. Toward a sub-goal λ turns the robot's h (σ = 1, α clipped to ±α_max) onto the unit
+       direction from the centroid to the sub-goal minus ``formation_gain`` × the robot's
+       ``formation_error`` and away from teammates nearer than two radii + ``separation``:
+       the team heads for the sub-goal together, each robot closing its own formation error,
+       which h turned onto a common direction no longer does by itself.
+    4. Without lidar, or with no sub-goal: the h-vanishing signal. A robot whose |h| has
+       dropped below ``stall_ratio`` of its open-field value (goal stiffness × distance,
+       capped at the goal's Huber radius), at a point where its own block of the Hessian is
+       positive definite (``local_curvature``: a minimum, not a saddle the law leaves by
+       itself), turns left and raises its gain in proportion, as :class:`GainSchedulePolicy`.
+
+    The policy keeps one sub-goal per row of the observation batch; a row whose robot jumped
+    (a new episode) forgets its sub-goal. ``velocity`` mode heads for the same directions at
+    the law's speed; ``shaping`` mode keeps the pure law.
+    """
+
+    name = "heuristic"
+
+    def __init__(
+        self,
+        margin: float = 0.4,
+        link: float = 1.6,
+        min_turn: float = np.pi / 6,
+        side_bias: float = np.pi / 6,
+        reach: float = 0.4,
+        patience: int = 200,
+        formation_gain: float = 5.0,
+        separation: float = 0.15,
+        lag: float = 1.0,
+        stall_ratio: float = 0.35,
+    ) -> None:
+        self.formation_gain = formation_gain
+        self.separation = separation
+        self.lag = lag
+        self.margin = margin
+        self.link = link
+        self.min_turn = min_turn
+        self.side_bias = side_bias
+        self.reach = reach
+        self.patience = patience
+        self.stall_ratio = stall_ratio
+        self._goal: np.ndarray | None = None  # (M, 2) sub-goals relative to the goal (NaN: none)
+
+    def bind(self, core: FormationCore) -> Policy:
+        super().bind(core)
+        lid = core.config.observation.lidar
+        self.rays = int(lid.rays)
+        self.range = float(lid.range)
+        k = max(self.rays, 1)
+        self.full_circle = lid.fov >= 2 * np.pi - 1e-12
+        if self.full_circle:
+            self.ray_offsets = 2 * np.pi * np.arange(k) / k
+            self.spacing = 2 * np.pi / k
+        elif k == 1:
+            self.ray_offsets, self.spacing = np.zeros(1), 0.0
+        else:
+            self.ray_offsets = -0.5 * lid.fov + lid.fov * np.arange(k) / (k - 1)
+            self.spacing = lid.fov / (k - 1)
+        self.radius = float(np.max(core.scenario.radius))
+        self.jump = 4.0 * core.config.law.v_max * core.config.law.dt  # farther in a step: a reset
+        self._goal = None
+        return self
+
+    # ------------------------------------------------------------------ geometry
+    def _team(self, obs: np.ndarray):
+        lay = self.layout
+        m = obs.shape[0]
+        if "neighbours" in lay:
+            nb = obs[:, lay["neighbours"]].astype(np.float64).reshape(m, -1, 2)
+            team = np.concatenate([np.zeros((m, 1, 2)), nb], axis=1)
+        else:
+            team = np.zeros((m, 1, 2))
+        centre = team.mean(axis=1)  # the centroid, from the robot
+        extent = np.linalg.norm(team - centre[:, None], axis=-1).max(axis=1)
+        return centre, extent + self.radius + self.margin, extent
+
+    def _hits(self, obs: np.ndarray):
+        """Hit points (M, K, 2) from the robot, their validity (M, K) and ray angles (M, K)."""
+        lay = self.layout
+        cs = obs[:, lay["heading"]].astype(np.float64)
+        ang = np.arctan2(cs[:, 1], cs[:, 0])[:, None] + self.ray_offsets[None]
+        reading = obs[:, lay["lidar"]].astype(np.float64)
+        r = reading * self.range
+        return np.stack([r * np.cos(ang), r * np.sin(ang)], axis=-1), reading < 1.0, r
+
+    def _blocking(self, rel, r, ok, direction, reach, width):
+        """The nearest hit (its ray index, or -1) in the corridor along ``direction``."""
+        along = np.einsum("mkd,md->mk", rel, direction)
+        lateral = np.abs(rel[..., 0] * direction[:, None, 1] - rel[..., 1] * direction[:, None, 0])
+        pad = 0.5 * r * np.tan(0.5 * min(self.spacing, np.pi / 2))
+        inside = ok & (along > 0.0) & (along < reach[:, None]) & (lateral < width[:, None] + pad)
+        s = np.where(inside, along, np.inf)
+        k = np.argmin(s, axis=1)
+        return np.where(np.isfinite(s.min(axis=1)), k, -1)
+
+    def _edge(self, hits, ok, r, k0, side):
+        """Index (M,) of the last hit linked to ray ``k0`` going round to ``side`` (+1: left)."""
+        m, k = ok.shape
+        cur = k0.copy()
+        alive = k0 >= 0
+        ar = np.arange(m)
+        for _ in range(k // 2):
+            nxt = cur + int(side)
+            if self.full_circle:
+                nxt %= k
+            inside = (nxt >= 0) & (nxt < k)
+            nxt_c = np.clip(nxt, 0, k - 1)
+            gap = np.linalg.norm(hits[ar, nxt_c] - hits[ar, cur], axis=-1)
+            limit = self.link * np.maximum(r[ar, cur], r[ar, nxt_c]) * self.spacing + 0.2
+            go = alive & inside & ok[ar, nxt_c] & (gap < limit)
+            cur = np.where(go, nxt_c, cur)
+            alive = go
+        return cur
+
+    def subgoals(self, obs: np.ndarray) -> np.ndarray:
+        """(M, 2) each robot's current virtual sub-goal relative to the goal (NaN where the way
+        is open or the obstacle narrow), updating the policy's memory."""
+        lay, cfg = self.layout, self.config
+        m = obs.shape[0]
+        offset = obs[:, lay["goal_offset"]].astype(np.float64)  # the robot, from the goal
+        if self._goal is None or self._goal.shape[0] != m:
+            self._goal = np.full((m, 2), np.nan)
+            self._age = np.zeros(m, dtype=np.int64)
+            self._last = offset.copy()
+        reset = np.linalg.norm(offset - self._last, axis=-1) > self.jump
+        self._goal[reset] = np.nan
+        self._last = offset.copy()
+        if self.rays == 0 or "lidar" not in lay:
+            return self._goal.copy()
+        centre, width, extent = self._team(obs)
+        way = -offset - centre
+        dist = np.linalg.norm(way, axis=-1)
+        g = way / np.maximum(dist, 1e-9)[:, None]
+        hits, ok, r = self._hits(obs)
+        rel = hits - centre[:, None, :]
+        trigger = np.maximum(self.range - self.lag * (extent + self.margin), 0.5 * self.range)
+        k0 = self._blocking(rel, r, ok, g, np.minimum(trigger, dist), width)
+        open_way = (k0 < 0) | (dist <= 2 * cfg.goal.tolerance)
+        active = ~np.isnan(self._goal[:, 0])
+        self._age = np.where(active, self._age + 1, 0)
+        here = offset + centre  # the centroid, from the goal
+        to_sub = self._goal - here
+        done = active & (
+            open_way
+            | (np.linalg.norm(to_sub, axis=-1) < self.reach)
+            | (np.einsum("md,md->m", np.nan_to_num(to_sub), g) < 0.0)  # passed: it lies behind
+            | (self._age > self.patience)
+        )
+        self._goal[done] = np.nan
+        new = np.isnan(self._goal[:, 0]) & ~open_way
+        if new.any():
+            idx = np.flatnonzero(new)
+            base = np.arctan2(g[idx, 1], g[idx, 0])
+            ends, angles = {}, {}
+            k = ok.shape[1]
+            for side in (1.0, -1.0):
+                e = self._edge(hits[idx], ok[idx], r[idx], k0[idx], side)
+                # the true edge lies somewhere before the next ray: take that ray's direction
+                # at the edge's range (or the edge itself where the scan ended on the fov)
+                nxt = (e + int(side)) % k if self.full_circle else np.clip(e + int(side), 0, k - 1)
+                dirs = hits[idx, nxt] / np.maximum(r[idx, nxt], 1e-9)[:, None]
+                ang = np.arctan2(dirs[:, 1], dirs[:, 0])
+                unit = np.stack([np.cos(ang), np.sin(ang)], -1)
+                ray = self.ray_offsets[nxt] + np.arctan2(
+                    obs[idx, lay["heading"].start + 1], obs[idx, lay["heading"].start]
+                )
+                unit = np.stack([np.cos(ray), np.sin(ray)], -1)
+                p = unit * r[idx, e][:, None] - centre[idx]  # the edge, from the centroid
+                ends[side] = p
+                angles[side] = side * np.arctan2(
+                    np.sin(np.arctan2(p[:, 1], p[:, 0]) - base),
+                    np.cos(np.arctan2(p[:, 1], p[:, 0]) - base),
+                )
+            cand, turn, valid = {}, {}, {}
+            for side in (1.0, -1.0):
+                edge = ends[side]
+                dist_e = np.maximum(np.linalg.norm(edge, axis=-1), 1e-9)
+                turn[side] = angles[side] + np.arcsin(np.clip(width[idx] / dist_e, 0.0, 1.0))
+                u = edge / dist_e[:, None]
+                out = side * np.stack([-u[:, 1], u[:, 0]], -1)  # sideways, away from the obstacle
+                cand[side] = edge + width[idx, None] * out  # from the centroid
+                # the sub-goal must be reachable: the corridor to it free of lidar hits
+                span = np.linalg.norm(cand[side], axis=-1)
+                dirn = cand[side] / np.maximum(span, 1e-9)[:, None]
+                valid[side] = self._blocking(rel[idx], r[idx], ok[idx], dirn, span, width[idx]) < 0
+            prefer = np.where(turn[-1.0] + self.side_bias < turn[1.0], -1.0, 1.0)
+            side = np.where(
+                np.where(prefer > 0, valid[1.0], valid[-1.0]), prefer, -prefer
+            )
+            pick_valid = np.where(side > 0, valid[1.0], valid[-1.0])
+            pick_turn = np.where(side > 0, turn[1.0], turn[-1.0])
+            sub = here[idx] + np.where(side[:, None] > 0, cand[1.0], cand[-1.0])
+            # a narrow obstacle (a small turn clears it) the law's repulsion passes by itself
+            wide = pick_valid & (pick_turn >= self.min_turn)
+            self._goal[idx[wide]] = sub[wide]
+            self._age[idx[wide]] = 0
+        return self._goal.copy()
+
+    # ------------------------------------------------------------------ actions
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        m = obs.shape[0]
+        act = np.zeros((m, self.action_dim), np.float32)
+        mode = self.config.control.mode
+        lay, cfg = self.layout, self.config
+        if mode == "shaping" or "span_direction" not in lay:
+            return act
+        h = obs[:, lay["span_direction"]].astype(np.float64)
+        speed = np.linalg.norm(h, axis=-1)
+        dist = np.linalg.norm(obs[:, lay["slot_error"]].astype(np.float64), axis=-1)
+        sub = self.subgoals(obs)
+        steer = ~np.isnan(sub[:, 0])
+        centre = self._team(obs)[0]
+        here = obs[:, lay["goal_offset"]].astype(np.float64) + centre  # the centroid, from the goal
+        # toward the sub-goal as a team, each robot also closing its own formation error (h
+        # turned onto a common direction no longer holds the formation by itself)
+        way = sub - here
+        way = way / np.maximum(np.linalg.norm(way, axis=-1), 1e-9)[:, None]
+        if "formation_error" in lay:
+            way = way - self.formation_gain * obs[:, lay["formation_error"]].astype(np.float64)
+        if "neighbours" in lay:  # and keeping clear of teammates closer than ``separation``
+            nb = obs[:, lay["neighbours"]].astype(np.float64).reshape(m, -1, 2)
+            gap = np.linalg.norm(nb, axis=-1)
+            near = np.clip((2 * self.radius + self.separation - gap) / self.separation, 0.0, None)
+            way = way - 2.0 * np.einsum("mk,mkd->md", near, nb / np.maximum(gap, 1e-9)[..., None])
+        d = np.where(steer[:, None], way, h)
+        alpha = _wrap(np.arctan2(d[:, 1], d[:, 0]) - np.arctan2(h[:, 1], h[:, 0]))
+        # the h-vanishing signal: |h| far below its open-field value, at a minimum
+        huber = cfg.goal.huber_radius if cfg.goal.huber_radius is not None else np.inf
+        expect = cfg.goal.stiffness * np.minimum(dist, huber)
+        stall = np.clip(1.0 - speed / np.maximum(self.stall_ratio * expect, 1e-9), 0.0, 1.0)
+        stall = np.where(dist > 2 * cfg.goal.tolerance, stall, 0.0)
+        if "local_curvature" in lay:
+            stall = np.where(obs[:, lay["local_curvature"]].min(axis=-1) > 0.0, stall, 0.0)
+        stall = np.where(steer, 0.0, stall)
+        amax = cfg.control.alpha_max
+        if mode == "velocity":
+            a = np.arctan2(h[:, 1], h[:, 0]) + np.where(steer, np.clip(alpha, -amax, amax), stall * amax)
+            act[:] = np.stack([np.cos(a), np.sin(a)], -1) * (speed > 1e-9)[:, None]
+            return act
+        act[:, 0] = stall  # σ from 1 up to σ_max (the stall rule only)
+        act[:, 1] = np.where(steer, np.clip(alpha / amax, -1.0, 1.0), stall)
         return act
 
 
@@ -137,6 +413,24 @@ class SB3Policy(Policy):
         return np.asarray(act, np.float32)
 
 
+def start_from_law(policy: object) -> None:
+    """Zero the action head (last layer's weights and bias) of an SB3 actor-critic ``policy``.
+
+    Its mean action is then exactly 0 for every observation — the pure law in the ``lambda``
+    and ``shaping`` modes — and stays so under tanh squashing (gSDE); the exploration spread is
+    the policy's own (``log_std_init``). The gradient of the zeroed layer is not zero, so the
+    first update moves it off the law where the advantage says so.
+    """
+    import torch
+
+    head = getattr(policy, "action_net", None)
+    if not isinstance(head, torch.nn.Linear):
+        raise ConfigError(f"start_from_law: expected an SB3 policy with a linear action_net, got {head!r}")
+    with torch.no_grad():
+        head.weight.zero_()
+        head.bias.zero_()
+
+
 def saved_config(model: str | Path) -> Path | None:
     """The config a model was trained on: ``<stem>.config.yaml`` beside it, or its run's ``config.yaml``."""
     p = Path(model)
@@ -147,7 +441,8 @@ def saved_config(model: str | Path) -> Path | None:
 
 
 def make_policy(spec: str | Policy, *, seed: int = 0) -> Policy:
-    """``"pure"``, ``"random"``, ``"heuristic"``, a path to an SB3 zip, or a Policy instance."""
+    """``"pure"``, ``"random"``, ``"heuristic"`` (:class:`HeuristicPolicy`), ``"gain_schedule"``
+    (the earlier heuristic), a path to an SB3 zip, or a Policy instance."""
     if isinstance(spec, Policy):
         return spec
     if spec == "pure":
@@ -156,8 +451,11 @@ def make_policy(spec: str | Policy, *, seed: int = 0) -> Policy:
         return RandomPolicy(seed)
     if spec == "heuristic":
         return HeuristicPolicy()
+    if spec == "gain_schedule":
+        return GainSchedulePolicy()
     if isinstance(spec, str | Path) and (str(spec).endswith(".zip") or Path(spec).is_file()):
         return SB3Policy(spec)
     raise ConfigError(
-        f"policy: expected 'pure', 'random', 'heuristic' or a path to a model .zip, got {spec!r}"
+        f"policy: expected 'pure', 'random', 'heuristic' or a path to a model .zip (or 'gain_schedule', "
+        f"the earlier heuristic), got {spec!r}"
     )

@@ -1,14 +1,24 @@
 """PPO with a shared policy on the batched VecEnv, from a YAML recipe (``configs/train/*.yaml``).
 
-A run directory gets: ``model.zip`` (final), ``best_model.zip`` (best periodic evaluation),
-``progress.csv`` (SB3's training log), ``eval.csv`` (success rate and return on held-out seeds
-at every evaluation), ``config.yaml`` (the resolved scenario config), ``recipe.yaml`` and
-``meta.json`` (package versions, seed, time).
+A run directory gets: ``model.zip`` (final), ``best_model.zip`` (the checkpoint
+:func:`select_checkpoint` keeps), ``progress.csv`` (SB3's training log), ``eval.csv`` (success
+rate, collision rate and return on held-out seeds at every evaluation, the first row being
+the initial policy), ``config.yaml`` (the resolved scenario config, as evaluations use it),
+``recipe.yaml`` and ``meta.json`` (package versions, seed, time, the kept checkpoint).
+
+Start from the law, keep the law: the policy's action head starts at zero (its deterministic
+action is the zero action, the pure law, with an exploration spread of ``ppo.log_std_init``),
+the initial policy is evaluated before training, and a later checkpoint replaces it only if
+it succeeds more often without colliding more than ``eval.collision_budget`` above it.
+
+Procedural layouts: the training envs draw layouts from ``layout.split: train`` (even layout
+seeds); evaluations, and the saved config, from ``split: heldout`` (odd seeds).
 """
 
 from __future__ import annotations
 
 import json
+import math
 import platform
 import time
 from collections.abc import Mapping
@@ -23,7 +33,15 @@ from formation_env import __version__
 from formation_env.config import _format_errors, load_config
 from formation_env.errors import ConfigError
 
-__all__ = ["TrainRecipe", "list_recipes", "load_recipe", "train"]
+__all__ = [
+    "TrainRecipe",
+    "list_recipes",
+    "load_recipe",
+    "make_model",
+    "select_checkpoint",
+    "train",
+    "training_config",
+]
 
 
 class PPOConfig(BaseModel):
@@ -54,6 +72,9 @@ class EvalConfig(BaseModel):
     every: Annotated[int, Field(ge=1)] = 50_000
     episodes: Annotated[int, Field(ge=1)] = 32
     seed: int = 100_000  # held out: training rows are seeded from ``TrainRecipe.seed``
+    # a checkpoint may be kept only if its collision rate is at most the initial policy's (the
+    # pure law's) plus this; ``null``: no limit (see :func:`select_checkpoint`)
+    collision_budget: Annotated[float, Field(ge=0, le=1)] | None = 0.05
 
 
 class TrainRecipe(BaseModel):
@@ -111,37 +132,55 @@ def load_recipe(spec: str | Path | Mapping[str, Any], **changes: Any) -> TrainRe
     return recipe
 
 
-def train(
-    recipe: TrainRecipe,
-    out_dir: str | Path,
-    *,
-    progress_bar: bool = False,
-    verbose: int = 0,
-) -> Path:
-    """Train PPO per ``recipe`` into ``out_dir``; returns the path of the best model."""
-    import torch
-    from formation_env.agents.evaluate import evaluate, summarize
-    from formation_env.agents.policies import SB3Policy
+def training_config(cfg: Any) -> Any:
+    """The config the training envs run: ``cfg`` with procedural layouts drawn from the training
+    split (even layout seeds); evaluation and the saved config keep ``split: heldout``."""
+    if getattr(cfg, "layout", None) is None:
+        return cfg
+    return load_config(cfg, {"layout.split": "train"})
+
+
+def evaluation_config(cfg: Any) -> Any:
+    """``cfg`` with procedural layouts drawn from the held-out split (odd layout seeds)."""
+    if getattr(cfg, "layout", None) is None:
+        return cfg
+    return load_config(cfg, {"layout.split": "heldout"})
+
+
+def select_checkpoint(
+    history: list[tuple[int, float, float]], collision_budget: float | None = 0.05
+) -> int:
+    """Index of the checkpoint to keep from ``history``: (timesteps, success rate, collision
+    rate) of each periodic evaluation on held-out seeds, the first being the initial policy.
+
+    Eligible are the checkpoints whose collision rate is at most the first one's plus
+    ``collision_budget`` (all of them when it is ``None``); among those the highest success
+    rate wins, then the lower collision rate, then the later checkpoint. The initial policy is
+    the pure law (:func:`~formation_env.agents.policies.start_from_law`) and always eligible, so
+    the kept model never does worse than the law on the evaluation seeds.
+    """
+    if not history:
+        raise ValueError("select_checkpoint: no evaluations")
+    limit = math.inf if collision_budget is None else history[0][2] + collision_budget + 1e-12
+    best = None
+    for k, (steps, success, collision) in enumerate(history):
+        key = (collision <= limit, success, -collision, steps)
+        if best is None or key >= best[0]:
+            best = (key, k)
+    assert best is not None
+    return best[1]
+
+
+def make_model(recipe: TrainRecipe, venv: Any, *, verbose: int = 0) -> Any:
+    """The recipe's PPO model on ``venv``, its action head zeroed so that it starts as the law.
+
+    The deterministic action is then exactly the zero action for every observation (the pure
+    law in ``lambda`` and ``shaping`` modes; standing still in the ``velocity`` ablation),
+    with the exploration spread set by ``ppo.log_std_init``.
+    """
+    from formation_env.agents.policies import start_from_law
     from stable_baselines3 import PPO
-    from stable_baselines3.common.callbacks import BaseCallback
-    from stable_baselines3.common.logger import configure
-    from stable_baselines3.common.vec_env import VecMonitor
 
-    from formation_env.envs.vec import make_vec_env
-
-    out = Path(out_dir)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        (out / ".write_test").write_text("")
-        (out / ".write_test").unlink()
-    except OSError as exc:
-        raise ConfigError(f"out: cannot write to {out} ({exc.strerror})") from None
-    torch.set_num_threads(1)  # small MLPs: threads cost more than they give on 2 cores
-    overrides = recipe.scenario_overrides()
-    cfg = load_config(recipe.scenario, overrides)
-    (out / "config.yaml").write_text(yaml.safe_dump(cfg.model_dump(), sort_keys=False))
-    (out / "recipe.yaml").write_text(yaml.safe_dump(recipe.model_dump(), sort_keys=False))
-    venv = VecMonitor(make_vec_env(cfg, recipe.num_envs, seed=recipe.seed))
     p = recipe.ppo
     model = PPO(
         "MlpPolicy",
@@ -167,10 +206,47 @@ def train(
         device="cpu",
         verbose=verbose,
     )
+    start_from_law(model.policy)
+    return model
+
+
+def train(
+    recipe: TrainRecipe,
+    out_dir: str | Path,
+    *,
+    progress_bar: bool = False,
+    verbose: int = 0,
+) -> Path:
+    """Train PPO per ``recipe`` into ``out_dir``; returns the path of the best model."""
+    import torch
+    from formation_env.agents.evaluate import evaluate, summarize
+    from formation_env.agents.policies import SB3Policy
+    from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.logger import configure
+    from stable_baselines3.common.vec_env import VecMonitor
+
+    from formation_env.envs.vec import make_vec_env
+
+    out = Path(out_dir)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        (out / ".write_test").write_text("")
+        (out / ".write_test").unlink()
+    except OSError as exc:
+        raise ConfigError(f"out: cannot write to {out} ({exc.strerror})") from None
+    torch.set_num_threads(1)  # small MLPs: threads cost more than they give on 2 cores
+    overrides = recipe.scenario_overrides()
+    cfg = load_config(recipe.scenario, overrides)
+    (out / "recipe.yaml").write_text(yaml.safe_dump(recipe.model_dump(), sort_keys=False))
+    cfg = evaluation_config(cfg)  # evaluations and the saved config: held-out layouts
+    (out / "config.yaml").write_text(yaml.safe_dump(cfg.model_dump(), sort_keys=False))
+    venv = VecMonitor(make_vec_env(training_config(cfg), recipe.num_envs, seed=recipe.seed))
+    model = make_model(recipe, venv, verbose=verbose)
     model.set_logger(configure(str(out), ["csv"]))
     eval_path = out / "eval.csv"
     eval_path.write_text("timesteps,success_rate,collision_rate,return\n")
-    best = {"success": -1.0}
+    history: list[tuple[int, float, float]] = []
+    best = {"index": -1}
 
     class PeriodicEval(BaseCallback):
         def __init__(self) -> None:
@@ -192,13 +268,16 @@ def train(
             fh.write(
                 f"{model.num_timesteps},{s.success_rate[0]:.4f},{s.collision_rate[0]:.4f},{s.episode_return[0]:.4f}\n"
             )
-        if s.success_rate[0] >= best["success"]:  # ties go to the later, longer-trained model
-            best["success"] = s.success_rate[0]
+        history.append((int(model.num_timesteps), s.success_rate[0], s.collision_rate[0]))
+        pick = select_checkpoint(history, recipe.eval.collision_budget)
+        if pick == len(history) - 1:  # the new checkpoint is the one to keep
+            best["index"] = pick
             tmp.replace(out / "best_model.zip")
         else:
             tmp.unlink()
 
     t0 = time.time()
+    run_eval()  # the initial policy: the pure law, the baseline every later checkpoint must beat
     model.learn(recipe.timesteps, callback=PeriodicEval(), progress_bar=progress_bar)
     run_eval()
     model.save(str(out / "model.zip"))
@@ -212,7 +291,11 @@ def train(
         "seed": recipe.seed,
         "timesteps": int(model.num_timesteps),
         "wall_time_s": round(time.time() - t0, 1),
-        "best_eval_success": best["success"],
+        "best_eval_success": history[best["index"]][1],
+        "best_eval_collision": history[best["index"]][2],
+        "best_eval_timesteps": history[best["index"]][0],
+        "initial_eval_success": history[0][1],
+        "initial_eval_collision": history[0][2],
     }
     (out / "meta.json").write_text(json.dumps(meta, indent=2))
     return out / "best_model.zip"

@@ -31,6 +31,6 @@ fields:
 law: {dt: 0.05, tau: 0.5, v_max: 1.0}
 control: {mode: lambda, sigma_max: 2.0, alpha_max: 1.4}
 observation:
-  lidar: {rays: 16, range: 3.0}
+  lidar: {rays: 16, range: 5.0}
 episode: {max_cycles: 400, formation_tolerance: 0.4}
 render: {bounds: [-1.6, -4.6, 10.1, 4.6], size: [768, 608]}

@@ -1,0 +1,39 @@
+# PPO with a shared policy on procedural_traps (a new layout every episode), control mode lambda.
+#   formation-env train --recipe procedural_traps_lambda
+# Training envs draw layouts from the training split (even layout seeds), evaluations from the
+# held-out split (odd seeds): the kept model is chosen, and reported, on layouts it never met.
+# The reward is the scenario's with progress measured along the shortest free path around each
+# layout (geodesic, a 0.1 m grid per layout) and weighted up, no action-energy cost, and a
+# collision cost high enough that escaping a trap by scraping its walls does not pay.
+# The policy starts as the pure law (zero action head) with a small exploration spread.
+name: procedural_traps_lambda
+scenario: procedural_traps
+mode: lambda
+overrides:
+  reward.progress_metric: geodesic
+  reward.geodesic_resolution: 0.1
+  reward.progress: 5.0
+  reward.formation: 0.02
+  reward.collision: 1.0
+  reward.energy: 0.0
+  reward.success: 30.0
+num_envs: 16
+timesteps: 3000000
+seed: 0
+ppo:
+  n_steps: 128
+  batch_size: 1024
+  n_epochs: 5
+  learning_rate: 3.0e-4
+  gamma: 0.995
+  gae_lambda: 0.95
+  use_sde: true
+  sde_sample_freq: -1
+  net_arch: [128, 128]
+  log_std_init: -2.0
+  squash_output: true
+eval:
+  every: 100000
+  episodes: 32
+  seed: 100000
+  collision_budget: 0.05
