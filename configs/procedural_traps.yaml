@@ -23,7 +23,7 @@ layout:
   walls: {count: [0, 0]}
   density: 1.0
   keepout: 0.3
-  check_resolution: 0.1
+  check_resolution: 0.15
 goal: {type: point, point: [8.0, 0.0], tolerance: 0.3, huber_radius: 1.0}
 fields:
   obstacle: {eta: 0.5, d0: 1.0}
