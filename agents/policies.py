@@ -120,11 +120,12 @@ class HeuristicPolicy(Policy):
     the team's centroid (its ``neighbours`` block) and the goal (``goal_offset``), so that
     teammates seeing the same obstacle pick nearly the same sub-goal and keep their formation.
 
-    1. The way: the corridor from the centroid to the goal, as wide as the team (its
-       farthest robot from the centroid) + a robot radius + ``margin``, up to the lidar range
-       less the team's extent (so every teammate sees what triggers it) or the goal.
+    1. The way: the corridor from the centroid to the goal, a robot radius + ``margin`` to
+       each side, up to the lidar range less the team's extent (so every teammate sees what
+       triggers it) or the goal. Its width for the team, below, is that plus the team's extent
+       (its farthest robot from the centroid).
     2. Blocked: a lidar hit (in the centroid's frame, widened by half the gap between rays)
-       lies in it. From the blocking ray the hits are followed to both sides while
+       lies in the way (a gap a robot fits through is left to the law). From the blocking ray the hits are followed to both sides while
        neighbouring hits are closer than ``link`` × the ray gap (one obstacle); their ends are
        the obstacle's edges. If the nearer edge (the left one unless the right is nearer by
        ``side_bias`` rad) lies less than ``min_turn`` off the way, the obstacle is narrow and
@@ -268,7 +269,10 @@ class HeuristicPolicy(Policy):
         hits, ok, r = self._hits(obs)
         rel = hits - centre[:, None, :]
         trigger = np.maximum(self.range - self.lag * (extent + self.margin), 0.5 * self.range)
-        k0 = self._blocking(rel, r, ok, g, np.minimum(trigger, dist), width)
+        # the way is blocked where a robot could not pass straight (gaps the team can squeeze
+        # through, the law takes it through); sub-goals then keep the whole team clear
+        narrow = np.full(m, self.radius + self.margin)
+        k0 = self._blocking(rel, r, ok, g, np.minimum(trigger, dist), narrow)
         open_way = (k0 < 0) | (dist <= 2 * cfg.goal.tolerance)
         active = ~np.isnan(self._goal[:, 0])
         self._age = np.where(active, self._age + 1, 0)

@@ -11,7 +11,7 @@ robots:
   spawn: {center: [0.0, 0.0], center_jitter: [0.3, 0.6], jitter: 0.03}
 formation:
   shape: wedge
-  spacing: 0.4
+  spacing: 0.5
   kind: displacement
   stiffness: 1.0
 layout:
@@ -27,7 +27,7 @@ layout:
 goal: {type: point, point: [8.0, 0.0], tolerance: 0.3, huber_radius: 1.0}
 fields:
   obstacle: {eta: 0.5, d0: 1.0}
-  robot_repulsion: {eta: 0.05, d0: 0.3}
+  robot_repulsion: {eta: 0.1, d0: 0.45}
 law: {dt: 0.05, tau: 0.5, v_max: 1.0}
 control: {mode: lambda, sigma_max: 2.0, alpha_max: 1.4}
 observation:

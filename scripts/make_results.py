@@ -1,13 +1,19 @@
 """Evaluate every baseline on every scenario and the shipped PPO models; write docs/results.md.
 
-    python scripts/make_results.py [--episodes 100] [--seed 1000]
+    python scripts/make_results.py [--episodes 100] [--seed 1000] [--out docs] [--scenarios a,b]
 
 Episodes are seeded ``seed + k`` (held out from training, whose envs start at seeds 0..15 and
-whose periodic evaluation uses 100000+). For the three trained scenarios every policy runs on
-the training recipe's config (same observations — lidar — and reward, so returns compare);
-the other scenarios use their shipped configs. Per-episode results go to
-``docs/results/<scenario>__<policy>.csv``; learning curves (from ``runs/<recipe>/eval.csv``
-when those runs exist) to ``docs/results/curves_<scenario>.png``.
+whose periodic evaluation uses 100000+). For the trained scenarios every policy runs on the
+training recipe's config (same observations — lidar — and reward, so returns compare); the
+other scenarios use their shipped configs. ``procedural_traps`` draws a new layout per
+episode from the held-out split (odd layout seeds; training draws even ones), so its table is
+on 100 layouts no model ever met. ``u_trap`` also gets the heuristic with a 5 m lidar, the
+range at which it sees the trap before the team reaches its mouth. Per-episode results go to
+``<out>/results/<scenario>__<policy>.csv``; learning curves (success and collision rate of
+every periodic evaluation, from ``runs/<recipe>/eval.csv`` when those runs exist, else
+``models/<recipe>.eval.csv``) to ``<out>/results/curves_<scenario>.png``. If ``runs/demo``
+holds a trained demo, a section evaluates it as ``formation-env demo`` does and prints the
+README's demo sentence with its collision count.
 """
 
 from __future__ import annotations
@@ -21,19 +27,34 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from formation_env.agents.evaluate import evaluate, summarize, summary_table, write_csv  # noqa: E402
-from formation_env.agents.train import load_recipe  # noqa: E402
+from formation_env.agents.train import evaluation_config, load_recipe  # noqa: E402
 
 from formation_env import list_scenarios, load_config  # noqa: E402
 
-TRAINED = ("u_trap", "corridor", "unicycle_line")
+TRAINED = ("u_trap", "corridor", "unicycle_line", "procedural_traps")
 MODES = ("lambda", "shaping")
+#: extra baseline rows: (scenario, label, policy, config overrides on top of the table's)
+EXTRA = [("u_trap", "heuristic, 5 m lidar", "heuristic", {"observation.lidar.range": 5.0})]
 
 
 def model_path(scenario: str, mode: str) -> Path:
     return ROOT / "models" / f"{scenario}_{mode}.zip"
 
 
+def recipe_config(scenario: str, mode: str):
+    """The scenario as recipe ``<scenario>_<mode>`` trains it, evaluated on held-out layouts."""
+    return evaluation_config(load_config(scenario, load_recipe(f"{scenario}_{mode}").scenario_overrides()))
+
+
+def eval_history(scenario: str, mode: str) -> Path | None:
+    for f in (ROOT / "runs" / f"{scenario}_{mode}" / "eval.csv", ROOT / "models" / f"{scenario}_{mode}.eval.csv"):
+        if f.is_file():
+            return f
+    return None
+
+
 def curves(scenario: str, out: Path) -> Path | None:
+    """Success (solid) and collision rate (dashed) of every periodic evaluation of each mode."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -41,25 +62,27 @@ def curves(scenario: str, out: Path) -> Path | None:
 
     fig, ax = plt.subplots(figsize=(6, 3.2), dpi=110)
     drawn = False
-    for mode in MODES:
-        f = ROOT / "runs" / f"{scenario}_{mode}" / "eval.csv"
-        if not f.is_file():
-            f = ROOT / "models" / f"{scenario}_{mode}.eval.csv"
-        if not f.is_file():
+    for k, mode in enumerate(MODES):
+        f = eval_history(scenario, mode)
+        if f is None:
             continue
         rows = list(csv.DictReader(f.open()))
-        ax.plot([int(r["timesteps"]) for r in rows], [float(r["success_rate"]) for r in rows], marker="o", ms=3,
-                label=f"PPO ({mode})")
+        steps = [int(r["timesteps"]) for r in rows]
+        colour = f"C{k}"
+        ax.plot(steps, [float(r["success_rate"]) for r in rows], marker="o", ms=3, color=colour,
+                label=f"PPO ({mode}) success")
+        ax.plot(steps, [float(r["collision_rate"]) for r in rows], ls="--", lw=1, color=colour,
+                label=f"PPO ({mode}) collisions")
         drawn = True
     if not drawn:
         plt.close(fig)
         return None
-    ax.set_xlabel("training transitions (robot steps)")
-    ax.set_ylabel("success rate (32 held-out episodes)")
+    ax.set_xlabel("training transitions (robot steps); the first point is the initial policy, the pure law")
+    ax.set_ylabel("rate (32 held-out episodes)")
     ax.set_ylim(-0.03, 1.03)
     ax.set_title(scenario)
     ax.grid(alpha=0.3)
-    ax.legend()
+    ax.legend(fontsize=7)
     fig.tight_layout()
     path = out / f"curves_{scenario}.png"
     fig.savefig(path)
@@ -67,7 +90,7 @@ def curves(scenario: str, out: Path) -> Path | None:
     return path
 
 
-def policy_still(scenario: str, out: Path) -> Path | None:
+def policy_still(scenario: str, out: Path, seed: int) -> Path | None:
     """The last frame of a PPO λ episode (trails show its path), if a model is shipped."""
     model = model_path(scenario, "lambda")
     if not model.is_file():
@@ -78,38 +101,75 @@ def policy_still(scenario: str, out: Path) -> Path | None:
     from formation_env import parallel_env
     from formation_env.render import record_episode
 
-    cfg = load_config(scenario, load_recipe(f"{scenario}_lambda").scenario_overrides())
-    frames = record_episode(parallel_env(cfg), make_policy(str(model)), None, seed=1000, trail_length=400,
-                            overlays=["markers", "text"])
+    frames = record_episode(parallel_env(recipe_config(scenario, "lambda")), make_policy(str(model)), None,
+                            seed=seed, trail_length=400, overlays=["markers", "text"])
     path = out / f"still_{scenario}_ppo_lambda.png"
     iio.imwrite(path, frames[-1])
     return path
+
+
+def demo_section(episodes: int, out: Path) -> list[str]:
+    """The demo's model (``runs/demo``) against the baselines, as ``formation-env demo`` runs it."""
+    best = ROOT / "runs" / "demo" / "best_model.zip"
+    if not best.is_file():
+        return []
+    recipe = load_recipe("demo")
+    cfg = evaluation_config(load_config(recipe.scenario, recipe.scenario_overrides()))
+    n = min(episodes, recipe.eval.episodes)
+    rows = []
+    for label, spec in (("PPO (demo)", str(best)), ("pure", "pure"), ("heuristic", "heuristic")):
+        res = evaluate(cfg, spec, episodes=n, seed=recipe.eval.seed)
+        write_csv(res, out / f"demo__{label.split()[0]}.csv")
+        rows.append(summarize(res, recipe.scenario, label))
+    ok = [round(s.success_rate[0] * n) for s in rows]
+    hit = [round(s.collision_rate[0] * n) for s in rows]
+    sentence = (
+        f"PPO reached the goal in {ok[0]}/{n} held-out episodes and collided in {hit[0]}/{n}; "
+        f"the pure law reached it in {ok[1]}/{n} ({hit[1]}/{n} with collisions), the heuristic in "
+        f"{ok[2]}/{n} ({hit[2]}/{n})"
+    )
+    print("README demo sentence:", sentence, flush=True)
+    return [
+        "## demo",
+        "",
+        f"`formation-env demo`'s model (`runs/demo/best_model.zip`, recipe `configs/train/demo.yaml`) on the "
+        f"{n} episodes the demo evaluates (seeds {recipe.eval.seed} + k). For the README: {sentence}.",
+        "",
+        summary_table(rows),
+        "",
+    ]
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--episodes", type=int, default=100)
     ap.add_argument("--seed", type=int, default=1000)
+    ap.add_argument("--out", default=str(ROOT / "docs"), help="directory of results.md (default docs/)")
+    ap.add_argument("--scenarios", default=None, help="comma-separated subset (default: all)")
+    ap.add_argument("--no-stills", action="store_true", help="skip the PPO stills (no rendering)")
     args = ap.parse_args()
-    out = ROOT / "docs" / "results"
+    docs = Path(args.out)
+    out = docs / "results"
     out.mkdir(parents=True, exist_ok=True)
+    names = list_scenarios() if args.scenarios is None else args.scenarios.split(",")
     sections = []
-    for scenario in list_scenarios():
+    for scenario in names:
         trained = scenario in TRAINED
-        cfg = load_config(scenario, load_recipe(f"{scenario}_lambda").scenario_overrides()) if trained else load_config(scenario)
+        cfg = recipe_config(scenario, "lambda") if trained else load_config(scenario)
         policies = [("pure", "pure", cfg), ("random", "random", cfg), ("heuristic", "heuristic", cfg)]
+        policies += [(label, spec, load_config(cfg, ov)) for s, label, spec, ov in EXTRA if s == scenario]
         if trained:
             for mode in MODES:
                 p = model_path(scenario, mode)
                 if p.is_file():
-                    mcfg = load_config(scenario, load_recipe(f"{scenario}_{mode}").scenario_overrides())
-                    policies.append((f"PPO {mode}", str(p), mcfg))
+                    policies.append((f"PPO {mode}", str(p), recipe_config(scenario, mode)))
         rows = []
         for label, spec, c in policies:
             res = evaluate(c, spec, episodes=args.episodes, seed=args.seed)
-            write_csv(res, out / f"{scenario}__{label.replace(' ', '_')}.csv")
+            write_csv(res, out / f"{scenario}__{label.replace(' ', '_').replace(',', '')}.csv")
             rows.append(summarize(res, scenario, label))
-            print(f"{scenario:16s} {label:14s} success {rows[-1].success_rate[0]:.2f}", flush=True)
+            print(f"{scenario:16s} {label:22s} success {rows[-1].success_rate[0]:.2f} "
+                  f"collision {rows[-1].collision_rate[0]:.2f}", flush=True)
         curve = curves(scenario, out) if trained else None
         sections.append((scenario, summary_table(rows), curve))
     lines = [
@@ -121,25 +181,35 @@ def main() -> None:
         "`python scripts/make_results.py`; `tests/agents/test_shipped_models.py` re-evaluates the shipped "
         "models on the first seeds and checks these files.",
         "",
-        "For `u_trap`, `corridor` and `unicycle_line` every policy runs on the training recipe's config "
-        "(`configs/train/<scenario>_lambda.yaml`: 16 lidar rays in the observation, geodesic progress reward), "
-        "so returns compare within a table; the PPO shaping models use their own recipe's config. "
+        "For `u_trap`, `corridor`, `unicycle_line` and `procedural_traps` every policy runs on the training "
+        "recipe's config (`configs/train/<scenario>_lambda.yaml`: lidar in the observation, geodesic progress "
+        "reward), so returns compare within a table; the PPO shaping models use their own recipe's config. "
         "Returns of different scenarios do not compare. `moving_goal` does not end on success: its success "
         "column counts episodes that end within tolerance of the moving goal. No model was trained for the "
-        "other five scenarios; their rows are the three baselines.",
+        "other scenarios; their rows are the three baselines. Every model started as the pure law (zero "
+        "action head) and its kept checkpoint is the best of its periodic held-out evaluations, the first of "
+        "which is the initial policy (see `formation_env.agents.train.select_checkpoint`).",
+        "",
+        "`procedural_traps` draws a new layout every episode: here from the held-out split (odd layout seeds, "
+        f"drawn from each episode's generator), so the {args.episodes} episodes are {args.episodes} layouts "
+        "the models never met (training draws even layout seeds). The heuristic is the escape rule of "
+        "`formation_env.agents.policies.HeuristicPolicy` (virtual sub-goals beside an obstacle the lidar "
+        "shows blocking the way); `u_trap`'s recipes see 3 m, too short for it to turn before the trap's "
+        "mouth, so `u_trap` also shows it with a 5 m lidar.",
         "",
     ]
     for scenario, table, curve in sections:
         lines += [f"## {scenario}", "", table, ""]
-        still = policy_still(scenario, out)
+        still = None if args.no_stills else policy_still(scenario, out, args.seed)
         pics = [f"![{scenario}, pure law](stills/{scenario}.png)"]
         if still is not None:
-            pics.append(f"![{scenario}, PPO λ]({still.relative_to(ROOT / 'docs').as_posix()})")
+            pics.append(f"![{scenario}, PPO λ]({still.relative_to(docs).as_posix()})")
         if curve is not None:
-            pics.append(f"![learning curves]({curve.relative_to(ROOT / 'docs').as_posix()})")
+            pics.append(f"![learning curves]({curve.relative_to(docs).as_posix()})")
         lines += [" ".join(pics), ""]
-    (ROOT / "docs" / "results.md").write_text("\n".join(lines))
-    print("wrote docs/results.md")
+    lines += demo_section(args.episodes, out)
+    (docs / "results.md").write_text("\n".join(lines))
+    print(f"wrote {docs / 'results.md'}")
 
 
 if __name__ == "__main__":

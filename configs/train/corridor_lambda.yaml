@@ -4,6 +4,9 @@
 # (geodesic) and weighted up, no action-energy cost, a light collision cost, and 16 lidar
 # rays in the observation: with the scenario's own straight-line progress reward no random
 # or gSDE rollout ever reached u_trap's goal, so PPO never saw success.
+# The policy starts as the pure law (zero action head; the pure law already solves this
+# scenario) with a small exploration spread, and training keeps a checkpoint only if it does
+# at least as well on held-out seeds (eval.csv's first row is the initial policy).
 name: corridor_lambda
 scenario: corridor
 mode: lambda
@@ -28,9 +31,10 @@ ppo:
   use_sde: true
   sde_sample_freq: -1
   net_arch: [64, 64]
-  log_std_init: -1.0
+  log_std_init: -2.5
   squash_output: true
 eval:
   every: 100000
   episodes: 32
   seed: 100000
+  collision_budget: 0.05

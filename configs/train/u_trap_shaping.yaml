@@ -4,6 +4,9 @@
 # (geodesic) and weighted up, no action-energy cost, a light collision cost, and 16 lidar
 # rays in the observation: with the scenario's own straight-line progress reward no random
 # or gSDE rollout ever reached u_trap's goal, so PPO never saw success.
+# The policy starts as the pure law (zero action head) with a wide exploration spread (the
+# law stalls here, so exploration has to find the way round); training keeps the checkpoint
+# with the best held-out success among those colliding at most 0.05 more than the law.
 name: u_trap_shaping
 scenario: u_trap
 mode: shaping
@@ -35,3 +38,4 @@ eval:
   every: 100000
   episodes: 32
   seed: 100000
+  collision_budget: 0.05
