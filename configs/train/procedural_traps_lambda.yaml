@@ -4,8 +4,10 @@
 # held-out split (odd seeds): the kept model is chosen, and reported, on layouts it never met.
 # The reward is the scenario's with progress measured along the shortest free path around each
 # layout (geodesic, a 0.1 m grid per layout) and weighted up, no action-energy cost, and a
-# collision cost high enough that escaping a trap by scraping its walls does not pay.
-# The policy starts as the pure law (zero action head) with a small exploration spread.
+# moderate collision cost (at 1.0 the early, exploring policy collides so often that PPO
+# learns to stand still; at 0.1 it keeps bumping robots together).
+# The policy starts as the pure law (zero action head); exploration (log_std_init -1.5) has
+# to find the way round traps the law stalls in.
 name: procedural_traps_lambda
 scenario: procedural_traps
 mode: lambda
@@ -14,7 +16,7 @@ overrides:
   reward.geodesic_resolution: 0.1
   reward.progress: 5.0
   reward.formation: 0.02
-  reward.collision: 1.0
+  reward.collision: 0.3
   reward.energy: 0.0
   reward.success: 30.0
 num_envs: 16
@@ -29,8 +31,8 @@ ppo:
   gae_lambda: 0.95
   use_sde: true
   sde_sample_freq: -1
-  net_arch: [128, 128]
-  log_std_init: -2.0
+  net_arch: [64, 64]
+  log_std_init: -1.5
   squash_output: true
 eval:
   every: 100000

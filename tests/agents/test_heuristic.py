@@ -1,6 +1,7 @@
 """The escape heuristic: it gets out of traps the pure law stalls in, and is the law elsewhere."""
 
 import numpy as np
+import pytest
 from formation_env.agents.evaluate import evaluate
 from formation_env.agents.policies import GainSchedulePolicy, HeuristicPolicy, make_policy
 
@@ -12,6 +13,7 @@ def _successes(cfg, policy, episodes):
     return sum(r.success for r in evaluate(cfg, policy, episodes=episodes, seed=1000))
 
 
+@pytest.mark.slow  # about 3 s with the kernels, a minute on the numpy reference
 def test_escapes_procedural_traps_the_pure_law_stalls_in():
     cfg = load_config("procedural_traps")
     pure, heur = _successes(cfg, "pure", 24), _successes(cfg, "heuristic", 24)
