@@ -145,7 +145,8 @@ class HeuristicPolicy(Policy):
        itself), turns left and raises its gain in proportion, as :class:`GainSchedulePolicy`.
 
     The policy keeps one sub-goal per row of the observation batch; a row whose robot jumped
-    (a new episode) forgets its sub-goal. ``velocity`` mode heads for the same directions at
+    (a new episode) forgets its sub-goal. ``lag`` scales how much the trigger distance is
+    shortened by the team's extent (1: every teammate sees the trigger; 0: the full range). ``velocity`` mode heads for the same directions at
     the law's speed; ``shaping`` mode keeps the pure law.
     """
 
@@ -291,17 +292,14 @@ class HeuristicPolicy(Policy):
             base = np.arctan2(g[idx, 1], g[idx, 0])
             ends, angles = {}, {}
             k = ok.shape[1]
+            cs = obs[idx, lay["heading"]].astype(np.float64)
+            heading = np.arctan2(cs[:, 1], cs[:, 0])
             for side in (1.0, -1.0):
                 e = self._edge(hits[idx], ok[idx], r[idx], k0[idx], side)
                 # the true edge lies somewhere before the next ray: take that ray's direction
                 # at the edge's range (or the edge itself where the scan ended on the fov)
                 nxt = (e + int(side)) % k if self.full_circle else np.clip(e + int(side), 0, k - 1)
-                dirs = hits[idx, nxt] / np.maximum(r[idx, nxt], 1e-9)[:, None]
-                ang = np.arctan2(dirs[:, 1], dirs[:, 0])
-                unit = np.stack([np.cos(ang), np.sin(ang)], -1)
-                ray = self.ray_offsets[nxt] + np.arctan2(
-                    obs[idx, lay["heading"].start + 1], obs[idx, lay["heading"].start]
-                )
+                ray = heading + self.ray_offsets[nxt]
                 unit = np.stack([np.cos(ray), np.sin(ray)], -1)
                 p = unit * r[idx, e][:, None] - centre[idx]  # the edge, from the centroid
                 ends[side] = p
