@@ -1,7 +1,10 @@
 # The demo: a short PPO run on u_trap (lambda mode), small enough for a few minutes on 2 cores.
+# It starts as the pure law and keeps the best checkpoint of six held-out evaluations among
+# those colliding at most 0.05 more often than the law (the earlier demo reached the goal in
+# 32/32 episodes but collided in 59%); the collision cost is 0.3 rather than 0.1 for that.
 #   formation-env demo   (or: formation-env train --recipe demo)
 # The reward is the scenario's with progress measured along the shortest free path
-# (geodesic) and weighted up, no action-energy cost, a light collision cost, and 16 lidar
+# (geodesic) and weighted up, no action-energy cost, a collision cost, and 16 lidar
 # rays in the observation: with the scenario's own straight-line progress reward no random
 # or gSDE rollout ever reached u_trap's goal, so PPO never saw success.
 name: demo
@@ -11,7 +14,7 @@ overrides:
   reward.progress_metric: geodesic
   reward.progress: 5.0
   reward.formation: 0.02
-  reward.collision: 0.1
+  reward.collision: 0.3
   reward.energy: 0.0
   reward.success: 30.0
   observation.lidar.rays: 16
@@ -31,6 +34,7 @@ ppo:
   log_std_init: -1.0
   squash_output: true
 eval:
-  every: 200000
+  every: 100000
   episodes: 32
   seed: 100000
+  collision_budget: 0.05
