@@ -7,7 +7,8 @@
 # moderate collision cost (at 1.0 the early, exploring policy collides so often that PPO
 # learns to stand still; at 0.1 it keeps bumping robots together).
 # The policy starts as the pure law (zero action head); exploration (log_std_init -1.5) has
-# to find the way round traps the law stalls in.
+# to find the way round traps the law stalls in. 64 evaluation episodes every 100k steps:
+# the kept checkpoint is picked on 64 held-out layouts (32 proved noisy in the trials).
 name: procedural_traps_lambda
 scenario: procedural_traps
 mode: lambda
@@ -36,6 +37,6 @@ ppo:
   squash_output: true
 eval:
   every: 100000
-  episodes: 32
+  episodes: 64
   seed: 100000
   collision_budget: 0.05

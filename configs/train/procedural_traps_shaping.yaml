@@ -9,7 +9,8 @@
 # Slot offsets reach 3 m (control.offset_max), about a trap's size, so shaping can steer the
 # team around one.
 # The policy starts as the pure law (zero action head); exploration (log_std_init -1.5) has
-# to find the way round traps the law stalls in.
+# to find the way round traps the law stalls in. 64 evaluation episodes every 100k steps:
+# the kept checkpoint is picked on 64 held-out layouts (32 proved noisy in the trials).
 name: procedural_traps_shaping
 scenario: procedural_traps
 mode: shaping
@@ -39,6 +40,6 @@ ppo:
   squash_output: true
 eval:
   every: 100000
-  episodes: 32
+  episodes: 64
   seed: 100000
   collision_budget: 0.05

@@ -6,7 +6,9 @@
 # or gSDE rollout ever reached u_trap's goal, so PPO never saw success.
 # The policy starts as the pure law (zero action head; the pure law already solves this
 # scenario) with a small exploration spread, and training keeps a checkpoint only if it does
-# at least as well on held-out seeds (eval.csv's first row is the initial policy).
+# at least as well on held-out seeds (eval.csv's first row is the initial policy). In the
+# trial (issue 14) training drew the rigid line of unicycles away from the law within 300k
+# steps (success 1.0 at 100k, 0.06 at 300k): short, with evaluations every 50k.
 name: unicycle_line_lambda
 scenario: unicycle_line
 mode: lambda
@@ -19,7 +21,7 @@ overrides:
   reward.success: 30.0
   observation.lidar.rays: 16
 num_envs: 16
-timesteps: 1000000
+timesteps: 400000
 seed: 0
 ppo:
   n_steps: 128
@@ -34,7 +36,7 @@ ppo:
   log_std_init: -2.5
   squash_output: true
 eval:
-  every: 100000
+  every: 50000
   episodes: 32
   seed: 100000
   collision_budget: 0.05
