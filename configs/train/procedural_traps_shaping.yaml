@@ -8,7 +8,7 @@
 # learns to stand still; at 0.1 it keeps bumping robots together).
 # Slot offsets reach 3 m (control.offset_max), about a trap's size, so shaping can steer the
 # team around one.
-# The policy starts as the pure law (zero action head); exploration (log_std_init -1.5) has
+# The policy starts as the pure law (zero action head); exploration (log_std_init -1.0) has
 # to find the way round traps the law stalls in. 64 evaluation episodes every 100k steps:
 # the kept checkpoint is picked on 64 held-out layouts (32 proved noisy in the trials).
 name: procedural_traps_shaping
@@ -36,7 +36,7 @@ ppo:
   use_sde: true
   sde_sample_freq: -1
   net_arch: [64, 64]
-  log_std_init: -1.5
+  log_std_init: -1.0
   squash_output: true
 eval:
   every: 100000
