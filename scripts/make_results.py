@@ -12,8 +12,8 @@ range at which it sees the trap before the team reaches its mouth. Per-episode r
 ``<out>/results/<scenario>__<policy>.csv``; learning curves (success and collision rate of
 every periodic evaluation, from ``runs/<recipe>/eval.csv`` when those runs exist, else
 ``models/<recipe>.eval.csv``) to ``<out>/results/curves_<scenario>.png``. If ``runs/demo``
-holds a trained demo, a section evaluates it as ``formation-env demo`` does and prints the
-README's demo sentence with its collision count.
+holds a trained demo, a section evaluates it against the baselines on the same seeds and
+prints the README's demo sentence with its collision count.
 """
 
 from __future__ import annotations
@@ -108,21 +108,25 @@ def policy_still(scenario: str, out: Path, seed: int) -> Path | None:
     return path
 
 
-def demo_section(episodes: int, out: Path) -> list[str]:
-    """The demo's model (``runs/demo``) against the baselines, as ``formation-env demo`` runs it."""
+def demo_section(episodes: int, seed: int, out: Path) -> list[str]:
+    """The demo's model (``runs/demo``) against the baselines, on the results' seeds.
+
+    Not on the demo's own evaluation seeds (``eval.seed`` + k): training picked its checkpoint
+    on those, so they are no longer held out for it.
+    """
     best = ROOT / "runs" / "demo" / "best_model.zip"
     if not best.is_file():
         return []
     recipe = load_recipe("demo")
     cfg = evaluation_config(load_config(recipe.scenario, recipe.scenario_overrides()))
-    n = min(episodes, recipe.eval.episodes)
     rows = []
     for label, spec in (("PPO (demo)", str(best)), ("pure", "pure"), ("heuristic", "heuristic")):
-        res = evaluate(cfg, spec, episodes=n, seed=recipe.eval.seed)
+        res = evaluate(cfg, spec, episodes=episodes, seed=seed)
         write_csv(res, out / f"demo__{label.split()[0]}.csv")
         rows.append(summarize(res, recipe.scenario, label))
-    ok = [round(s.success_rate[0] * n) for s in rows]
-    hit = [round(s.collision_rate[0] * n) for s in rows]
+    ok = [round(s.success_rate[0] * episodes) for s in rows]
+    hit = [round(s.collision_rate[0] * episodes) for s in rows]
+    n = episodes
     sentence = (
         f"PPO reached the goal in {ok[0]}/{n} held-out episodes and collided in {hit[0]}/{n}; "
         f"the pure law reached it in {ok[1]}/{n} ({hit[1]}/{n} with collisions), the heuristic in "
@@ -132,8 +136,9 @@ def demo_section(episodes: int, out: Path) -> list[str]:
     return [
         "## demo",
         "",
-        f"`formation-env demo`'s model (`runs/demo/best_model.zip`, recipe `configs/train/demo.yaml`) on the "
-        f"{n} episodes the demo evaluates (seeds {recipe.eval.seed} + k). For the README: {sentence}.",
+        f"`formation-env demo`'s model (`runs/demo/best_model.zip`, recipe `configs/train/demo.yaml`) on "
+        f"{n} episodes seeded {seed} + k (its checkpoint was picked on seeds {recipe.eval.seed} + k). "
+        f"For the README: {sentence}.",
         "",
         summary_table(rows),
         "",
@@ -207,7 +212,7 @@ def main() -> None:
         if curve is not None:
             pics.append(f"![learning curves]({curve.relative_to(docs).as_posix()})")
         lines += [" ".join(pics), ""]
-    lines += demo_section(args.episodes, out)
+    lines += demo_section(args.episodes, args.seed, out)
     (docs / "results.md").write_text("\n".join(lines))
     print(f"wrote {docs / 'results.md'}")
 
