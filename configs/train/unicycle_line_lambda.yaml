@@ -4,6 +4,11 @@
 # (geodesic) and weighted up, no action-energy cost, a light collision cost, and 16 lidar
 # rays in the observation: with the scenario's own straight-line progress reward no random
 # or gSDE rollout ever reached u_trap's goal, so PPO never saw success.
+# The policy starts as the pure law (zero action head; the pure law already solves this
+# scenario) with a small exploration spread, and training keeps a checkpoint only if it does
+# at least as well on held-out seeds (eval.csv's first row is the initial policy). In the
+# trial (issue 14) training drew the rigid line of unicycles away from the law within 300k
+# steps (success 1.0 at 100k, 0.06 at 300k): short, with evaluations every 50k.
 name: unicycle_line_lambda
 scenario: unicycle_line
 mode: lambda
@@ -16,7 +21,7 @@ overrides:
   reward.success: 30.0
   observation.lidar.rays: 16
 num_envs: 16
-timesteps: 1000000
+timesteps: 400000
 seed: 0
 ppo:
   n_steps: 128
@@ -28,9 +33,10 @@ ppo:
   use_sde: true
   sde_sample_freq: -1
   net_arch: [64, 64]
-  log_std_init: -1.0
+  log_std_init: -2.5
   squash_output: true
 eval:
-  every: 100000
+  every: 50000
   episodes: 32
   seed: 100000
+  collision_budget: 0.05
