@@ -199,10 +199,10 @@ def raw_pymunk_costs() -> dict[str, float]:
     """µs per pymunk call on one row's Space (8 obstacles, robots present)."""
     world = World(OBSTACLES, RADIUS, 1)
     space = world.space(0, 0.0)
-    from formation_env.world.world import _OBSTACLES  # the obstacle-only query filter
+    from formation_env.world.spaces import OBSTACLES as ONLY_OBSTACLES  # the query filter
 
-    world._place_robots(0, np.array([[[0.2, -0.8], [0.5, -0.8], [3.0, -3.0], [-3.0, 3.0]]]))
-    robot = world._robot_shapes[0][0]
+    world._pymunk.place_robots(0, np.array([[[0.2, -0.8], [0.5, -0.8], [3.0, -3.0], [-3.0, 3.0]]]))
+    robot = world._pymunk.robot_shapes[0][0]
     n = 20000
 
     def per_call(fn) -> float:
@@ -210,13 +210,13 @@ def raw_pymunk_costs() -> dict[str, float]:
 
     return {
         "point_query (r = 0.75)": per_call(
-            lambda: space.point_query((0.7, -0.4), 0.75, _OBSTACLES)
+            lambda: space.point_query((0.7, -0.4), 0.75, ONLY_OBSTACLES)
         ),
         "segment_query_first, hit": per_call(
-            lambda: space.segment_query_first((0.7, -1.0), (0.7, 0.5), 0.15, _OBSTACLES)
+            lambda: space.segment_query_first((0.7, -1.0), (0.7, 0.5), 0.15, ONLY_OBSTACLES)
         ),
         "segment_query_first, miss": per_call(
-            lambda: space.segment_query_first((3.0, -3.5), (3.1, -3.4), 0.15, _OBSTACLES)
+            lambda: space.segment_query_first((3.0, -3.5), (3.1, -3.4), 0.15, ONLY_OBSTACLES)
         ),
         "shape_query (robot circle)": per_call(lambda: space.shape_query(robot)),
     }
