@@ -372,11 +372,13 @@ contacts_kernel = kernel(_contacts)
 
 
 def _geometry(pint, pflt, geo, eparts, pos, disp, moving, radius, influence):
-    """``World.geometry`` (fast) end to end: returns distance, normal, ρ, mask (B, N, K[, 2])."""
+    """``World.geometry`` (fast) end to end: returns distance, normal, ρ, mask (B, N, K[, 2]) and
+    the element of each entry (B, N, K) (−1 on padding)."""
     nb, n, ne, mp = pos.shape[0], pos.shape[1], eparts.shape[0], eparts.shape[1]
     sd = np.empty((nb, n, ne))
     sg = np.empty((nb, n, ne, 2))
     sr = np.empty((nb, n, ne))
+    se = np.empty((nb, n, ne), dtype=np.int64)
     count = np.zeros((nb, n), dtype=np.int64)
     for b in prange(nb):
         for i in range(n):
@@ -412,6 +414,7 @@ def _geometry(pint, pflt, geo, eparts, pos, disp, moving, radius, influence):
                     sg[b, i, c, 0] = gx
                     sg[b, i, c, 1] = gy
                     sr[b, i, c] = rho
+                    se[b, i, c] = e
                     c += 1
             count[b, i] = c
     k = 0
@@ -423,6 +426,7 @@ def _geometry(pint, pflt, geo, eparts, pos, disp, moving, radius, influence):
     normal = np.zeros((nb, n, k, 2))
     rho_out = np.full((nb, n, k), INF)
     mask = np.zeros((nb, n, k), dtype=np.bool_)
+    elem = np.full((nb, n, k), -1, dtype=np.int64)
     for b in prange(nb):
         for i in range(n):
             for s in range(count[b, i]):
@@ -431,7 +435,8 @@ def _geometry(pint, pflt, geo, eparts, pos, disp, moving, radius, influence):
                 normal[b, i, s, 1] = sg[b, i, s, 1]
                 rho_out[b, i, s] = sr[b, i, s]
                 mask[b, i, s] = True
-    return dist, normal, rho_out, mask
+                elem[b, i, s] = se[b, i, s]
+    return dist, normal, rho_out, mask, elem
 
 
 geometry_kernel = kernel(_geometry)

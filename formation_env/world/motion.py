@@ -37,6 +37,9 @@ class ObstacleMotion:
         #: (M,) indices of the moving elements, ascending
         self.movers = np.asarray(movers, dtype=np.intp)
         self._trajectories = [elements[e].motion.trajectory(elements[e].anchor) for e in movers]
+        self._velocities = [
+            elements[e].motion.velocity_trajectory(elements[e].anchor) for e in movers
+        ]
         self._mover_parts = [element_parts[e][element_parts[e] >= 0] for e in movers]
 
     @property
@@ -58,4 +61,15 @@ class ObstacleMotion:
         out = np.zeros((t.shape[0], self.num_parts, 2))
         for k, parts in enumerate(self._mover_parts):
             out[:, parts] = self._trajectories[k](t)[:, None, :]
+        return out
+
+    def element_velocity(self, t: np.ndarray) -> np.ndarray | None:
+        """(B, E, 2) velocity [length/s] of every element at times ``t`` (B,) [s], the analytic
+        time derivative of :meth:`element_displacement` (right-sided at a path's corners; 0 for
+        static elements), or ``None`` when nothing moves."""
+        if not self.moving:
+            return None
+        out = np.zeros((t.shape[0], self.num_elements, 2))
+        for k, e in enumerate(self.movers):
+            out[:, e] = self._velocities[k](t)
         return out

@@ -183,12 +183,11 @@ def geometry(
     if backend == "fast" and _jit.enabled():
         d, moving = _disp_arg(world.part_displacement(t))
         b_ = pos.shape[0]
-        return ObstacleGeometry(
-            *_jit.pick(_kernels.geometry_kernel, b_)(
-                *_kernels.pack(world.table), world._element_parts, _contiguous(pos), d, moving,
-                world.robot_radius, float(influence),
-            )
+        dist, nrm, rho, mask, elem = _jit.pick(_kernels.geometry_kernel, b_)(
+            *_kernels.pack(world.table), world._element_parts, _contiguous(pos), d, moving,
+            world.robot_radius, float(influence),
         )  # fmt: skip
+        return ObstacleGeometry(dist, nrm, rho, mask, _entry_velocity(world, t, elem, mask))
     rr = world.robot_radius[None, :]
     cut = np.broadcast_to(float(influence) + rr, pos.shape[:2])
     if backend == "pymunk":
@@ -224,7 +223,21 @@ def geometry(
         g[o], rr_[o] = _details(world, pos, disp, bi[o], ni[o], pi[o])
         nrm[bi, ni, slot], r[bi, ni, slot] = g, rr_
     m[bi, ni, slot] = True
-    return ObstacleGeometry(d, nrm, r, m)
+    elem = np.full(shape, -1, dtype=np.intp)
+    elem[bi, ni, slot] = ei
+    return ObstacleGeometry(d, nrm, r, m, _entry_velocity(world, t, elem, m))
+
+
+def _entry_velocity(
+    world: World, t: np.ndarray, elem: np.ndarray, mask: np.ndarray
+) -> np.ndarray | None:
+    """(B, N, K, 2) velocity of the element of each listed entry ``elem`` (B, N, K) at ``t``
+    (0 on padding and static elements), or ``None`` when no element of the world moves."""
+    ev = world._motion.element_velocity(t)
+    if ev is None:
+        return None
+    rows = np.arange(elem.shape[0])[:, None, None]
+    return np.where(mask[..., None], ev[rows, np.maximum(elem, 0)], 0.0)
 
 
 def clearance(

@@ -92,6 +92,11 @@ class Motion:
         """The function t (B,) [s] -> translation (B, 2) of the obstacle from its spec pose."""
         raise NotImplementedError
 
+    def velocity_trajectory(self, anchor: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
+        """The function t (B,) [s] -> velocity (B, 2) [length/s]: the time derivative of
+        :meth:`trajectory`, analytic (right-sided where the motion has a corner)."""
+        raise NotImplementedError
+
     def displacement(self, t: np.ndarray, anchor: np.ndarray) -> np.ndarray:
         """Translation (B, 2) of the obstacle at times ``t`` (B,) [s] from its spec pose."""
         return self.trajectory(np.asarray(anchor, dtype=np.float64))(
@@ -115,6 +120,9 @@ class Static(Motion):
     def trajectory(self, anchor: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
         return lambda t: np.zeros((np.shape(t)[0], 2))
 
+    def velocity_trajectory(self, anchor: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
+        return lambda t: np.zeros((np.shape(t)[0], 2))
+
 
 @dataclass(frozen=True)
 class ConstantVelocity(Motion):
@@ -135,6 +143,10 @@ class ConstantVelocity(Motion):
     def trajectory(self, anchor: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
         v = self.velocity
         return lambda t: np.asarray(t, dtype=np.float64)[:, None] * v
+
+    def velocity_trajectory(self, anchor: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
+        v = self.velocity
+        return lambda t: np.broadcast_to(v, (np.shape(t)[0], 2)).copy()
 
 
 @dataclass(frozen=True)
@@ -185,10 +197,18 @@ class WaypointPath(Motion):
             raise GeometryError(f"{owner}: {why}")
 
     def trajectory(self, anchor: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
-        path = PolylinePath(
+        path = self._path(anchor)
+        return lambda t: path.position(np.asarray(t, dtype=np.float64)) - anchor
+
+    def _path(self, anchor: np.ndarray) -> PolylinePath:
+        return PolylinePath(
             self._route(anchor), self.speed, loop=bool(self.loop), start_time=self.start_time
         )
-        return lambda t: path.position(np.asarray(t, dtype=np.float64)) - anchor
+
+    def velocity_trajectory(self, anchor: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
+        # along the current leg at ``speed``; 0 before ``start_time`` and after the last waypoint
+        path = self._path(anchor)
+        return lambda t: path.velocity(np.asarray(t, dtype=np.float64))
 
 
 MOTION_KINDS: dict[str, type[Motion]] = {

@@ -204,6 +204,13 @@ class World:
         """(B, E, 2) translation of every distance-field element at times ``t`` (B,) [s] (0 if static)."""
         return self._motion.element_displacement(self._time("t", t))
 
+    def element_velocity(self, t: np.ndarray | float) -> np.ndarray:
+        """(B, E, 2) velocity [length/s] of every element at times ``t`` (B,) [s]: the analytic
+        derivative of :meth:`element_displacement` from the motion model (right-sided at a
+        waypoint corner; 0 for static elements)."""
+        ev = self._motion.element_velocity(self._time("t", t))
+        return np.zeros((self.num_envs, self.num_elements, 2)) if ev is None else ev
+
     def part_displacement(self, t: np.ndarray | float) -> np.ndarray | None:
         """(B, P, 2) translation of every convex part at ``t``, or ``None`` when nothing moves."""
         if not self._motion.moving:
@@ -252,6 +259,9 @@ class World:
             centre of curvature of the nearest boundary point (inf on flat faces), ``mask``.
             One entry per element (a concave polygon reports its nearest convex part), so a
             corridor between two walls gives two entries and its FIRAS terms add.
+            ``velocity`` (B, N, K, 2) [length/s]: the velocity of each entry's element at
+            ``t`` (:meth:`element_velocity`: analytic from the motion model, 0 for static
+            elements and on padding), or ``None`` when no obstacle of the world moves.
         """
         return queries.geometry(self, pos, t, influence, backend=backend)
 
