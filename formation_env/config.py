@@ -387,6 +387,8 @@ class EpisodeConfig(_Strict):
     max_cycles: Annotated[int, Field(ge=1)] = 400
     terminate_on_success: bool = True
     terminate_on_collision: bool = False
+    # end the episode when a moving obstacle crushes a robot (infos[agent]["crushed"])
+    terminate_on_crush: bool = False
     formation_tolerance: PosFloat = 0.3
 
 
@@ -400,6 +402,9 @@ class RenderConfig(_Strict):
 
 class WorldConfig(_Strict):
     skin: Annotated[float, Field(gt=0, le=0.01)] = 1.0e-5
+    # robots are solid: "slide" (stop at contact, free robots slide along the tangent),
+    # "stop" (stop at contact), "off" (pass through each other, overlaps only counted)
+    robot_contact: Literal["slide", "stop", "off"] = "slide"
 
 
 class ScenarioConfig(_Strict):

@@ -72,10 +72,11 @@ class StepOutput:
     holonomic_residual: np.ndarray  # (B,)
     velocity_residual: np.ndarray  # (B,)
     clearance: np.ndarray  # (B, N)
-    collisions: np.ndarray  # (B, N) int: obstacle hits + robot contacts this step
+    collisions: np.ndarray  # (B, N) int: obstacle hits + robot contact events + crushes this step
     saturation: np.ndarray  # (B, N)
     formation_error: np.ndarray  # (B, N)
     multipliers: np.ndarray  # (B, k)
+    crushed: np.ndarray | None = None  # (B, N) bool: a moving obstacle crushed the robot this step
 
 
 def observation_layout(cfg: ScenarioConfig, num_robots: int) -> list[tuple[str, int]]:
@@ -184,18 +185,26 @@ class FormationCore:
         self.model = sc.model
         try:
             specs = obstacle_specs(config)
-            self.world = World(specs, sc.radius, self.num_envs, skin=config.world.skin)
+            wc = config.world
+            self.world = World(
+                specs, sc.radius, self.num_envs, skin=wc.skin, robot_contact=wc.robot_contact
+            )
             # one row at t = 0 to check spawns (each reset row is drawn on its own)
             self._spawn_world = (
                 self.world
                 if self.num_envs == 1
-                else World(specs, sc.radius, 1, skin=config.world.skin)
+                else World(specs, sc.radius, 1, skin=wc.skin, robot_contact=wc.robot_contact)
             )
             self._spawn_world.check_spawn(sc.nominal_spawn[None], np.zeros(1))
         except ConfigError:
             raise
         except FormationError as exc:
             raise ConfigError(f"scenario {config.name!r}: {exc}") from None
+        # robots that may slide along a contact: in no constraint, holonomic vehicles
+        held = np.zeros(n, dtype=bool)
+        for con in (*self.model.holonomic, *self.model.velocity):
+            held[list(con.robots)] = True
+        self._free_robots = ~held & ~self.model.vehicles.nonholonomic
         rep = config.fields.obstacle
         self._obstacle_reach = (
             rep.d0 if rep is not None else 1.0
@@ -531,8 +540,9 @@ class FormationCore:
                 reuse,
             )
         res = self.world.resolve(
-            old.pos, new.pos, old.t, new.t, self.model.groups, self.model.project
-        )
+            old.pos, new.pos, old.t, new.t, self.model.groups, self.model.project,
+            free=self._free_robots,
+        )  # fmt: skip
         pos = res.pos
         hit = res.collided
         vel = (pos - old.pos) / self.model.params.dt
@@ -543,8 +553,13 @@ class FormationCore:
             else np.zeros(self.num_envs)
         )
         h, mu, curv, geo = self._diagnose(law, state.goal, shift, stiff, fields)
-        contacts = self.world.robot_contacts(pos)
-        collisions = hit.astype(np.int64) + contacts
+        # collisions of the step: obstacle hits, robot–robot contact events (pairs that met and
+        # stopped or slid; with world.robot_contact "off", overlaps at the end) and crushes
+        if self.world.robot_contact == "off":
+            contacts = self.world.robot_contacts(pos)
+        else:
+            contacts = res.contacts
+        collisions = hit.astype(np.int64) + contacts + res.crushed
         goal_now = sc.goal_position(state.goal, law.t)
         dist, ferr_vec, ferr = self._team_errors(pos, goal_now, shift)
         clearance = self.world.clearance(pos, law.t)
@@ -566,6 +581,8 @@ class FormationCore:
         terminated = (success & cfg.episode.terminate_on_success) | (
             collided_any & cfg.episode.terminate_on_collision
         )
+        if cfg.episode.terminate_on_crush:
+            terminated = terminated | np.any(res.crushed, axis=1)
         truncated = (steps >= self.max_cycles) & ~terminated
         new_state = CoreState(
             law,
@@ -595,6 +612,7 @@ class FormationCore:
             saturation=info.saturation,
             formation_error=ferr,
             multipliers=info.multipliers,
+            crushed=res.crushed,
         )
         return new_state, out
 

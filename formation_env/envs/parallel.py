@@ -190,6 +190,7 @@ class FormationParallelEnv(ParallelEnv):
         terms = {k: v[0].tolist() for k, v in out.terms.items()}
         clear = out.clearance[0].tolist()
         coll = out.collisions[0].tolist()
+        crush = [False] * len(coll) if out.crushed is None else out.crushed[0].tolist()
         sat = out.saturation[0].tolist()
         ferr = out.formation_error[0].tolist()
         hres = float(out.holonomic_residual[0])
@@ -202,6 +203,7 @@ class FormationParallelEnv(ParallelEnv):
                 "velocity_residual": vres,
                 "clearance": clear[i],
                 "collisions": int(coll[i]),
+                "crushed": bool(crush[i]),
                 "saturation": sat[i],
                 "formation_error": ferr[i],
                 "success": success,

@@ -20,7 +20,7 @@ import numpy as np
 
 from formation_env import _jit
 from formation_env.errors import ShapeError
-from formation_env.world import _kernels
+from formation_env.world import _contact_kernels, _kernels, contacts
 from formation_env.world.fast import _contiguous, _disp_arg, pair_query, pair_toi, part_distances
 from formation_env.world.spaces import STATIC_SWEEP
 
@@ -29,10 +29,6 @@ if TYPE_CHECKING:
 
 __all__ = ["Resolution", "resolve", "resolve_start", "sweep"]
 
-_ZONE = 1.001  # start clearance below _ZONE·skin counts as "in contact" (see resolve)
-
-
-_BACKENDS = ("fast", "pymunk")
 _ZONE = 1.001  # start clearance below _ZONE·skin counts as "in contact" (see resolve)
 
 
@@ -51,6 +47,8 @@ class Resolution:
     * ``crushed`` (B, N) bool: a moving obstacle overlaps the robot and no push could free
       its group (trapped against another obstacle, or held by absolute constraints). This
       is the only case in which a robot ends a step overlapping an obstacle.
+    * ``contacts`` (B, N) int: how many other robots the robot met during the step (pairs
+      that touched and stopped or slid; 0 with ``robot_contact="off"``).
     """
 
     pos: np.ndarray
@@ -59,6 +57,7 @@ class Resolution:
     obstacle: np.ndarray
     pushed: np.ndarray
     crushed: np.ndarray
+    contacts: np.ndarray | None = None
 
     @property
     def any_collision(self) -> np.ndarray:
@@ -241,6 +240,8 @@ def resolve(
     project_fn: Callable[[np.ndarray], Any] | None = None,
     *,
     backend: str | None = None,
+    free: np.ndarray | Sequence[bool] | None = None,
+    robot_contact: str | None = None,
 ) -> Resolution:
     """:meth:`World.resolve` (documented there)."""
     old = world._pos("old_pos", old_pos)
@@ -248,32 +249,40 @@ def resolve(
     t0, t1 = world._time("t_old", t_old), world._time("t_new", t_new)
     gl = _group_labels(groups, world.num_robots)
     backend = world._backend(backend or world.backend)
+    mode = world._contact_mode(robot_contact)
     b_, n_ = old.shape[:2]
     ng = int(gl.max()) + 1
     skin = world.skin
+    solid = mode != "off" and n_ > 1
+    free_mask = _free_mask(free, gl, n_, project_fn)
     collided = np.zeros((b_, n_), dtype=bool)
     obstacle = np.full((b_, n_), -1, dtype=np.intp)
     pushed = np.zeros((b_, n_), dtype=bool)
     crushed = np.zeros((b_, n_), dtype=bool)
-    if world.num_parts == 0:
-        return Resolution(new.copy(), collided, np.ones((b_, n_)), obstacle, pushed, crushed)
+    contacts = np.zeros((b_, n_), dtype=np.int64)
+    if world.num_parts == 0 and not solid:
+        return Resolution(
+            new.copy(), collided, np.ones((b_, n_)), obstacle, pushed, crushed, contacts
+        )
     tab = world.table
     disp0, disp1 = world.part_displacement(t0), world.part_displacement(t1)
-    if backend == "fast" and _jit.enabled():
+    if world.num_parts == 0:
+        c0 = np.full((b_, n_), np.inf)
+        radius = world.robot_radius[None, :] + np.full((b_, 1), skin)
+        alpha, part = np.ones((b_, n_)), np.full((b_, n_), -1, dtype=np.intp)
+    elif backend == "fast" and _jit.enabled():
         d0, moving = _disp_arg(disp0)
         d1, _ = _disp_arg(disp1)
         c0, radius, alpha, part, _, _ = _jit.pick(_kernels.resolve_start_kernel, b_)(
             *_kernels.pack(tab), world._part_moves, _contiguous(old), _contiguous(new),
             d0, d1, moving, world.robot_radius, skin, _ZONE,
         )  # fmt: skip
-        if alpha.min() >= 1.0 and c0.min() >= 0.0:
+        if not solid and alpha.min() >= 1.0 and c0.min() >= 0.0:
             # nobody stopped and nobody started overlapping: rules 2 and 3 change nothing
-            return Resolution(new.copy(), collided, alpha, obstacle, pushed, crushed)
+            return Resolution(new.copy(), collided, alpha, obstacle, pushed, crushed, contacts)
     else:
         c0, radius, alpha, part = resolve_start(world, old, new, disp0, disp1, backend)
     hit = alpha < 1.0
-    collided |= hit
-    obstacle[hit] = world._part_obstacle[part[hit]]
 
     # rule 2: groups stop together and are re-projected
     fg = np.ones((b_, ng))
@@ -282,6 +291,23 @@ def resolve(
     if np.any(fg < 1.0):
         pos, fg = _stop_groups(world, old, new, fg, gl, disp0, disp1, radius, project_fn, backend)
     fraction = fg[:, gl]
+
+    # rule 4: robots are solid to each other (world.contacts)
+    if solid:
+        f_obstacles = fraction
+        pos, fraction, contacts, slide_part = _solid_robots(
+            world, old, new, pos, fg, gl, free_mask, disp0, disp1, radius, project_fn,
+            backend, mode == "slide",
+        )  # fmt: skip
+        # a robot stopped by another before it reached the obstacle its sweep found did not hit it
+        hit &= ~((fraction < f_obstacles) & (alpha > fraction + 1e-12))
+        slid_hit = slide_part >= 0
+        hit |= slid_hit
+        part = np.where(slid_hit, slide_part, part)
+    collided |= hit
+    obstacle[hit] = world._part_obstacle[part[hit]]
+    if world.num_parts == 0:
+        return Resolution(pos, collided, fraction, obstacle, pushed, crushed, contacts)
 
     # rule 3: moving obstacles push what they reach. A robot that made its whole relative
     # sweep ends outside every part. A moving part reached the robot within the step if
@@ -313,7 +339,7 @@ def resolve(
         over[cb[c_fin < 0.0], cn[c_fin < 0.0]] = True
     if np.any(over) or np.any(by_mover >= 0):
         q, freed, stuck, hits = _push(
-            world, pos, over, by_mover, gl, disp0, disp1, project_fn, backend
+            world, pos, over, by_mover, gl, disp0, disp1, project_fn, backend, solid
         )
         pos = q
         pushed |= freed
@@ -321,7 +347,198 @@ def resolve(
         touched = hits >= 0
         collided |= touched
         obstacle[touched] = world._part_obstacle[hits[touched]]
-    return Resolution(pos, collided, fraction, obstacle, pushed, crushed)
+    return Resolution(pos, collided, fraction, obstacle, pushed, crushed, contacts)
+
+
+def _free_mask(free, gl: np.ndarray, n: int, project_fn) -> np.ndarray:
+    """(N,) robots that may slide: ``free`` as given, else the robots alone in their group
+    when there is no projection (with one, a lone robot may be held by a pin or a circle)."""
+    if free is None:
+        if project_fn is not None:
+            return np.zeros(n, dtype=bool)
+        return np.bincount(gl, minlength=n)[gl] == 1
+    f = np.asarray(free)
+    if f.shape != (n,) or f.dtype != bool:
+        raise ShapeError(f"free: expected a bool per robot, shape ({n},), got {f.shape} {f.dtype}")
+    return f
+
+
+def _solid_robots(
+    world: World, old, new, pos, fg, gl, free, disp0, disp1, radius, project_fn, backend, slide
+):
+    """Rule 4 of :meth:`resolve` (robot–robot contacts, :mod:`formation_env.world.contacts`).
+
+    Starts from the paths rules 1–2 left (robots moving to ``pos`` (B, N, 2), groups stopped
+    at ``fg`` (B, G)), applies the contact events, re-projects every constrained group that
+    stopped earlier (rule 2 again, which may halve its fraction), and repeats with the new
+    paths until nothing changes; after ``max_contact_passes`` the groups still changing stay
+    where they were and a last pass stops every constrained group it touches at s = 0.
+
+    Returns the positions (B, N, 2), each robot's fraction (its stop time, B × N), the
+    number of robots each one touched (B, N) and the obstacle part that ended a slide (B, N).
+    """
+    b_, n_ = old.shape[:2]
+    ng = fg.shape[1]
+    constrained = np.zeros(ng, dtype=bool)
+    if project_fn is not None:
+        np.logical_or.at(constrained, gl, ~free)
+    paths = contacts.Paths.stopped_at(old, pos, fg[:, gl])
+    touched = []
+    slide_part = np.full((b_, n_), -1, dtype=np.intp)
+
+    def events(snap: np.ndarray) -> None:
+        got, sp = _contact_pass(world, paths, gl, free, snap, slide, disp0, disp1, backend)
+        touched.append(got)
+        np.copyto(slide_part, sp, where=sp >= 0)
+
+    no_snap = np.zeros(ng, dtype=bool)
+    for _ in range(world.max_contact_passes):
+        events(no_snap)
+        gtau = np.ones((b_, ng))
+        np.minimum.at(gtau, (slice(None), gl), paths.tau)
+        changed = constrained[None, :] & (gtau < fg)
+        if not np.any(changed):
+            break
+        fg = np.where(changed, gtau, fg)
+        placed, fg = _stop_groups(
+            world, old, new, fg, gl, disp0, disp1, radius, project_fn, backend,
+            only=changed, base=paths.end(),
+        )  # fmt: skip
+        mem = changed[:, gl]
+        f = fg[:, gl]
+        paths.e1[mem] = placed[mem]
+        paths.s1[mem] = f[mem]
+        paths.tau[mem] = f[mem]
+    else:
+        # still changing: those groups stay where they were; a last pass stops at s = 0
+        # (no re-projection needed there) every constrained group it touches
+        mem = changed[:, gl]
+        fg = np.where(changed, 0.0, fg)
+        paths.e1[mem] = old[mem]
+        paths.s1[mem] = 0.0
+        paths.tau[mem] = 0.0
+        events(constrained)
+    pairs = np.concatenate(touched) if touched else np.zeros((0, 3), dtype=np.intp)
+    if len(pairs):
+        pairs = np.unique(pairs, axis=0)
+    return paths.end(), paths.tau.copy(), contacts.contact_counts(pairs, (b_, n_)), slide_part
+
+
+def _contact_pass(world: World, paths, gl, free, snap, slide, disp0, disp1, backend):
+    """One run of the contact events on ``paths`` (in place): the compiled kernel on the fast
+    backend, else the numpy reference (with pymunk's time of impact on the pymunk backend).
+    Returns the pairs that touched (K, 3) and the part that ended each slide (B, N)."""
+    if backend == "fast" and _jit.enabled():
+        return _contact_pass_compiled(world, paths, gl, free, snap, slide, disp0, disp1)
+
+    def sweep_slides(rows, robots, start, end, s_a):
+        return piece_sweep(world, rows, robots, start, end, s_a, disp0, disp1, backend)
+
+    return contacts.contact_events(
+        paths,
+        world.robot_radius,
+        gl,
+        free,
+        snap,
+        world.skin,
+        slide,
+        sweep_slides,
+        max_rounds=world.max_contact_rounds,
+        toi=contacts.pymunk_toi if backend == "pymunk" else None,
+    )
+
+
+def _contact_pass_compiled(world: World, paths, gl, free, snap, slide, disp0, disp1):
+    """:func:`_contact_pass` with the kernels of :mod:`formation_env.world._contact_kernels`."""
+    b_, n_ = paths.tau.shape
+    may = slide & free[None, :] & ~paths.slid
+    ext = _contiguous(contacts.reach(paths, may) + world.robot_radius[None, :] + world.skin)
+    counts = np.empty(b_, dtype=np.int64)
+    _jit.pick(_contact_kernels.broad_count_kernel, b_)(paths.o, ext, counts)
+    offsets = np.zeros(b_ + 1, dtype=np.int64)
+    np.cumsum(counts, out=offsets[1:])
+    total = int(offsets[-1])
+    pi = np.empty(total, dtype=np.int64)
+    pj = np.empty(total, dtype=np.int64)
+    _jit.pick(_contact_kernels.broad_fill_kernel, b_)(paths.o, ext, offsets, pi, pj)
+    pb = np.repeat(np.arange(b_), counts)
+    big_r, zone = contacts.pair_margins(paths.o, world.robot_radius, world.skin, pb, pi, pj)
+    touched = np.zeros(total, dtype=bool)
+    slide_part = np.full((b_, n_), -1, dtype=np.int64)
+    if total:
+        d0, moving = _disp_arg(disp0)
+        d1, _ = _disp_arg(disp1)
+        _jit.pick(_contact_kernels.contact_events_kernel, b_)(
+            *_kernels.pack(world.table), world._part_moves, d0, d1, moving,
+            paths.o, paths.e1, paths.s1, paths.v2, paths.tau, paths.slid, world.robot_radius,
+            gl.astype(np.int64), int(gl.max()) + 1, free, snap, world.skin, _ZONE, bool(slide),
+            world.max_contact_rounds, offsets, pi, pj, big_r, zone, touched, slide_part,
+        )  # fmt: skip
+    pairs = np.stack([pb[touched], pi[touched], pj[touched]], axis=1).astype(np.intp)
+    return pairs, slide_part.astype(np.intp)
+
+
+def piece_sweep(world: World, rows, robots, start, end, s_a, disp0, disp1, backend):
+    """Rule 1 of :meth:`resolve` for M path pieces (a slide): robots ``robots`` (M,) of rows
+    ``rows`` moving from ``start`` at step time ``s_a`` (M,) to ``end`` at s = 1 (M, 2), the
+    moving parts travelling linearly from their pose at ``s_a`` to the one at ``t_new``.
+    Returns the contact fraction of the piece ``alpha`` (M,) (1 = free) and the ``part`` hit."""
+    m_ = len(rows)
+    alpha = np.ones(m_)
+    part = np.full(m_, -1, dtype=np.intp)
+    if m_ == 0 or world.num_parts == 0:
+        return alpha, part
+    tab = world.table
+    skin = world.skin
+    rr = world.robot_radius[robots]
+    delta = end - start
+    own = np.linalg.norm(delta, axis=-1)
+    if disp0 is None:
+        da = db = None
+        length = np.repeat(own[:, None], world.num_parts, axis=1)
+        cut = rr + own + 3 * skin
+    else:
+        da = disp0[rows] + s_a[:, None, None] * (disp1[rows] - disp0[rows])
+        db = disp1[rows]
+        dd = db - da  # (M, P, 2)
+        rel = delta[:, None, :] - dd
+        length = np.where(world._part_moves[None, :], np.linalg.norm(rel, axis=-1), own[:, None])
+        cut = rr + own + np.sqrt(np.max(np.sum(dd * dd, axis=-1), axis=1)) + 3 * skin
+    c0p = part_distances(tab, start[:, None, :], da, cut[:, None])[:, 0, :] - rr[:, None]
+    zm, zp = np.nonzero(c0p < _ZONE * skin)
+    c0 = np.full(m_, np.inf)
+    np.minimum.at(c0, zm, c0p[zm, zp])
+    inward = np.zeros(m_, dtype=bool)
+    part_in = np.full(m_, -1, dtype=np.intp)
+    if len(zm):
+        x_rest = start[zm] if da is None else start[zm] - da[zm, zp]
+        _, n0, _ = pair_query(tab, zp, x_rest, normals=True)
+        rel_z = delta[zm] if da is None else delta[zm] - (db - da)[zm, zp]
+        into = np.sum(n0 * rel_z, axis=-1) < -1e-9 * length[zm, zp]
+        inward[zm[into]] = True
+        part_in[zm[into]] = zp[into]
+    close = c0 < _ZONE * skin
+    margin = np.full(m_, skin)
+    margin[close] = c0[close] - np.maximum(0.5 * np.abs(c0[close]), 1e-12)
+    radius = np.maximum(rr + margin, 0.0)
+    pm, pp = np.nonzero(~inward[:, None] & (length > 0) & (c0p - length <= margin[:, None] + 1e-12))
+    if len(pm):
+        end_rest = end[pm] if db is None else end[pm] - db[pm, pp]
+        c_end = pair_query(tab, pp, end_rest)[0] - rr[pm]
+        keep = 0.5 * (c0p[pm, pp] + c_end - length[pm, pp]) <= margin[pm] + 1e-12
+        pm, pp = pm[keep], pp[keep]
+    if len(pm):
+        step = delta[pm] if da is None else delta[pm] - (db - da)[pm, pp]
+        a = _toi(
+            world, backend, rows[pm], pp, start[pm], start[pm] + step, radius[pm],
+            None if da is None else da[pm, pp],
+        )  # fmt: skip
+        np.minimum.at(alpha, pm, a)
+        win = np.isfinite(a) & (a <= alpha[pm])
+        part[pm[win]] = pp[win]
+    alpha[inward] = 0.0
+    part[inward] = part_in[inward]
+    return alpha, part
 
 
 def resolve_start(world: World, old, new, disp0, disp1, backend):
@@ -362,18 +579,38 @@ def resolve_start(world: World, old, new, disp0, disp1, backend):
     return c0, radius, alpha, part
 
 
-def _stop_groups(world: World, old, new, fg, gl, disp0, disp1, radius, project_fn, backend):
-    """Rule 2 of :meth:`resolve`: stopped groups at their fraction, projected and re-checked."""
+def _stop_groups(
+    world: World,
+    old,
+    new,
+    fg,
+    gl,
+    disp0,
+    disp1,
+    radius,
+    project_fn,
+    backend,
+    only=None,
+    base=None,
+):
+    """Rule 2 of :meth:`resolve`: stopped groups at their fraction, projected and re-checked.
+
+    With ``only`` (B, G) bool, just those groups are placed (the other robots keep ``base``
+    (B, N, 2)); returns positions (B, N, 2) and the fractions (B, G) after any halving."""
     rr = world.robot_radius[None, :]
     margin = radius - rr
     check_radius = np.maximum(rr + margin - 0.5 * np.abs(margin), 0.0)
     delta = new - old
     pos = new
+    sel = None if only is None else only[:, gl]
     for attempt in range(world.max_bisections + 1):
         f = fg[:, gl]
         stopped = f < 1.0
         pos = np.where(stopped[..., None], old + f[..., None] * delta, new)
         pos = np.where((f == 0.0)[..., None], old, pos)
+        if sel is not None:
+            pos = np.where(sel[..., None], pos, base)
+            stopped = stopped & sel
         rows = np.flatnonzero(np.any(stopped & (f > 0.0), axis=1))
         if project_fn is None or len(rows) == 0:
             return pos, fg
@@ -399,14 +636,62 @@ def _stop_groups(world: World, old, new, fg, gl, disp0, disp1, radius, project_f
     return np.where((f == 0.0)[..., None], old, pos), fg
 
 
-def _push(world: World, pos, over, by_mover, gl, disp0, disp1, project_fn, backend):
-    """Rule 3 of :meth:`resolve`, for every group at once whose member is overlapped at
-    ``t_new`` (``over`` (B, N)) or was reached during the step by moving part ``by_mover``
-    (B, N), −1 if none.
+_PUSH_DIRS = 6  # along the motion, the contact normal, then ±45° and ±90° from the motion
+
+
+def _push(world: World, pos, over, by_mover, gl, disp0, disp1, project_fn, backend, solid):
+    """Rule 3 of :meth:`resolve` for every group with a member overlapped at ``t_new`` by a
+    moving part (``over`` (B, N)) or reached by one during the step (``by_mover`` (B, N), the
+    part, −1 if none). Groups of one row are pushed in turn (lowest label first), each seeing
+    where the ones before it went; groups of different rows at once.
 
     Returns new positions (B, N, 2), pushed and crushed flags (B, N) and the part that
     touched each robot (B, N) (−1 if none).
     """
+    b_, n_ = over.shape
+    ng = int(gl.max()) + 1
+    out = pos.copy()
+    pushed = np.zeros((b_, n_), dtype=bool)
+    crushed = np.zeros((b_, n_), dtype=bool)
+    hits = np.full((b_, n_), -1, dtype=np.intp)
+    pending = np.zeros((b_, ng), dtype=bool)
+    ob, oi = np.nonzero(over | (by_mover >= 0))
+    pending[ob, gl[oi]] = True
+    first_round = True
+    while np.any(pending):
+        rows = np.flatnonzero(np.any(pending, axis=1))
+        labels = np.argmax(pending[rows], axis=1)
+        pending[rows, labels] = False
+        sel = np.zeros((b_, n_), dtype=bool)
+        sel[rows] = gl[None, :] == labels[:, None]
+        now_over = over & sel
+        if not first_round:  # an earlier push of the row may have freed (or moved) them
+            sb, sn = np.nonzero(now_over)
+            c = _clearances(world, out[sb, sn], sb, sn, disp1)
+            now_over[sb, sn] = np.any(c < 0.0, axis=1)
+        first_round = False
+        swept = np.where(sel, by_mover, -1)
+        if not (np.any(now_over) or np.any(swept >= 0)):
+            continue
+        out, freed, stuck, touched = _push_groups(
+            world, out, now_over, swept, gl, disp0, disp1, project_fn, backend, solid
+        )
+        pushed |= freed
+        crushed |= stuck
+        hits = np.where(touched >= 0, touched, hits)
+    return out, pushed, crushed, hits
+
+
+def _clearances(world: World, x, rows, robots, disp1, cut=None) -> np.ndarray:
+    """(M, P) clearance of robots ``robots`` of rows ``rows`` at ``x`` (M, 2) to every part at ``t_new``."""
+    rm = world.robot_radius[robots]
+    d1 = None if disp1 is None else disp1[rows]
+    cutoff = (rm + 2 * world.skin)[:, None] if cut is None else cut
+    return part_distances(world.table, x[:, None, :], d1, cutoff)[:, 0, :] - rm[:, None]
+
+
+def _push_groups(world: World, pos, over, by_mover, gl, disp0, disp1, project_fn, backend, solid):
+    """Rule 3 for groups of different rows at once (at most one per row): see :func:`resolve`."""
     tab = world.table
     skin = world.skin
     b_, n_ = over.shape
@@ -429,12 +714,11 @@ def _push(world: World, pos, over, by_mover, gl, disp0, disp1, project_fn, backe
     ]
     mb = groups[mj, 0]
     nj = len(groups)
+    jb = groups[:, 0]  # each job's row
     rm = world.robot_radius[mi]
     p0 = pos[mb, mi]
     d1 = None if disp1 is None else disp1[mb]  # (M, P, 2)
-    c_start = (
-        part_distances(tab, p0[:, None, :], d1, (rm + 2 * skin)[:, None])[:, 0, :] - rm[:, None]
-    )
+    c_start = _clearances(world, p0, mb, mi, disp1)
     overlap = c_start < 0.0
     swept = by_mover[mb, mi]  # (M,)
     hit_m = np.where(
@@ -455,14 +739,21 @@ def _push(world: World, pos, over, by_mover, gl, disp0, disp1, project_fn, backe
     normal = pair_query(tab, p_star, x_star, normals=True)[1]
     base = normal.copy()
     along_motion = np.zeros(nj, dtype=bool)
+    travel = np.zeros(nj)
     if disp0 is not None:
-        move = disp1[mb[first], p_star] - disp0[mb[first], p_star]
-        norm = np.linalg.norm(move, axis=1)
-        along_motion = norm > 0
+        move = disp1[jb, p_star] - disp0[jb, p_star]
+        travel = np.linalg.norm(move, axis=1)
+        along_motion = travel > 0
         base = np.where(
-            along_motion[:, None], move / np.where(along_motion, norm, 1.0)[:, None], normal
+            along_motion[:, None], move / np.where(along_motion, travel, 1.0)[:, None], normal
         )
-    # along the obstacle's motion first, then the shortest way out, then ever further from the motion
+    # a push moves a group at most about twice as far as the obstacle moved (plus how deep
+    # it was in), and never against the obstacle's motion: anything else is no push, the
+    # robot is crushed
+    depth = np.zeros(nj)
+    np.maximum.at(depth, mj, np.maximum(-c_start.min(axis=1), 0.0))
+    cap = 2.0 * (travel + depth) + 4.0 * skin
+    # along the obstacle's motion first, then the shortest way out, then further from the motion
     dirs = [base, normal]
     for k in (1, -1, 2, -2, 3, -3, 4):
         c, s = np.cos(k * np.pi / 4), np.sin(k * np.pi / 4)
@@ -470,9 +761,8 @@ def _push(world: World, pos, over, by_mover, gl, disp0, disp1, project_fn, backe
             np.stack([c * base[:, 0] - s * base[:, 1], s * base[:, 0] + c * base[:, 1]], axis=1)
         )
     done = np.zeros(nj, dtype=bool)
-    result = p0.copy()
-    moved = np.zeros(nj, dtype=bool)
-    for k_dir, d_j in enumerate(dirs):
+    gmem = gl[None, :] == groups[:, 1][:, None]  # (J, N) the job's own group
+    for k_dir, d_j in enumerate(dirs[:_PUSH_DIRS]):
         live = ~done
         if not np.any(live):
             break
@@ -489,67 +779,204 @@ def _push(world: World, pos, over, by_mover, gl, disp0, disp1, project_fn, backe
                     shift,
                     mj[pm],
                     _exit_along(
-                        world,
-                        backend,
-                        mb[pm],
-                        pp,
-                        p0[pm],
-                        d_m[pm],
-                        rm[pm] + skin,
-                        d1[pm, pp],
-                        disp1,
+                        world, backend, mb[pm], pp, p0[pm], d_m[pm], rm[pm] + skin,
+                        d1[pm, pp], disp1,
                     ),
-                )
+                )  # fmt: skip
         for it in range(world.max_push_iterations + 1):
             q = p0 + shift[mj][:, None] * d_m
-            c = part_distances(tab, q[:, None, :], d1, (rm + 2 * skin)[:, None])[:, 0, :]
-            c -= rm[:, None]
+            c = _clearances(world, q, mb, mi, disp1)
             need = (c < 0.5 * skin) & live[mj][:, None]
             if not np.any(need) or it == world.max_push_iterations:
                 break
             pm, pp = np.nonzero(need)
             grow = np.zeros(nj)
             exits = _exit_along(
-                world,
-                backend,
-                mb[pm],
-                pp,
-                q[pm],
-                d_m[pm],
-                rm[pm] + skin,
-                None if d1 is None else d1[pm, pp],
-                disp1,
-            )
+                world, backend, mb[pm], pp, q[pm], d_m[pm], rm[pm] + skin,
+                None if d1 is None else d1[pm, pp], disp1,
+            )  # fmt: skip
             np.maximum.at(grow, mj[pm], exits)
             shift += grow
-        cand = live.copy()
+        # against the obstacle's motion is not a push: the obstacle ran over the robot
+        backwards = along_motion & (np.sum(d_j * base, axis=1) < -1e-9)
+        cand = live & (shift <= cap) & ~backwards
         cand[np.unique(mj[np.any(need, axis=1)])] = False
         if not np.any(cand):
             continue
-        q = p0 + shift[mj][:, None] * d_m
+        # the job's row after the push: its group shifted, robots in the way bulldozed
+        row_pos = pos[jb]  # (J, N, 2)
+        shifts = np.where(gmem, shift[:, None], 0.0)
+        if solid:
+            shifts = _bulldoze(world, row_pos, d_j, shifts, gl, cand)
+        moved = (shifts > 0.0) | gmem
+        q_row = row_pos + shifts[..., None] * d_j[:, None, :]
         if project_fn is not None:
-            sel = np.flatnonzero(cand[mj])
-            rows, inv = np.unique(mb[sel], return_inverse=True)
-            full = pos[rows].copy()
-            full[inv, mi[sel]] = q[sel]
-            proj = np.asarray(project_fn(full).pos, dtype=np.float64)
-            q[sel] = proj[inv, mi[sel]]
-            c = (
-                part_distances(tab, q[:, None, :], d1, (rm + 2 * skin)[:, None])[:, 0, :]
-                - rm[:, None]
-            )
-        # clearances beyond the cutoff are lower bounds: exact in sign, conservative below
-        bad = np.any(c < 0.0, axis=1) & cand[mj]
-        bad |= _push_blocked(world, q, p0, rm, mb, pusher, c_start, c, disp1, cand[mj], backend)
-        cand[np.unique(mj[bad])] = False
-        ok_m = cand[mj]
-        result[ok_m] = q[ok_m]
-        moved |= cand & (shift > 0)
-        done |= cand
-    out[mb, mi] = result
-    pushed[mb, mi] = moved[mj]
-    crushed[mb, mi] = ~done[mj]
+            jobs = np.flatnonzero(cand)
+            proj = np.asarray(project_fn(q_row[jobs]).pos, dtype=np.float64)
+            touched_g = np.zeros((len(jobs), ng), dtype=bool)
+            jj, kk = np.nonzero(moved[jobs])
+            touched_g[jj, gl[kk]] = True
+            take = touched_g[:, gl]
+            q_row[jobs] = np.where(take[..., None], proj, q_row[jobs])
+            moved[jobs] |= take
+        bad = ~cand.copy()
+        # the group: outside every obstacle, along a path that crosses only its pushers
+        q = q_row[mj, mi]
+        c = _clearances(world, q, mb, mi, disp1)
+        bad_m = np.any(c < 0.0, axis=1) & cand[mj]
+        bad_m |= _push_blocked(world, q, p0, rm, mb, pusher, c_start, c, disp1, cand[mj], backend)
+        bad[mj[bad_m]] = True
+        # the robots it bulldozed (and their groups): outside everything, crossing nothing
+        bj, bk = np.nonzero(moved & ~gmem & cand[:, None])
+        if len(bj):
+            rows_b = jb[bj]
+            x0, x1 = row_pos[bj, bk], q_row[bj, bk]
+            c0b = _clearances(world, x0, rows_b, bk, disp1)
+            c1b = _clearances(world, x1, rows_b, bk, disp1)
+            # a bulldozed robot the obstacle reached too may leave through it
+            own = c0b < 0.0
+            blocked = np.any(c1b < 0.0, axis=1) | _push_blocked(
+                world, x1, x0, world.robot_radius[bk], rows_b, own, c0b, c1b, disp1,
+                np.ones(len(bj), dtype=bool), backend,
+            )  # fmt: skip
+            bad[bj[blocked]] = True
+        if solid:
+            bad |= _robots_overlap(world, q_row, moved) & cand
+        ok = cand & ~bad
+        for j in np.flatnonzero(ok):
+            out[jb[j]] = np.where(moved[j][:, None], q_row[j], out[jb[j]])
+            pushed[jb[j]] |= moved[j] & np.any(q_row[j] != row_pos[j], axis=-1)
+        done |= ok
+    # no push frees the group: crushed. Its overlapped robots leave the obstacles by the
+    # shortest way out that stays clear of everything (constraints or not)
+    fail = ~done[mj] & ((swept >= 0) | np.any(overlap, axis=1))
+    crushed[mb[~done[mj]], mi[~done[mj]]] = True
+    if np.any(fail):
+        idx = np.flatnonzero(fail)
+        out = _relocate(world, out, mb[idx], mi[idx], base[mj[idx]], pusher[idx], disp1, backend)
     return out, pushed, crushed, hits
+
+
+def _bulldoze(world: World, row_pos, d, shifts, gl, active) -> np.ndarray:
+    """(J, N) shifts along unit ``d`` (J, 2) of every robot of each job's row (positions
+    ``row_pos`` (J, N, 2)) such that the shifted ones (``shifts`` (J, N) > 0) push the robots
+    in their way: a robot k ahead of a robot j moving further must move at least
+    shift_j − δ_jk, δ_jk the gap between them along d (∞ if j's path misses k); a constrained
+    group moves as one (its largest shift). All motions are along one d, so no path crosses."""
+    out = shifts.copy()
+    jobs = np.flatnonzero(active & np.any(shifts > 0.0, axis=1))
+    if len(jobs) == 0:
+        return out
+    rad = world.robot_radius
+    reach = out[jobs].max(axis=1)
+    ext = 0.5 * reach[:, None] + rad[None, :] + world.skin
+    pb, pi, pj = contacts.broad_pairs(row_pos[jobs], ext)
+    # both directions of each candidate pair: pusher a, pushee k
+    a = np.concatenate([pi, pj])
+    k = np.concatenate([pj, pi])
+    jb = jobs[np.concatenate([pb, pb])]
+    y = row_pos[jb, k] - row_pos[jb, a]
+    yd = np.sum(y * d[jb], axis=-1)
+    yy = np.sum(y * y, axis=-1)
+    big_r = rad[a] + rad[k] + world.skin
+    disc = yd * yd - yy + big_r * big_r
+    gap = np.where((yd > 0.0) & (disc >= 0.0), yd - np.sqrt(np.maximum(disc, 0.0)), np.inf)
+    gap = np.maximum(gap, 0.0)
+    ng = int(gl.max()) + 1
+    for _ in range(out.shape[1] + 1):
+        need = out[jb, a] - gap
+        before = out.copy()
+        np.maximum.at(out, (jb, k), np.where(need > 0.0, need, 0.0))
+        gmax = np.zeros((out.shape[0], ng))
+        np.maximum.at(gmax, (slice(None), gl), out)
+        np.maximum(out, np.where(np.bincount(gl, minlength=ng)[gl] > 1, gmax[:, gl], 0.0), out=out)
+        if np.array_equal(out, before):
+            break
+    return out
+
+
+def _robots_overlap(world: World, q_row, moved) -> np.ndarray:
+    """(J,) some robot of a job's row overlaps a robot the job moved (positions ``q_row`` (J, N, 2))."""
+    j_, n_ = moved.shape
+    out = np.zeros(j_, dtype=bool)
+    rows = np.flatnonzero(np.any(moved, axis=1))
+    if len(rows) == 0 or n_ < 2:
+        return out
+    ext = 0.5 * world.robot_radius[None, :] + np.zeros((len(rows), 1))
+    pb, pi, pj = contacts.broad_pairs(q_row[rows], ext + 0.5 * world.robot_radius[None, :])
+    keep = moved[rows[pb], pi] | moved[rows[pb], pj]
+    pb, pi, pj = pb[keep], pi[keep], pj[keep]
+    gap = np.linalg.norm(q_row[rows[pb], pi] - q_row[rows[pb], pj], axis=-1)
+    bad = gap < world.robot_radius[pi] + world.robot_radius[pj]
+    out[rows[pb[bad]]] = True
+    return out
+
+
+def _relocate(world: World, pos, rows, robots, base, pusher, disp1, backend) -> np.ndarray:
+    """Move crushed robots (rows, robots (C,)) out of every obstacle and robot by the shortest
+    of 16 ways (``base`` (C, 2) turned by k·22.5°), preferring paths that cross no obstacle
+    but their pushers (``pusher`` (C, P)); one robot of a row at a time. Constraints are not
+    kept: a crushed robot leaves its formation rather than stay inside an obstacle."""
+    out = pos.copy()
+    skin = world.skin
+    rad = world.robot_radius
+    rank = np.zeros(len(rows), dtype=np.intp)
+    for r in np.unique(rows):
+        at = np.flatnonzero(rows == r)
+        rank[at] = np.arange(len(at))
+    ang = np.arange(16) * (np.pi / 8)
+    for turn in range(int(rank.max(initial=-1)) + 1):
+        idx = np.flatnonzero(rank == turn)
+        c_, k_ = len(idx), 16
+        rb = np.repeat(rows[idx], k_)
+        ri = np.repeat(robots[idx], k_)
+        bx, by = np.repeat(base[idx, 0], k_), np.repeat(base[idx, 1], k_)
+        ca, sa = np.tile(np.cos(ang), c_), np.tile(np.sin(ang), c_)
+        d = np.stack([ca * bx - sa * by, sa * bx + ca * by], axis=1)
+        p0 = out[rb, ri]
+        shift = np.zeros(len(rb))
+        others = out[rb]  # (C·16, N, 2)
+        clear = np.zeros(len(rb), dtype=bool)
+        for _ in range(4 * world.max_push_iterations + 1):
+            q = p0 + shift[:, None] * d
+            c = _clearances(world, q, rb, ri, disp1)
+            need = c < 0.5 * skin
+            rel = q[:, None, :] - others
+            big_r = rad[ri][:, None] + rad[None, :] + skin
+            dist2 = np.sum(rel * rel, axis=-1)
+            near = dist2 < big_r * big_r
+            near[np.arange(len(rb)), ri] = False
+            clear = ~np.any(need, axis=1) & ~np.any(near, axis=1)
+            if np.all(clear):
+                break
+            grow = np.zeros(len(rb))
+            pm, pp = np.nonzero(need)
+            if len(pm):
+                exits = _exit_along(
+                    world, backend, rb[pm], pp, q[pm], d[pm], rad[ri[pm]] + skin,
+                    None if disp1 is None else disp1[rb[pm], pp], disp1,
+                )  # fmt: skip
+                np.maximum.at(grow, pm, exits)
+            nm, nk = np.nonzero(near)
+            if len(nm):
+                # leave the disc of radius R around robot k along d: the larger root
+                y = rel[nm, nk]
+                yd = np.sum(y * d[nm], axis=-1)
+                disc = yd * yd - dist2[nm, nk] + big_r[nm, nk] ** 2
+                np.maximum.at(grow, nm, -yd + np.sqrt(np.maximum(disc, 0.0)) + 0.5 * skin)
+            shift += np.where(clear, 0.0, grow)
+        c_a = _clearances(world, p0, rb, ri, disp1)
+        c_q = _clearances(world, q, rb, ri, disp1)
+        crosses = _push_blocked(
+            world, q, p0, rad[ri], rb, np.repeat(pusher[idx], k_, axis=0), c_a, c_q, disp1,
+            clear, backend,
+        )  # fmt: skip
+        cost = np.where(clear, shift, np.inf) + np.where(crosses, 1e30, 0.0)
+        best = np.argmin(cost.reshape(c_, k_), axis=1)
+        pick = np.arange(c_) * k_ + best
+        ok = np.isfinite(cost[pick])
+        out[rows[idx[ok]], robots[idx[ok]]] = q[pick[ok]]
+    return out
 
 
 def _exit_along(world: World, backend, rows, parts, q, d, radius, shift_rest, disp1) -> np.ndarray:

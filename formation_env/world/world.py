@@ -42,9 +42,11 @@ from formation_env.world.motion import ObstacleMotion
 from formation_env.world.shapes import ArenaWalls, Element, ObstacleSpec, obstacle_from_dict
 from formation_env.world.spaces import CAT_MOVING, CAT_ROBOT, CAT_STATIC, RowSpaces
 
-__all__ = ["CAT_MOVING", "CAT_ROBOT", "CAT_STATIC", "Resolution", "World"]
+__all__ = ["CAT_MOVING", "CAT_ROBOT", "CAT_STATIC", "CONTACT_MODES", "Resolution", "World"]
 
 _BACKENDS = ("fast", "pymunk")
+#: what robots do when they meet (``World(robot_contact=...)``, rule 4 of :meth:`World.resolve`)
+CONTACT_MODES = ("slide", "stop", "off")
 
 
 class World:
@@ -63,6 +65,14 @@ class World:
         max_bisections: how often :meth:`resolve` halves a stopped group's fraction when
             its re-projection would touch an obstacle, before keeping the group in place.
         max_push_iterations: exit steps per direction when a moving obstacle pushes a group.
+        robot_contact: what robots do when they meet (:meth:`resolve`, rule 4): ``"slide"``
+            (default: stop at contact, a free robot then slides along the contact tangent),
+            ``"stop"`` (stop at contact), or ``"off"`` (robots pass through each other; the
+            world only counts overlaps, :meth:`robot_contacts`).
+        max_contact_passes: re-projections of groups stopped by robots, before the groups
+            still changing stay where they were.
+        max_contact_rounds: rounds of contact events per pass before the robots still
+            colliding stop where they started.
 
     Distance-field *elements*: every obstacle is one element (one FIRAS term), except
     :class:`ArenaWalls`, whose four walls are four elements. ``elements[e].index`` maps
@@ -79,6 +89,9 @@ class World:
         backend: str = "fast",
         max_bisections: int = 12,
         max_push_iterations: int = 8,
+        robot_contact: str = "slide",
+        max_contact_passes: int = 8,
+        max_contact_rounds: int = 64,
     ) -> None:
         specs: list[ObstacleSpec] = []
         for i, o in enumerate(obstacles):
@@ -107,6 +120,9 @@ class World:
         self.backend = self._backend(backend)
         self.max_bisections = int(max_bisections)
         self.max_push_iterations = int(max_push_iterations)
+        self.robot_contact = self._contact_mode(robot_contact)
+        self.max_contact_passes = int(max_contact_passes)
+        self.max_contact_rounds = int(max_contact_rounds)
 
         self.elements: tuple[Element, ...] = tuple(
             e for i, s in enumerate(specs) for e in s.elements(i)
@@ -138,6 +154,12 @@ class World:
         if backend not in _BACKENDS:
             raise ShapeError(f"backend: expected one of {_BACKENDS}, got {backend!r}")
         return backend
+
+    def _contact_mode(self, mode: str | None) -> str:
+        mode = getattr(self, "robot_contact", None) if mode is None else mode
+        if mode not in CONTACT_MODES:
+            raise ShapeError(f"robot_contact: expected one of {CONTACT_MODES}, got {mode!r}")
+        return mode
 
     # ------------------------------------------------------------------ basic properties
 
@@ -330,6 +352,8 @@ class World:
         project_fn: Callable[[np.ndarray], Any] | None = None,
         *,
         backend: str | None = None,
+        free: np.ndarray | Sequence[bool] | None = None,
+        robot_contact: str | None = None,
     ) -> Resolution:
         """Continuous collision of one step (DESIGN §4 step 9): no robot ends inside an obstacle.
 
@@ -365,8 +389,9 @@ class World:
             A :class:`Resolution`.
         """
         return collision.resolve(
-            self, old_pos, new_pos, t_old, t_new, groups, project_fn, backend=backend
-        )
+            self, old_pos, new_pos, t_old, t_new, groups, project_fn,
+            backend=backend, free=free, robot_contact=robot_contact,
+        )  # fmt: skip
 
     def _sweep(self, *args: Any, **kwargs: Any) -> tuple[np.ndarray, np.ndarray]:
         """:func:`formation_env.world.collision.sweep` on this world."""

@@ -284,21 +284,33 @@ def test_moving_box_pushes_a_rigid_group_rigidly() -> None:
     np.testing.assert_allclose(pos[0, 3:], shape[3:] + [0.0, 2.0])  # untouched group
 
 
-def test_obstacle_passing_through_a_wall_runs_over_the_robot() -> None:
-    """Box pushing a robot into a wall: the robot cannot go forward, so it leaves backwards."""
-    box = BoxObstacle([-2.0, 0.0], [0.4, 0.6], motion=ConstantVelocity([5.0, 0.0]))
-    wall = SegmentObstacle([1.0, -3.0], [1.0, 3.0], thickness=0.1)
-    world = World([box, wall], [0.1], 1)
-    pos, t = np.array([[[0.0, 0.05]]]), 0.0
-    for _ in range(10):
-        res = world.resolve(pos, pos, t, t + 0.1, [0])
-        pos, t = res.pos, t + 0.1
-        assert world.clearance(pos, t).min() >= CLEAR_TOL
-        assert not res.crushed.any()
-    assert pos[0, 0, 0] < 0.95 - 0.1  # never pushed through the wall
+def test_a_robot_pushed_into_a_wall_is_squeezed_out_or_crushed() -> None:
+    """Box pushing a robot into a wall: the robot cannot go forward; it leaves sideways (a push
+    along the wall) or, where that is further than the box travels, it is crushed. Either way
+    it is never pushed through the wall and never ends inside anything."""
+    for speed, width in ((5.0, 0.6), (1.0, 2.0)):
+        box = BoxObstacle([-2.0, 0.0], [0.4, width], motion=ConstantVelocity([speed, 0.0]))
+        wall = SegmentObstacle([1.0, -3.0], [1.0, 3.0], thickness=0.1)
+        world = World([box, wall], [0.1], 1)
+        pos, t, crushed = np.array([[[0.0, 0.05]]]), 0.0, False
+        for _ in range(int(40 / speed)):
+            res = world.resolve(pos, pos, t, t + 0.1, [0])
+            pos, t = res.pos, t + 0.1
+            assert world.clearance(pos, t).min() >= CLEAR_TOL
+            assert pos[0, 0, 0] < 0.95 - 0.1 + 1e-9  # never pushed through the wall
+            crushed |= bool(res.crushed[0, 0])
+        # the narrow, fast box squeezes it out sideways; the wide, slow one crushes it, and it
+        # leaves the box by the shortest way: backwards, the box passing over it
+        assert crushed == (width > 1.0)
+        if crushed:
+            assert pos[0, 0, 0] < -2.0 + speed * t - 0.2
+        else:
+            assert abs(pos[0, 0, 1]) > 0.5 * width
 
 
 def test_a_pinned_robot_is_reported_crushed() -> None:
+    """The box cannot stop and the pin cannot give: the robot is crushed, and it leaves the box
+    by the shortest way out (breaking its pin) rather than stay inside it."""
     model = FormationModel(mass=np.ones(1), holonomic=(PinConstraint(0, np.array([0.0, 0.0])),))
     box = BoxObstacle([-2.0, 0.0], [0.4, 0.6], motion=ConstantVelocity([5.0, 0.0]))
     world = World([box], [0.1], 1)
@@ -307,12 +319,12 @@ def test_a_pinned_robot_is_reported_crushed() -> None:
         res = world.resolve(pos, pos, t, t + 0.1, model.groups, model.project)
         pos, t = res.pos, t + 0.1
         crushed.append(bool(res.crushed[0, 0]))
+        assert world.clearance(pos, t)[0, 0] >= 0.5 * world.skin - 1e-12  # never inside
         if res.crushed[0, 0]:
             assert res.collided[0, 0] and not res.pushed[0, 0]
-            assert world.clearance(pos, t)[0, 0] < 0  # the one documented way to end inside
-        else:
-            assert world.clearance(pos, t)[0, 0] >= CLEAR_TOL
-        np.testing.assert_allclose(pos[0, 0], [0.0, 0.0], atol=1e-12)  # the pin holds
+            assert np.linalg.norm(pos[0, 0]) > 0.1  # the pin gave way, not the box
+        elif not any(crushed):
+            np.testing.assert_allclose(pos[0, 0], [0.0, 0.0], atol=1e-12)  # the pin holds
     assert any(crushed) and not crushed[0]
 
 

@@ -202,7 +202,9 @@ def _moves(rng, world: World, n: int, t0: np.ndarray, scale: float):
 @pytest.mark.parametrize("scale", [0.05, 0.5])
 def test_resolve_rule_one_and_sweep(kind_name: str, scale: float, monkeypatch) -> None:
     """Contact zone, swept radii and the sweep of resolve; the re-sweep of stopped groups."""
-    world = World([every_kind()[kind_name]], np.full(600, 0.1), B)
+    # obstacles only: 600 robots in a small box would meet each other all the time, and the
+    # robot–robot contacts have their own comparisons (tests/world/test_world_contacts.py)
+    world = World([every_kind()[kind_name]], np.full(600, 0.1), B, robot_contact="off")
     rng = np.random.default_rng(18)
     old, new = _moves(rng, world, 600, TIMES, scale)
     # robots touching a surface (within the skin) moving in and out

@@ -1,0 +1,429 @@
+"""numba kernels of the robot–robot contacts (:mod:`formation_env.world.contacts` is the reference).
+
+* :data:`broad_count_kernel`, :data:`broad_fill_kernel` — the sort-and-sweep broad phase of
+  :func:`~formation_env.world.contacts.broad_pairs`, per row: count the candidate pairs,
+  then fill them into flat arrays at the row offsets the caller allocated.
+* :data:`contact_events_kernel` — :func:`~formation_env.world.contacts.contact_events` per
+  row: the same rounds, contact times, reactions, slides (swept against the obstacles with
+  rule 1 of resolve, as :func:`formation_env.world.collision.piece_sweep`) and stops.
+
+One batch row per outer iteration (``prange``), so a row gives bit for bit what it gives
+alone and the serial and parallel builds agree; ``tests/world/test_world_contacts.py``
+compares them with the numpy reference.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from formation_env._jit import kernel, prange
+from formation_env.world._kernels import INF, _distance, _query, _toi, inline
+
+APPROACH_TOL = 1e-9  # = contacts.APPROACH_TOL
+SLIDE_MIN = 1e-9  # = contacts.SLIDE_MIN
+END_TOL = 1e-12  # = contacts.END_TOL
+GRAZE = 1e-9  # = contacts.GRAZE
+
+
+# ----------------------------------------------------------------------------- broad phase
+
+
+@inline
+def _row_axis(o, b):
+    """The axis (0 = x, 1 = y) of larger spread of row b's points."""
+    n = o.shape[1]
+    lox = o[b, 0, 0]
+    hix = lox
+    loy = o[b, 0, 1]
+    hiy = loy
+    for i in range(1, n):
+        x = o[b, i, 0]
+        y = o[b, i, 1]
+        lox = min(lox, x)
+        hix = max(hix, x)
+        loy = min(loy, y)
+        hiy = max(hiy, y)
+    return 1 if hiy - loy > hix - lox else 0
+
+
+@inline
+def _row_sweep_pairs(o, ext, b, order, lo, hi, pi, pj, start, fill):
+    """Sort-and-sweep of row b: count its pairs (``fill`` False) or write them from ``start``."""
+    n = o.shape[1]
+    ax = _row_axis(o, b)
+    for i in range(n):
+        lo[i] = o[b, i, ax] - ext[b, i]
+        hi[i] = o[b, i, ax] + ext[b, i]
+    idx = np.argsort(lo, kind="mergesort")
+    for k in range(n):
+        order[k] = idx[k]
+    c = 0
+    for k in range(n):
+        i = order[k]
+        for k2 in range(k + 1, n):
+            j = order[k2]
+            if lo[j] > hi[i]:
+                break
+            dx = o[b, i, 0] - o[b, j, 0]
+            dy = o[b, i, 1] - o[b, j, 1]
+            if np.sqrt(dx * dx + dy * dy) <= ext[b, i] + ext[b, j]:
+                if fill:
+                    pi[start + c] = min(i, j)
+                    pj[start + c] = max(i, j)
+                c += 1
+    return c
+
+
+def _broad_count(o, ext, counts):
+    nb, n = o.shape[0], o.shape[1]
+    dummy = np.zeros(1, dtype=np.int64)
+    for b in prange(nb):
+        order = np.empty(n, dtype=np.int64)
+        lo = np.empty(n)
+        hi = np.empty(n)
+        counts[b] = _row_sweep_pairs(o, ext, b, order, lo, hi, dummy, dummy, 0, False)
+
+
+broad_count_kernel = kernel(_broad_count)
+
+
+def _broad_fill(o, ext, offsets, pi, pj):
+    nb, n = o.shape[0], o.shape[1]
+    for b in prange(nb):
+        order = np.empty(n, dtype=np.int64)
+        lo = np.empty(n)
+        hi = np.empty(n)
+        _row_sweep_pairs(o, ext, b, order, lo, hi, pi, pj, offsets[b], True)
+
+
+broad_fill_kernel = kernel(_broad_fill)
+
+
+# ----------------------------------------------------------------------------- paths
+
+
+@inline
+def _pos(o, e1, s1, v2, tau, b, i, s):
+    """x(s) of robot i of row b (``contacts.path_position``)."""
+    s = min(s, tau[b, i])
+    if s < s1[b, i]:
+        f = s / s1[b, i]
+        return (
+            o[b, i, 0] + f * (e1[b, i, 0] - o[b, i, 0]),
+            o[b, i, 1] + f * (e1[b, i, 1] - o[b, i, 1]),
+        )
+    return e1[b, i, 0] + (s - s1[b, i]) * v2[b, i, 0], e1[b, i, 1] + (s - s1[b, i]) * v2[b, i, 1]
+
+
+@inline
+def _vel(o, e1, s1, v2, tau, b, i, m):
+    """Velocity of robot i on the interval around m (``contacts.path_velocity``)."""
+    if m >= tau[b, i]:
+        return 0.0, 0.0
+    if m < s1[b, i]:
+        return (e1[b, i, 0] - o[b, i, 0]) / s1[b, i], (e1[b, i, 1] - o[b, i, 1]) / s1[b, i]
+    return v2[b, i, 0], v2[b, i, 1]
+
+
+@inline
+def _pair_hit(o, e1, s1, v2, tau, b, i, j, big_r, zone, knots):
+    """First contact of pair (i, j) of row b (``contacts.pair_hits``): t, nx, ny, vix, viy, vjx, vjy."""
+    knots[0] = 0.0
+    knots[1] = 1.0
+    knots[2] = min(max(s1[b, i], 0.0), 1.0)
+    knots[3] = min(max(tau[b, i], 0.0), 1.0)
+    knots[4] = min(max(s1[b, j], 0.0), 1.0)
+    knots[5] = min(max(tau[b, j], 0.0), 1.0)
+    knots.sort()
+    for k in range(5):
+        lo = knots[k]
+        hi = knots[k + 1]
+        length = hi - lo
+        if not (length > 0.0):
+            continue
+        mid = 0.5 * (lo + hi)
+        xix, xiy = _pos(o, e1, s1, v2, tau, b, i, lo)
+        xjx, xjy = _pos(o, e1, s1, v2, tau, b, j, lo)
+        vix, viy = _vel(o, e1, s1, v2, tau, b, i, mid)
+        vjx, vjy = _vel(o, e1, s1, v2, tau, b, j, mid)
+        dx = xix - xjx
+        dy = xiy - xjy
+        wx = vix - vjx
+        wy = viy - vjy
+        a = wx * wx + wy * wy
+        bq = dx * wx + dy * wy
+        dd = dx * dx + dy * dy
+        c = dd - big_r * big_r
+        if not (bq < -APPROACH_TOL * np.sqrt(a * dd)):
+            continue
+        s = INF
+        if c <= 0.0 or (zone and lo == 0.0):
+            s = 0.0
+        else:
+            disc = bq * bq - a * c
+            if disc > 2.0 * GRAZE * a * big_r * big_r:
+                s = c / (-bq + np.sqrt(disc))
+                if not (s < length - END_TOL):
+                    s = INF
+        if s < INF:
+            hx = dx + s * wx
+            hy = dy + s * wy
+            nd = np.sqrt(hx * hx + hy * hy)
+            if nd > 0.0:
+                nx = -hx / nd
+                ny = -hy / nd
+            else:
+                nw = np.sqrt(a)
+                nx = wx / nw
+                ny = wy / nw
+            return lo + s, nx, ny, vix, viy, vjx, vjy
+    return INF, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+
+
+# ----------------------------------------------------------------------------- slides
+
+
+@inline
+def _slide_sweep(
+    pint, pflt, geo, pmov, disp0, disp1, moving, b, ri, sx, sy, ex, ey, s_a, skin, zone
+):
+    """Rule 1 of resolve for one slide piece (``collision.piece_sweep``): (alpha, part)."""
+    npart = pint.shape[0]
+    if npart == 0:
+        return 1.0, -1
+    dx = ex - sx
+    dy = ey - sy
+    own = np.sqrt(dx * dx + dy * dy)
+    big = 0.0
+    if moving:
+        for p in range(npart):
+            ddx = disp1[b, p, 0] - (disp0[b, p, 0] + s_a * (disp1[b, p, 0] - disp0[b, p, 0]))
+            ddy = disp1[b, p, 1] - (disp0[b, p, 1] + s_a * (disp1[b, p, 1] - disp0[b, p, 1]))
+            big = max(big, ddx * ddx + ddy * ddy)
+    cut = ri + own + np.sqrt(big) + 3.0 * skin
+    c0p = np.empty(npart)
+    lp = np.empty(npart)
+    low = INF
+    inward = False
+    part_in = -1
+    for p in range(npart):
+        ax = 0.0
+        ay = 0.0
+        ddx = 0.0
+        ddy = 0.0
+        if moving:
+            ax = disp0[b, p, 0] + s_a * (disp1[b, p, 0] - disp0[b, p, 0])
+            ay = disp0[b, p, 1] + s_a * (disp1[b, p, 1] - disp0[b, p, 1])
+            ddx = disp1[b, p, 0] - ax
+            ddy = disp1[b, p, 1] - ay
+        rx = dx - ddx
+        ry = dy - ddy
+        lp[p] = np.sqrt(rx * rx + ry * ry) if (moving and pmov[p]) else own
+        c = _distance(pint, pflt, geo, p, sx - ax, sy - ay, cut) - ri
+        c0p[p] = c
+        if c < zone * skin:
+            low = min(low, c)
+            _, gx, gy, _ = _query(pint, pflt, geo, p, sx - ax, sy - ay)
+            if gx * rx + gy * ry < -1e-9 * lp[p]:
+                inward = True
+                part_in = p
+    margin = skin
+    if low < zone * skin:
+        margin = low - max(0.5 * abs(low), 1e-12)
+    rad = max(ri + margin, 0.0)
+    if inward:
+        return 0.0, part_in
+    alpha = 1.0
+    part = -1
+    for p in range(npart):
+        if not (lp[p] > 0.0 and c0p[p] - lp[p] <= margin + 1e-12):
+            continue
+        bx = 0.0
+        by = 0.0
+        ax = 0.0
+        ay = 0.0
+        if moving:
+            bx = disp1[b, p, 0]
+            by = disp1[b, p, 1]
+            ax = disp0[b, p, 0] + s_a * (disp1[b, p, 0] - disp0[b, p, 0])
+            ay = disp0[b, p, 1] + s_a * (disp1[b, p, 1] - disp0[b, p, 1])
+        c_end = _query(pint, pflt, geo, p, ex - bx, ey - by)[0] - ri
+        if not (0.5 * (c0p[p] + c_end - lp[p]) <= margin + 1e-12):
+            continue
+        a = _toi(pint, pflt, geo, p, sx - ax, sy - ay, dx - (bx - ax), dy - (by - ay), rad)
+        if a < INF and a <= alpha:
+            alpha = a
+            part = p
+    return alpha, part
+
+
+# ----------------------------------------------------------------------------- events
+
+
+def _contact_events(
+    pint, pflt, geo, pmov, disp0, disp1, moving,
+    o, e1, s1, v2, tau, slid, radius, groups, ngroups, free, snap, skin, zone, slide,
+    max_rounds, offsets, pi, pj, big_r, pzone, touched, slide_part,
+):  # fmt: skip
+    """``contacts.contact_events`` per row on the flat candidate pairs of each row
+    (``offsets`` (B + 1,)); updates the paths in place, flags ``touched`` pairs and the
+    obstacle part that ended each slide (``slide_part`` (B, N), preset to −1)."""
+    nb, n = o.shape[0], o.shape[1]
+    for b in prange(nb):
+        p0 = offsets[b]
+        m = offsets[b + 1] - p0
+        if m == 0:
+            continue
+        t = np.full(m, INF)
+        nrm = np.zeros((m, 2))
+        vel = np.zeros((m, 4))
+        stale = np.ones(m, dtype=np.bool_)
+        knots = np.empty(6)
+        first = np.empty(n)
+        gfirst = np.empty(ngroups)
+        gstop = np.empty(ngroups)
+        count = np.zeros(n, dtype=np.int64)
+        rnx = np.zeros(n)  # normal of a robot's single reaction (for its slide)
+        rny = np.zeros(n)
+        rt = np.zeros(n)
+        tau0 = np.empty(n)
+        slid0 = np.empty(n, dtype=np.bool_)
+        rounds = 0
+        while True:
+            for k in range(m):
+                if stale[k]:
+                    q = p0 + k
+                    h = _pair_hit(o, e1, s1, v2, tau, b, pi[q], pj[q], big_r[q], pzone[q], knots)
+                    t[k] = h[0]
+                    nrm[k, 0] = h[1]
+                    nrm[k, 1] = h[2]
+                    vel[k, 0] = h[3]
+                    vel[k, 1] = h[4]
+                    vel[k, 2] = h[5]
+                    vel[k, 3] = h[6]
+            live = False
+            for k in range(m):
+                if t[k] < INF:
+                    live = True
+                    break
+            if not live:
+                break
+            rounds += 1
+            fallback = rounds > max_rounds
+            for i in range(n):
+                first[i] = INF
+                count[i] = 0
+                tau0[i] = tau[b, i]
+                slid0[i] = slid[b, i]
+            for g in range(ngroups):
+                gfirst[g] = INF
+                gstop[g] = INF
+            for k in range(m):
+                q = p0 + k
+                first[pi[q]] = min(first[pi[q]], t[k])
+                first[pj[q]] = min(first[pj[q]], t[k])
+            for i in range(n):
+                gfirst[groups[i]] = min(gfirst[groups[i]], first[i])
+            # reactions: count them per robot first (a robot with two contacts at once stops)
+            for k in range(m):
+                q = p0 + k
+                i = pi[q]
+                j = pj[q]
+                if not (t[k] < INF and t[k] <= gfirst[groups[i]] and t[k] <= gfirst[groups[j]]):
+                    continue
+                touched[q] = True
+                into_i = vel[k, 0] * nrm[k, 0] + vel[k, 1] * nrm[k, 1] > 0.0
+                into_j = vel[k, 2] * nrm[k, 0] + vel[k, 3] * nrm[k, 1] < 0.0
+                neither = not into_i and not into_j
+                if into_i or neither:
+                    count[i] += 1
+                    rnx[i] = nrm[k, 0]
+                    rny[i] = nrm[k, 1]
+                    rt[i] = t[k]
+                if into_j or neither:
+                    count[j] += 1
+                    rnx[j] = -nrm[k, 0]
+                    rny[j] = -nrm[k, 1]
+                    rt[j] = t[k]
+            # stops (every reaction of a robot that does not slide), then the slides
+            for k in range(m):
+                q = p0 + k
+                i = pi[q]
+                j = pj[q]
+                if not (t[k] < INF and t[k] <= gfirst[groups[i]] and t[k] <= gfirst[groups[j]]):
+                    continue
+                into_i = vel[k, 0] * nrm[k, 0] + vel[k, 1] * nrm[k, 1] > 0.0
+                into_j = vel[k, 2] * nrm[k, 0] + vel[k, 3] * nrm[k, 1] < 0.0
+                neither = not into_i and not into_j
+                for side in range(2):
+                    r = i if side == 0 else j
+                    if side == 0 and not (into_i or neither):
+                        continue
+                    if side == 1 and not (into_j or neither):
+                        continue
+                    if _can_slide(
+                        o, e1, s1, slid, free, slide, fallback, count, b, r, t[k], rnx[r], rny[r]
+                    ):
+                        continue
+                    st = 0.0 if (fallback or snap[groups[r]]) else t[k]
+                    gstop[groups[r]] = min(gstop[groups[r]], st)
+            for i in range(n):
+                if gstop[groups[i]] < tau[b, i]:
+                    tau[b, i] = gstop[groups[i]]
+            for r in range(n):
+                if count[r] == 0 or not _can_slide(
+                    o, e1, s1, slid, free, slide, fallback, count, b, r, rt[r], rnx[r], rny[r]
+                ):
+                    continue
+                st = rt[r]
+                s1r = s1[b, r]
+                v1x = (e1[b, r, 0] - o[b, r, 0]) / s1r
+                v1y = (e1[b, r, 1] - o[b, r, 1]) / s1r
+                dot = v1x * rnx[r] + v1y * rny[r]
+                vtx = v1x - dot * rnx[r]
+                vty = v1y - dot * rny[r]
+                x, y = _pos(o, e1, s1, v2, tau, b, r, st)
+                e1[b, r, 0] = x
+                e1[b, r, 1] = y
+                s1[b, r] = st
+                v2[b, r, 0] = vtx
+                v2[b, r, 1] = vty
+                slid[b, r] = True
+                ex = x + (1.0 - st) * vtx
+                ey = y + (1.0 - st) * vty
+                alpha, part = _slide_sweep(
+                    pint, pflt, geo, pmov, disp0, disp1, moving, b, radius[r], x, y, ex, ey,
+                    st, skin, zone,
+                )  # fmt: skip
+                if alpha < 1.0:
+                    tau[b, r] = st + alpha * (1.0 - st)
+                    slide_part[b, r] = part
+                else:
+                    tau[b, r] = 1.0
+                    slide_part[b, r] = -1
+            for k in range(m):
+                q = p0 + k
+                i = pi[q]
+                j = pj[q]
+                stale[k] = (
+                    tau[b, i] != tau0[i] or slid[b, i] != slid0[i]
+                    or tau[b, j] != tau0[j] or slid[b, j] != slid0[j]
+                )  # fmt: skip
+
+
+@inline
+def _can_slide(o, e1, s1, slid, free, slide, fallback, count, b, r, t, nx, ny):
+    """Whether robot r of row b slides at its (single) reaction at time t with normal n."""
+    if not (slide and not fallback and free[r] and not slid[b, r] and t < s1[b, r]):
+        return False
+    if count[r] != 1:
+        return False
+    v1x = (e1[b, r, 0] - o[b, r, 0]) / s1[b, r]
+    v1y = (e1[b, r, 1] - o[b, r, 1]) / s1[b, r]
+    dot = v1x * nx + v1y * ny
+    vtx = v1x - dot * nx
+    vty = v1y - dot * ny
+    return np.sqrt(vtx * vtx + vty * vty) > SLIDE_MIN * np.sqrt(v1x * v1x + v1y * v1y)
+
+
+contact_events_kernel = kernel(_contact_events)
