@@ -67,8 +67,10 @@ def warmup(*, batch: int = 64) -> float:
     import numpy as np
 
     from formation_env.envs.core import FormationCore
+    from formation_env.world import contacts
 
     t0 = time.perf_counter()
+    contacts.warmup()  # robot–robot contacts, which scenarios at rest need not reach
     configs = [load_config(name) for name in list_scenarios()]
     configs.append(load_config("corridor", {"observation.lidar.rays": 4}))  # the lidar kernels
     for cfg in configs:

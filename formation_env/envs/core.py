@@ -77,6 +77,7 @@ class StepOutput:
     formation_error: np.ndarray  # (B, N)
     multipliers: np.ndarray  # (B, k)
     crushed: np.ndarray | None = None  # (B, N) bool: a moving obstacle crushed the robot this step
+    contacts: np.ndarray | None = None  # (B, N) int: robot–robot contact events this step
 
 
 def observation_layout(cfg: ScenarioConfig, num_robots: int) -> list[tuple[str, int]]:
@@ -613,6 +614,7 @@ class FormationCore:
             formation_error=ferr,
             multipliers=info.multipliers,
             crushed=res.crushed,
+            contacts=contacts,
         )
         return new_state, out
 

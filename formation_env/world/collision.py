@@ -285,8 +285,7 @@ def resolve(
     hit = alpha < 1.0
 
     # rule 2: groups stop together and are re-projected
-    fg = np.ones((b_, ng))
-    np.minimum.at(fg, (slice(None), gl), alpha)
+    fg = np.minimum(_group_min(alpha, gl, ng), 1.0)
     pos = new.copy()
     if np.any(fg < 1.0):
         pos, fg = _stop_groups(world, old, new, fg, gl, disp0, disp1, radius, project_fn, backend)
@@ -306,7 +305,8 @@ def resolve(
         part = np.where(slid_hit, slide_part, part)
     collided |= hit
     obstacle[hit] = world._part_obstacle[part[hit]]
-    if world.num_parts == 0:
+    if world.num_parts == 0 or (disp0 is None and c0.min() >= 0.0):
+        # no obstacle moves and nobody started inside one: nothing to push
         return Resolution(pos, collided, fraction, obstacle, pushed, crushed, contacts)
 
     # rule 3: moving obstacles push what they reach. A robot that made its whole relative
@@ -348,6 +348,17 @@ def resolve(
         collided |= touched
         obstacle[touched] = world._part_obstacle[hits[touched]]
     return Resolution(pos, collided, fraction, obstacle, pushed, crushed, contacts)
+
+
+def _group_min(values: np.ndarray, gl: np.ndarray, ng: int) -> np.ndarray:
+    """(B, G) the smallest of ``values`` (B, N) over the members of each group."""
+    if ng == gl.shape[0]:  # every robot its own group
+        out = np.empty_like(values)
+        out[:, gl] = values
+        return out
+    order = np.argsort(gl, kind="stable")
+    starts = np.flatnonzero(np.r_[True, np.diff(gl[order]) != 0])
+    return np.minimum.reduceat(values[:, order], starts, axis=1)
 
 
 def _free_mask(free, gl: np.ndarray, n: int, project_fn) -> np.ndarray:
@@ -394,12 +405,12 @@ def _solid_robots(
     no_snap = np.zeros(ng, dtype=bool)
     for _ in range(world.max_contact_passes):
         events(no_snap)
-        gtau = np.ones((b_, ng))
-        np.minimum.at(gtau, (slice(None), gl), paths.tau)
-        changed = constrained[None, :] & (gtau < fg)
+        if not np.any(constrained):
+            break
+        changed = constrained[None, :] & (_group_min(paths.tau, gl, ng) < fg)
         if not np.any(changed):
             break
-        fg = np.where(changed, gtau, fg)
+        fg = np.where(changed, _group_min(paths.tau, gl, ng), fg)
         placed, fg = _stop_groups(
             world, old, new, fg, gl, disp0, disp1, radius, project_fn, backend,
             only=changed, base=paths.end(),
@@ -419,8 +430,9 @@ def _solid_robots(
         paths.tau[mem] = 0.0
         events(constrained)
     pairs = np.concatenate(touched) if touched else np.zeros((0, 3), dtype=np.intp)
-    if len(pairs):
-        pairs = np.unique(pairs, axis=0)
+    if len(pairs) == 0:  # nobody met: the paths are those of rules 1–2
+        return pos, paths.tau, np.zeros((b_, n_), dtype=np.int64), slide_part
+    pairs = np.unique(pairs, axis=0)
     return paths.end(), paths.tau.copy(), contacts.contact_counts(pairs, (b_, n_)), slide_part
 
 
@@ -452,12 +464,15 @@ def _contact_pass_compiled(world: World, paths, gl, free, snap, slide, disp0, di
     """:func:`_contact_pass` with the kernels of :mod:`formation_env.world._contact_kernels`."""
     b_, n_ = paths.tau.shape
     may = slide & free[None, :] & ~paths.slid
-    ext = _contiguous(contacts.reach(paths, may) + world.robot_radius[None, :] + world.skin)
+    ext = contacts.reach(paths, may)
+    ext += world.robot_radius[None, :] + world.skin
     counts = np.empty(b_, dtype=np.int64)
     _jit.pick(_contact_kernels.broad_count_kernel, b_)(paths.o, ext, counts)
+    total = int(counts.sum())
+    if total == 0:
+        return np.zeros((0, 3), dtype=np.intp), np.full((b_, n_), -1, dtype=np.intp)
     offsets = np.zeros(b_ + 1, dtype=np.int64)
-    np.cumsum(counts, out=offsets[1:])
-    total = int(offsets[-1])
+    offsets[1:] = np.cumsum(counts)
     pi = np.empty(total, dtype=np.int64)
     pj = np.empty(total, dtype=np.int64)
     _jit.pick(_contact_kernels.broad_fill_kernel, b_)(paths.o, ext, offsets, pi, pj)
@@ -465,15 +480,14 @@ def _contact_pass_compiled(world: World, paths, gl, free, snap, slide, disp0, di
     big_r, zone = contacts.pair_margins(paths.o, world.robot_radius, world.skin, pb, pi, pj)
     touched = np.zeros(total, dtype=bool)
     slide_part = np.full((b_, n_), -1, dtype=np.int64)
-    if total:
-        d0, moving = _disp_arg(disp0)
-        d1, _ = _disp_arg(disp1)
-        _jit.pick(_contact_kernels.contact_events_kernel, b_)(
-            *_kernels.pack(world.table), world._part_moves, d0, d1, moving,
-            paths.o, paths.e1, paths.s1, paths.v2, paths.tau, paths.slid, world.robot_radius,
-            gl.astype(np.int64), int(gl.max()) + 1, free, snap, world.skin, _ZONE, bool(slide),
-            world.max_contact_rounds, offsets, pi, pj, big_r, zone, touched, slide_part,
-        )  # fmt: skip
+    d0, moving = _disp_arg(disp0)
+    d1, _ = _disp_arg(disp1)
+    _jit.pick(_contact_kernels.contact_events_kernel, b_)(
+        *_kernels.pack(world.table), world._part_moves, d0, d1, moving,
+        paths.o, paths.e1, paths.s1, paths.v2, paths.tau, paths.slid, world.robot_radius,
+        gl.astype(np.int64), int(gl.max()) + 1, free, snap, world.skin, _ZONE, bool(slide),
+        world.max_contact_rounds, offsets, pi, pj, big_r, zone, touched, slide_part,
+    )  # fmt: skip
     pairs = np.stack([pb[touched], pi[touched], pj[touched]], axis=1).astype(np.intp)
     return pairs, slide_part.astype(np.intp)
 

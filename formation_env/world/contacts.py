@@ -18,9 +18,9 @@ the axis of larger spread lists the candidate pairs, O(N log N + pairs).
 tau) the relative motion d(s) = x_i − x_j is linear, so the first s with |d(s)| = R_ij,
 approaching, is the smaller root of a quadratic (closed-form time of impact, in the stable
 form s = C / (−b + √(b² − a C))). R_ij = r_i + r_j + m_ij keeps the ``skin`` m = skin
-between robots; a pair that starts closer than ``ZONE·skin`` and approaches touches at
-once, and one that does not sweeps with half its current gap, so gaps never creep to zero
-(the distance between two linear motions is convex in s, as for obstacles).
+between robots; a pair that starts closer than ``ZONE·skin`` (resting in contact) touches at
+once if it approaches, and otherwise keeps its current gap as m, so it may part but never
+closes in: gaps never creep (the distance between two linear motions is convex in s).
 
 **Events** (:func:`contact_events`): rounds; in each, every candidate pair's first contact
 is found and the contacts that are the earliest of both robots' groups are applied. A robot
@@ -121,8 +121,12 @@ def reach(paths: Paths, may_slide: np.ndarray) -> np.ndarray:
 
     A slide from s* keeps the remaining length, so a robot that may still slide stays within
     |e1 − o| / s1 (its full speed over the step) of its start."""
-    d1 = np.linalg.norm(paths.e1 - paths.o, axis=-1)
-    r = d1 + (1.0 - paths.s1) * np.linalg.norm(paths.v2, axis=-1)
+    d = paths.e1 - paths.o
+    d1 = np.sqrt(d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1])
+    v = paths.v2
+    r = d1 + (1.0 - paths.s1) * np.sqrt(v[..., 0] * v[..., 0] + v[..., 1] * v[..., 1])
+    if not np.any(may_slide):
+        return r
     full = np.where(paths.s1 > 0, d1 / np.where(paths.s1 > 0, paths.s1, 1.0), 0.0)
     return np.where(may_slide, np.maximum(r, full), r)
 
@@ -165,11 +169,15 @@ def broad_pairs(o: np.ndarray, ext: np.ndarray) -> tuple[np.ndarray, np.ndarray,
 def pair_margins(
     o: np.ndarray, radius: np.ndarray, skin: float, b: np.ndarray, i: np.ndarray, j: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Contact distance R (M,) of each pair and whether it starts in the contact zone (M,)."""
+    """Contact distance R (M,) of each pair and whether it starts in the contact zone (M,).
+
+    R = r_i + r_j + skin; a pair that starts closer (in the zone, gap g0 < ZONE·skin) keeps
+    R = r_i + r_j + min(skin, g0): it may part, but it stops the moment it would close in, so
+    gaps never creep below where they were (and round-off cannot make them shrink step by step)."""
     r = radius[i] + radius[j]
     g0 = np.linalg.norm(o[b, i] - o[b, j], axis=-1) - r
     zone = g0 < ZONE * skin
-    m = np.where(zone, g0 - np.maximum(0.5 * np.abs(g0), 1e-12), skin)
+    m = np.where(zone, np.minimum(skin, g0), skin)
     return r + m, zone
 
 
@@ -378,3 +386,19 @@ def contact_counts(touched: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
         np.add.at(out, (touched[:, 0], touched[:, 1]), 1)
         np.add.at(out, (touched[:, 0], touched[:, 2]), 1)
     return out
+
+
+def warmup() -> None:
+    """Compile (or load from numba's cache) the contact kernels, serial and parallel builds: a
+    tiny head-on pair and a slide next to a wall, so that no rollout pauses to compile them."""
+    from formation_env import _jit
+    from formation_env.world.shapes import SegmentObstacle
+    from formation_env.world.world import World
+
+    if not _jit.enabled():
+        return
+    for b in (1, _jit.PARALLEL_MIN_ROWS):
+        world = World([SegmentObstacle([0.0, -0.2], [4.0, -0.2], thickness=0.0)], [0.1] * 3, b)
+        old = np.tile([[0.0, 0.0], [1.0, 0.05], [3.0, 1.0]], (b, 1, 1))
+        new = np.tile([[3.0, 0.1], [1.0, 0.05], [2.0, 1.0]], (b, 1, 1))
+        world.resolve(old, new, 0.0, 0.0, [0, 1, 2])
