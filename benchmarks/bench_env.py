@@ -1,11 +1,13 @@
 """PettingZoo ``parallel_env`` throughput beside MPE2's ``simple_spread`` in the same run.
 
-    python benchmarks/bench_env.py [--steps 2000]
+    python benchmarks/bench_env.py [--steps 2000] [--robot-contact off stop slide]
 
 Steps each env with random actions (sampled up front, so sampling is not timed) and
 auto-reset, and prints env-steps/s (one step = all agents acting once), the median of
 repeats, with the ratio against MPE2 at the same agent count. MPE2 is measured only if
-installed (``pip install mpe2``).
+installed (``pip install mpe2``). ``--robot-contact`` runs every formation_env row once per
+``world.robot_contact`` mode given (``off``: robots pass through each other, the behaviour
+before they were solid), for before/after comparisons in one run.
 """
 
 from __future__ import annotations
@@ -44,6 +46,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--steps", type=int, default=2000)
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--robot-contact", nargs="+", default=[None], choices=["off", "stop", "slide"])
+    ap.add_argument("--swarm100", action="store_true", help="add swarm at robots.count 100")
     args = ap.parse_args()
     rows = []
     mpe = {}
@@ -66,13 +70,21 @@ def main() -> None:
         ("swarm", 10, {"robots.count": 10}),
         ("swarm", 20, None),
     )
+    if args.swarm100:
+        runs = (*runs, ("swarm", 100, {"robots.count": 100}))
     for name, n, ov in runs:
-        rate = _throughput(
-            lambda name=name, ov=ov: formation_env.parallel_env(name, overrides=ov), args.steps, args.repeats
-        )
-        ratio = f"{rate / mpe[n]:.2f}" if n in mpe else "n/a"
-        label = f"formation_env {name}" + (f" ({n} robots)" if ov else "")
-        rows.append([label, n, f"{rate:,.0f}", ratio])
+        for mode in args.robot_contact:
+            full = dict(ov or {})
+            if mode is not None:
+                full["world.robot_contact"] = mode
+            steps = args.steps if n < 100 else max(50, args.steps // 20)
+            rate = _throughput(
+                lambda name=name, full=full: formation_env.parallel_env(name, overrides=full), steps, args.repeats
+            )
+            ratio = f"{rate / mpe[n]:.2f}" if n in mpe else "n/a"
+            label = f"formation_env {name}" + (f" ({n} robots)" if ov else "")
+            label += f" [robot_contact {mode}]" if mode is not None else ""
+            rows.append([label, n, f"{rate:,.0f}", ratio])
     import sys
     from pathlib import Path
 

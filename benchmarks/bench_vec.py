@@ -63,16 +63,25 @@ def ppo_rate(make_venv, total: int) -> float:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--robot-contact", nargs="+", default=[None], choices=["off", "stop", "slide"],
+                    help="one env-steps/s table row per world.robot_contact mode (off: as before solid robots)")
+    ap.add_argument("--no-ppo", action="store_true", help="skip the PPO table")
     args = ap.parse_args()
     steps = {1: 200, 64: 60, 1024: 10} if args.quick else {1: 1000, 64: 200, 1024: 30}
     rows = []
-    for b in (1, 64, 1024):
-        rows.append(["corridor", 4, b, f"{vec_rate('corridor', b, steps[b]):,.0f}"])
-    rows.append(["swarm, 10 robots", 10, 1024, f"{vec_rate('swarm', 1024, steps[1024], {'robots.count': 10}):,.0f}"])
+    for mode in args.robot_contact:
+        ov = {} if mode is None else {"world.robot_contact": mode}
+        tag = "" if mode is None else f" [robot_contact {mode}]"
+        for b in (1, 64, 1024):
+            rows.append(["corridor" + tag, 4, b, f"{vec_rate('corridor', b, steps[b], ov):,.0f}"])
+        swarm = vec_rate("swarm", 1024, steps[1024], {"robots.count": 10, **ov})
+        rows.append(["swarm, 10 robots" + tag, 10, 1024, f"{swarm:,.0f}"])
     rows.append(["VMAS navigation (reference, not run here)", 4, 1024, "50,000"])
     print("make_vec_env env-steps/s (random actions):\n")
     print_table(["scenario", "robots", "B", "env-steps/s"], rows)
 
+    if args.no_ppo:
+        return
     total = 16_384 if args.quick else 65_536
     prow = []
     ours = ppo_rate(lambda: formation_env.make_vec_env("corridor", 16, seed=0), total)

@@ -17,10 +17,17 @@ saves.
 A second table compares the numpy reference of the fast backend (kernels off) with
 the compiled numba kernels (formation_env.world._kernels) query by query on corridor-like
 geometry (4 robots between two thick segment walls, 3 circles; configs/corridor.yaml):
-median of repeated calls on the same inputs, and the speed-up. Run:
+median of repeated calls on the same inputs, and the speed-up.
+
+A third table measures the robot–robot contact pass (rule 4 of World.resolve) where it costs
+most: ``swarm`` at N = 100 and N = 1000 robots (the 1000-robot config is built past the
+``robots.count`` cap, for this benchmark only) stepped through the batched env core with
+random actions, once per ``world.robot_contact`` mode in the same run: env-step time, the
+time in World.resolve, and the contact pass's share of the step, (resolve − resolve with
+contacts off) / step; ``off`` is the behaviour before robots were solid. Run:
 
     python benchmarks/bench_world.py [--steps 20] [--repeats 3] [--batches 1 64 1024] [--no-pymunk]
-        [--jit-batches 1 1024] [--jit-only]
+        [--jit-batches 1 1024] [--jit-only] [--contacts-only] [--swarm 100 1000]
 """
 
 from __future__ import annotations
@@ -222,6 +229,75 @@ def raw_pymunk_costs() -> dict[str, float]:
     }
 
 
+def bench_contacts(
+    n: int, steps: int, repeats: int = 3, batch: int = 1
+) -> dict[str, dict[str, float]]:
+    """ms per env-step and in World.resolve for swarm at ``n`` robots, per contact mode: the
+    median over a random-action rollout of the best of ``repeats`` calls per step (the core's
+    step and the world's resolve are pure functions, so repeating them on the same inputs is
+    fair and filters out a busy machine)."""
+    from formation_env import load_config
+    from formation_env.envs.core import FormationCore
+
+    base = load_config("swarm")
+    robots = base.robots.model_copy(update={"count": n})  # past the config's cap: benchmark only
+    cfg = base.model_copy(update={"robots": robots})
+    out = {}
+    for mode in ("off", "stop", "slide"):
+        world_cfg = cfg.world.model_copy(update={"robot_contact": mode})
+        core = FormationCore(cfg.model_copy(update={"world": world_cfg}), batch)
+        state = core.initial_state([np.random.default_rng(b) for b in range(batch)])
+        act_rng = np.random.default_rng(1)
+        resolve = core.world.resolve
+        last: list = []
+
+        def grab(*a, _resolve=resolve, _last=last, **k):
+            _last[:] = [a, k]
+            return _resolve(*a, **k)
+
+        core.world.resolve = grab
+        t_step, t_res, events = [], [], 0
+        for k in range(steps + 2):
+            acts = act_rng.uniform(-1, 1, (batch, n, core.action_dim))
+            dt, (new, res) = _best(functools.partial(core.step, state, acts), repeats)
+            a, kw = last
+            dr, _ = _best(functools.partial(resolve, *a, **kw), repeats)
+            if k >= 2:  # after the warm-up steps
+                t_step.append(1e3 * dt)
+                t_res.append(1e3 * dr)
+                events += int(res.contacts.sum()) // 2
+            state = new
+        out[mode] = {
+            "step": float(np.median(t_step)),
+            "resolve": float(np.median(t_res)),
+            "contacts": events / steps,
+        }
+    return out
+
+
+def print_contacts(sizes: list[int], steps: int) -> None:
+    print(
+        "robot–robot contacts: swarm, random actions, B = 1, ms per env-step: median over "
+        f"{steps} steps (N = 1000: fewer) of the best of 3 calls, same run"
+    )
+    head = (
+        f"{'N':>5} {'mode':>6} | {'step':>9} {'resolve':>8} {'contact pass':>12} "
+        f"{'share':>6} | {'pairs met/step':>14}"
+    )
+    print(head)
+    print("-" * len(head))
+    for n in sizes:
+        r = bench_contacts(n, steps if n <= 200 else max(3, steps // 20))
+        off = r["off"]["resolve"]
+        for mode, v in r.items():
+            extra = v["resolve"] - off
+            print(
+                f"{n:>5} {mode:>6} | {v['step']:>9.2f} {v['resolve']:>8.3f} {extra:>12.3f} "
+                f"{100 * extra / v['step']:>5.1f}% | {v['contacts']:>14.1f}"
+            )
+    print()
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=20)
@@ -230,7 +306,13 @@ def main() -> None:
     ap.add_argument("--no-pymunk", action="store_true", help="skip the pymunk-backend rows")
     ap.add_argument("--jit-batches", type=int, nargs="+", default=[1, 1024])
     ap.add_argument("--jit-only", action="store_true", help="only the numpy-vs-compiled table")
+    ap.add_argument("--contacts-only", action="store_true", help="only the contact-pass table")
+    ap.add_argument("--swarm", type=int, nargs="+", default=[100, 1000])
+    ap.add_argument("--contact-steps", type=int, default=100)
     args = ap.parse_args()
+    print_contacts(args.swarm, args.contact_steps)
+    if args.contacts_only:
+        return
     print_jit(args.jit_batches, max(args.repeats, 5), 0.2)
     if args.jit_only:
         return

@@ -4,7 +4,7 @@
 which no robot is inside an obstacle: every robot's circle is swept against every convex
 part (moving parts in relative motion) behind an exact broad phase, groups joined by
 constraints stop together and are re-projected, and moving obstacles push what they
-reach. The ``fast`` narrow phase is analytic (:func:`formation_env.world.fast.pair_toi`,
+reach, and robots are solid to each other (:mod:`formation_env.world.contacts`). The ``fast`` narrow phase is analytic (:func:`formation_env.world.fast.pair_toi`,
 compiled in :mod:`formation_env.world._kernels`), the ``pymunk`` one calls
 ``Space.segment_query_first`` / ``Shape.segment_query``. Functions take the
 :class:`~formation_env.world.World` whose state they read.
@@ -39,14 +39,17 @@ class Resolution:
     * ``pos`` (B, N, 2): positions at the end of the step, outside every obstacle.
     * ``collided`` (B, N) bool: the robot's own swept circle reached an obstacle, or a
       moving obstacle reached it (and pushed it).
-    * ``fraction`` (B, N): fraction of its requested displacement the robot's group made
-      (1 = unobstructed; a stopped group shares one fraction).
+    * ``fraction`` (B, N): the step time at which the robot stopped, i.e. the fraction of its
+      requested displacement it made (1 = unobstructed; a stopped group shares one; a robot
+      that slid along another has 1 unless the slide hit something).
     * ``obstacle`` (B, N) int: index (in ``World.obstacles``) of the obstacle the robot
       touched, ``-1`` if none.
-    * ``pushed`` (B, N) bool: a moving obstacle moved the robot's group (rule 3 of resolve).
-    * ``crushed`` (B, N) bool: a moving obstacle overlaps the robot and no push could free
-      its group (trapped against another obstacle, or held by absolute constraints). This
-      is the only case in which a robot ends a step overlapping an obstacle.
+    * ``pushed`` (B, N) bool: a moving obstacle moved the robot's group, or a pushed robot
+      bulldozed it (rule 4 of resolve).
+    * ``crushed`` (B, N) bool: a moving obstacle reached the robot and no push could free
+      its group (trapped against another obstacle or robots, held by absolute constraints,
+      or run over): it was moved out of the obstacle by the shortest way, breaking its
+      constraints if need be, so that it never ends a step inside an obstacle.
     * ``contacts`` (B, N) int: how many other robots the robot met during the step (pairs
       that touched and stopped or slid; 0 with ``robot_contact="off"``).
     """
@@ -291,7 +294,7 @@ def resolve(
         pos, fg = _stop_groups(world, old, new, fg, gl, disp0, disp1, radius, project_fn, backend)
     fraction = fg[:, gl]
 
-    # rule 4: robots are solid to each other (world.contacts)
+    # rule 3: robots are solid to each other (world.contacts)
     if solid:
         f_obstacles = fraction
         pos, fraction, contacts, slide_part = _solid_robots(
@@ -309,7 +312,7 @@ def resolve(
         # no obstacle moves and nobody started inside one: nothing to push
         return Resolution(pos, collided, fraction, obstacle, pushed, crushed, contacts)
 
-    # rule 3: moving obstacles push what they reach. A robot that made its whole relative
+    # rule 4: moving obstacles push what they reach. A robot that made its whole relative
     # sweep ends outside every part. A moving part reached the robot within the step if
     # the robot's own sweep hit it first, or if the robot stopped (at fraction f) and the
     # part, moving on from its pose at f, sweeps over the robot's final position.
@@ -377,7 +380,7 @@ def _free_mask(free, gl: np.ndarray, n: int, project_fn) -> np.ndarray:
 def _solid_robots(
     world: World, old, new, pos, fg, gl, free, disp0, disp1, radius, project_fn, backend, slide
 ):
-    """Rule 4 of :meth:`resolve` (robot–robot contacts, :mod:`formation_env.world.contacts`).
+    """Rule 3 of :meth:`resolve` (robot–robot contacts, :mod:`formation_env.world.contacts`).
 
     Starts from the paths rules 1–2 left (robots moving to ``pos`` (B, N, 2), groups stopped
     at ``fg`` (B, G)), applies the contact events, re-projects every constrained group that
@@ -654,7 +657,7 @@ _PUSH_DIRS = 6  # along the motion, the contact normal, then ±45° and ±90° f
 
 
 def _push(world: World, pos, over, by_mover, gl, disp0, disp1, project_fn, backend, solid):
-    """Rule 3 of :meth:`resolve` for every group with a member overlapped at ``t_new`` by a
+    """Rule 4 of :meth:`resolve` for every group with a member overlapped at ``t_new`` by a
     moving part (``over`` (B, N)) or reached by one during the step (``by_mover`` (B, N), the
     part, −1 if none). Groups of one row are pushed in turn (lowest label first), each seeing
     where the ones before it went; groups of different rows at once.
@@ -705,7 +708,7 @@ def _clearances(world: World, x, rows, robots, disp1, cut=None) -> np.ndarray:
 
 
 def _push_groups(world: World, pos, over, by_mover, gl, disp0, disp1, project_fn, backend, solid):
-    """Rule 3 for groups of different rows at once (at most one per row): see :func:`resolve`."""
+    """Rule 4 for groups of different rows at once (at most one per row): see :func:`resolve`."""
     tab = world.table
     skin = world.skin
     b_, n_ = over.shape
@@ -916,8 +919,8 @@ def _robots_overlap(world: World, q_row, moved) -> np.ndarray:
     rows = np.flatnonzero(np.any(moved, axis=1))
     if len(rows) == 0 or n_ < 2:
         return out
-    ext = 0.5 * world.robot_radius[None, :] + np.zeros((len(rows), 1))
-    pb, pi, pj = contacts.broad_pairs(q_row[rows], ext + 0.5 * world.robot_radius[None, :])
+    ext = np.broadcast_to(world.robot_radius, (len(rows), n_))
+    pb, pi, pj = contacts.broad_pairs(q_row[rows], ext)
     keep = moved[rows[pb], pi] | moved[rows[pb], pj]
     pb, pi, pj = pb[keep], pi[keep], pj[keep]
     gap = np.linalg.norm(q_row[rows[pb], pi] - q_row[rows[pb], pj], axis=-1)

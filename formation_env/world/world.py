@@ -45,7 +45,7 @@ from formation_env.world.spaces import CAT_MOVING, CAT_ROBOT, CAT_STATIC, RowSpa
 __all__ = ["CAT_MOVING", "CAT_ROBOT", "CAT_STATIC", "CONTACT_MODES", "Resolution", "World"]
 
 _BACKENDS = ("fast", "pymunk")
-#: what robots do when they meet (``World(robot_contact=...)``, rule 4 of :meth:`World.resolve`)
+#: what robots do when they meet (``World(robot_contact=...)``, rule 3 of :meth:`World.resolve`)
 CONTACT_MODES = ("slide", "stop", "off")
 
 
@@ -65,7 +65,7 @@ class World:
         max_bisections: how often :meth:`resolve` halves a stopped group's fraction when
             its re-projection would touch an obstacle, before keeping the group in place.
         max_push_iterations: exit steps per direction when a moving obstacle pushes a group.
-        robot_contact: what robots do when they meet (:meth:`resolve`, rule 4): ``"slide"``
+        robot_contact: what robots do when they meet (:meth:`resolve`, rule 3): ``"slide"``
             (default: stop at contact, a free robot then slides along the contact tangent),
             ``"stop"`` (stop at contact), or ``"off"`` (robots pass through each other; the
             world only counts overlaps, :meth:`robot_contacts`).
@@ -355,18 +355,23 @@ class World:
         free: np.ndarray | Sequence[bool] | None = None,
         robot_contact: str | None = None,
     ) -> Resolution:
-        """Continuous collision of one step (DESIGN §4 step 9): no robot ends inside an obstacle.
+        """Continuous collision of one step (DESIGN §4 step 9): no robot ends inside an obstacle
+        or inside another robot, at any speed.
 
         Args:
-            old_pos: (B, N, 2) positions at ``t_old`` (outside every obstacle).
+            old_pos: (B, N, 2) positions at ``t_old`` (outside every obstacle, robots apart).
             new_pos: (B, N, 2) positions the law wants at ``t_new``.
             t_old, t_new: (B,) or scalar times [s] of the two poses of moving obstacles.
             groups: (N,) integer labels; robots with one label (joined by constraints, see
                 :func:`formation_env.law.constraint_groups`) stop together.
             project_fn: ``pos (B', N, 2) -> object with .pos (B', N, 2)``, the projection onto
                 the holonomic constraints (``FormationModel.project``); ``None`` if there are none.
-            backend: narrow phase of the sweeps: ``"fast"`` (analytic numpy time of impact) or
+            backend: narrow phase of the sweeps: ``"fast"`` (analytic, compiled kernels) or
                 ``"pymunk"`` (``Space.segment_query_first`` / ``Shape.segment_query``).
+            free: (N,) bool, the robots that may slide along a contact (in no constraint,
+                holonomic vehicles); default: the robots alone in their group when
+                ``project_fn`` is ``None``, else none.
+            robot_contact: ``"slide"``, ``"stop"`` or ``"off"`` (default: the world's).
 
         Rules:
             1. Each robot's circle, grown by ``skin``, is swept from its old to its new centre
@@ -377,13 +382,23 @@ class World:
             2. A group stops at the smallest fraction of its members; a stopped group is
                projected with ``project_fn`` and its straight paths re-swept; if that would
                touch an obstacle the fraction is halved (``max_bisections`` times, then 0).
-            3. Moving obstacles: a robot that a moving obstacle overlaps at ``t_new`` (it
-               stopped, or stood, in the obstacle's way) has its whole group translated out to
-               ``skin`` from every obstacle, then re-projected: along the obstacle's motion if
-               that frees it without crossing another obstacle, else along the contact normal,
-               else along the motion turned by ±45°, ±90°, ±135°, 180° (the last means the
-               obstacle ran over it). It is reported as a collision (and ``pushed``). If no
-               direction frees it, the group stays and is flagged ``crushed``.
+            3. Robots are solid (:mod:`formation_env.world.contacts`): every pair's relative
+               motion along the robots' paths is swept (closed-form time of impact, behind a
+               sort-and-sweep broad phase); a robot moving into another stops at contact
+               (``skin`` apart) with its whole group, or with ``"slide"``, if it is free,
+               slides along the contact tangent (once per step, swept against the
+               obstacles). Groups stopped this way are re-projected as in rule 2 and the
+               contacts re-checked on the new paths.
+            4. Moving obstacles: a robot that a moving obstacle overlaps at ``t_new`` (it
+               stopped, or stood, in the obstacle's way) has its whole group translated out
+               to ``skin`` from every obstacle, then re-projected: along the obstacle's
+               motion if that frees it without crossing another obstacle or robot, else
+               along the contact normal, else along the motion turned by ±45°, ±90°; robots
+               in the way are pushed along (bulldozed). It is reported as a collision (and
+               ``pushed``). A push moves a group at most twice as far as the obstacle moved
+               (plus its depth), never against the motion; where none works the robot is
+               ``crushed`` and leaves the obstacle by the shortest way out that is clear of
+               every obstacle and robot, its constraints notwithstanding.
 
         Returns:
             A :class:`Resolution`.
