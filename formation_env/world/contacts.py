@@ -45,7 +45,15 @@ from dataclasses import dataclass
 import numpy as np
 import pymunk
 
-__all__ = ["ZONE", "Paths", "broad_pairs", "contact_events", "pair_hits", "pair_margins"]
+__all__ = [
+    "ZONE",
+    "Paths",
+    "broad_pairs",
+    "candidate_pairs",
+    "contact_events",
+    "pair_hits",
+    "pair_margins",
+]
 
 ZONE = 1.001  # a start gap below ZONE·skin counts as "in contact" (as for obstacles)
 APPROACH_TOL = 1e-9  # relative approach speed below this (of |d||w|) is tangential motion
@@ -164,6 +172,28 @@ def broad_pairs(o: np.ndarray, ext: np.ndarray) -> tuple[np.ndarray, np.ndarray,
     keep = gap <= ext[rows, i] + ext[rows, j]
     rows, i, j = rows[keep], i[keep], j[keep]
     return rows, np.minimum(i, j), np.maximum(i, j)
+
+
+def candidate_pairs(o: np.ndarray, ext: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`broad_pairs` on the compiled kernels where they are on (same pairs; rows
+    ascending, within a row in sweep order). For any neighbour search over discs, e.g. a
+    local law's repulsion and contact graph: ``o`` (B, N, 2) centres, ``ext`` (B, N) radii."""
+    from formation_env import _jit
+    from formation_env.world import _contact_kernels as ck
+
+    if not _jit.enabled():
+        return broad_pairs(o, ext)
+    o = np.ascontiguousarray(o, dtype=np.float64)
+    ext = np.ascontiguousarray(np.broadcast_to(ext, o.shape[:2]), dtype=np.float64)
+    b_ = o.shape[0]
+    counts = np.empty(b_, dtype=np.int64)
+    _jit.pick(ck.broad_count_kernel, b_)(o, ext, counts)
+    offsets = np.zeros(b_ + 1, dtype=np.int64)
+    offsets[1:] = np.cumsum(counts)
+    pi = np.empty(int(offsets[-1]), dtype=np.int64)
+    pj = np.empty(int(offsets[-1]), dtype=np.int64)
+    _jit.pick(ck.broad_fill_kernel, b_)(o, ext, offsets, pi, pj)
+    return np.repeat(np.arange(b_), counts), pi.astype(np.intp), pj.astype(np.intp)
 
 
 def pair_margins(

@@ -428,6 +428,7 @@ def test_broad_phase_finds_every_overlapping_disc_pair(monkeypatch) -> None:
         want |= {(row, int(i), int(j)) for i, j in zip(ii, jj)}
     got = set(zip(*(a.tolist() for a in contacts.broad_pairs(o, ext))))
     assert got == want
+    assert set(zip(*(a.tolist() for a in contacts.candidate_pairs(o, ext)))) == want
     if _jit.enabled():
         counts = np.empty(b, dtype=np.int64)
         ck.broad_count_kernel[0](np.ascontiguousarray(o), np.ascontiguousarray(ext), counts)

@@ -86,7 +86,10 @@ def test_robots_driven_into_each_other_count_contact_events_and_never_overlap() 
     }
     env = formation_env.parallel_env(cfg)
     env.reset(seed=0)
-    push = {"robot_0": np.array([1.0, 0.0], np.float32), "robot_1": np.array([-1.0, 0.0], np.float32)}
+    push = {
+        "robot_0": np.array([1.0, 0.0], np.float32),
+        "robot_1": np.array([-1.0, 0.0], np.float32),
+    }
     total = 0
     for _ in range(5):
         _, _, _, _, infos = env.step(push)
@@ -183,7 +186,9 @@ def test_shipped_scenarios_keep_robots_apart_under_random_actions(name: str) -> 
     for _ in range(60):
         if not env.agents:
             env.reset()
-        acts = {a: rng.uniform(-1, 1, env.action_space(a).shape).astype(np.float32) for a in env.agents}
+        acts = {
+            a: rng.uniform(-1, 1, env.action_space(a).shape).astype(np.float32) for a in env.agents
+        }
         env.step(acts)
         law = env.core_state.law
         assert _pair_gaps(law.pos[0], r).min() >= -SKIN
