@@ -21,7 +21,8 @@ median of repeated calls on the same inputs, and the speed-up.
 
 A third table measures the robot–robot contact pass (rule 4 of World.resolve) where it costs
 most: ``swarm`` at N = 100 and N = 1000 robots (the 1000-robot config is built past the
-``robots.count`` cap, for this benchmark only) stepped through the batched env core with
+``robots.count`` cap, for this benchmark only, without the pillars its grid would cover)
+stepped through the batched env core with
 random actions, once per ``world.robot_contact`` mode in the same run: env-step time, the
 time in World.resolve, and the contact pass's share of the step, (resolve − resolve with
 contacts off) / step; ``off`` is the behaviour before robots were solid. Run:
@@ -241,7 +242,8 @@ def bench_contacts(
 
     base = load_config("swarm")
     robots = base.robots.model_copy(update={"count": n})  # past the config's cap: benchmark only
-    cfg = base.model_copy(update={"robots": robots})
+    # a 1000-robot grid covers the pillars of the shipped swarm: no obstacles there
+    cfg = base.model_copy(update={"robots": robots, **({"obstacles": []} if n > 200 else {})})
     out = {}
     for mode in ("off", "stop", "slide"):
         world_cfg = cfg.world.model_copy(update={"robot_contact": mode})
@@ -257,12 +259,13 @@ def bench_contacts(
 
         core.world.resolve = grab
         t_step, t_res, events = [], [], 0
-        for k in range(steps + 2):
+        warm = 2 if n <= 200 else 1
+        for k in range(steps + warm):
             acts = act_rng.uniform(-1, 1, (batch, n, core.action_dim))
             dt, (new, res) = _best(functools.partial(core.step, state, acts), repeats)
             a, kw = last
-            dr, _ = _best(functools.partial(resolve, *a, **kw), repeats)
-            if k >= 2:  # after the warm-up steps
+            dr, _ = _best(functools.partial(resolve, *a, **kw), max(repeats, 3))
+            if k >= warm:  # after the warm-up steps
                 t_step.append(1e3 * dt)
                 t_res.append(1e3 * dr)
                 events += int(res.contacts.sum()) // 2
@@ -275,10 +278,47 @@ def bench_contacts(
     return out
 
 
+def bench_crowd(n: int, steps: int, repeats: int = 5) -> dict[str, dict[str, float]]:
+    """ms per World.resolve on a packed crowd (robots of radius 0.12 on a jittered grid of
+    spacing 0.27, each moving up to 0.05 per step in a random direction, two pillars), rolled
+    out per contact mode: best of ``repeats`` calls per step, median over the steps."""
+    rng = np.random.default_rng(5)
+    side = int(np.ceil(np.sqrt(n)))
+    grid = np.stack(np.meshgrid(np.arange(side), np.arange(side)), -1).reshape(-1, 2)[:n] * 0.27
+    start = (grid + rng.uniform(-0.01, 0.01, grid.shape))[None]
+    extent = 0.27 * side
+    obstacles = [
+        CircleObstacle([0.3 * extent, 0.5 * extent], 0.4),
+        CircleObstacle([0.7 * extent, 0.4 * extent], 0.4),
+    ]
+    out = {}
+    for mode in ("off", "stop", "slide"):
+        world = World(obstacles, np.full(n, 0.12), 1, robot_contact=mode)
+        pos = start.copy()
+        bad = world.clearance(pos, 0.0) < 0.01
+        pos[bad] += 2 * extent  # robots on a pillar start elsewhere
+        groups = np.arange(n)
+        move_rng = np.random.default_rng(6)
+        times, met = [], 0
+        for _ in range(steps):
+            ang = move_rng.uniform(0, 2 * np.pi, n)
+            step = move_rng.uniform(0, 0.05, n)[:, None] * np.stack([np.cos(ang), np.sin(ang)], 1)
+            target = pos + step[None]
+            dt, res = _best(
+                functools.partial(world.resolve, pos, target, 0.0, 0.05, groups), repeats
+            )
+            times.append(1e3 * dt)
+            met += int(res.contacts.sum()) // 2
+            pos = res.pos
+        out[mode] = {"resolve": float(np.median(times)), "contacts": met / steps}
+    return out
+
+
 def print_contacts(sizes: list[int], steps: int) -> None:
     print(
         "robot–robot contacts: swarm, random actions, B = 1, ms per env-step: median over "
-        f"{steps} steps (N = 1000: fewer) of the best of 3 calls, same run"
+        f"{steps} steps of the best of 3 calls (N > 200: a few steps, one call each; resolve "
+        "always best of 3), same run"
     )
     head = (
         f"{'N':>5} {'mode':>6} | {'step':>9} {'resolve':>8} {'contact pass':>12} "
@@ -287,13 +327,31 @@ def print_contacts(sizes: list[int], steps: int) -> None:
     print(head)
     print("-" * len(head))
     for n in sizes:
-        r = bench_contacts(n, steps if n <= 200 else max(3, steps // 20))
+        # the global law's eigenproblem makes a 1000-robot step take seconds: fewer, single calls
+        big = n > 200
+        r = bench_contacts(n, max(2, steps // 50) if big else steps, 1 if big else 3)
         off = r["off"]["resolve"]
         for mode, v in r.items():
             extra = v["resolve"] - off
             print(
                 f"{n:>5} {mode:>6} | {v['step']:>9.2f} {v['resolve']:>8.3f} {extra:>12.3f} "
                 f"{100 * extra / v['step']:>5.1f}% | {v['contacts']:>14.1f}"
+            )
+    print()
+    print(
+        "the contact pass alone on a packed crowd (World.resolve, B = 1, spacing 0.27 for radius "
+        f"0.12, up to 0.05 per step; median over {steps} steps of the best of 5 calls), same run"
+    )
+    head = f"{'N':>5} {'mode':>6} | {'resolve':>8} {'contact pass':>12} | {'pairs met/step':>14}"
+    print(head)
+    print("-" * len(head))
+    for n in sizes:
+        r = bench_crowd(n, steps)
+        off = r["off"]["resolve"]
+        for mode, v in r.items():
+            print(
+                f"{n:>5} {mode:>6} | {v['resolve']:>8.3f} {v['resolve'] - off:>12.3f} | "
+                f"{v['contacts']:>14.1f}"
             )
     print()
 

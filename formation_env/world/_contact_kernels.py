@@ -47,21 +47,24 @@ def _row_axis(o, b):
 
 
 @inline
-def _row_sweep_pairs(o, ext, b, order, lo, hi, pi, pj, start, fill):
-    """Sort-and-sweep of row b: count its pairs (``fill`` False) or write them from ``start``."""
-    n = o.shape[1]
+def _row_bounds(o, ext, b, lo, hi):
+    """Each robot's interval along row b's axis of larger spread into ``lo``, ``hi``."""
     ax = _row_axis(o, b)
-    for i in range(n):
+    for i in range(o.shape[1]):
         lo[i] = o[b, i, ax] - ext[b, i]
         hi[i] = o[b, i, ax] + ext[b, i]
-    idx = np.argsort(lo, kind="mergesort")
-    for k in range(n):
-        order[k] = idx[k]
+
+
+@inline
+def _row_sweep_pairs(o, ext, b, order, lo, hi, pi, pj, start, fill):
+    """Sweep of row b over its robots sorted by ``lo`` (``order[b]``): count its pairs
+    (``fill`` False) or write them from ``start``."""
+    n = o.shape[1]
     c = 0
     for k in range(n):
-        i = order[k]
+        i = order[b, k]
         for k2 in range(k + 1, n):
-            j = order[k2]
+            j = order[b, k2]
             if lo[j] > hi[i]:
                 break
             dx = o[b, i, 0] - o[b, j, 0]
@@ -74,25 +77,30 @@ def _row_sweep_pairs(o, ext, b, order, lo, hi, pi, pj, start, fill):
     return c
 
 
-def _broad_count(o, ext, counts):
+def _broad_count(o, ext, counts, order):
+    """Sort each row's robots along its sweep axis into ``order`` (B, N), count its pairs."""
     nb, n = o.shape[0], o.shape[1]
     dummy = np.zeros(1, dtype=np.int64)
     for b in prange(nb):
-        order = np.empty(n, dtype=np.int64)
         lo = np.empty(n)
         hi = np.empty(n)
+        _row_bounds(o, ext, b, lo, hi)
+        idx = np.argsort(lo, kind="mergesort")
+        for k in range(n):
+            order[b, k] = idx[k]
         counts[b] = _row_sweep_pairs(o, ext, b, order, lo, hi, dummy, dummy, 0, False)
 
 
 broad_count_kernel = kernel(_broad_count)
 
 
-def _broad_fill(o, ext, offsets, pi, pj):
+def _broad_fill(o, ext, order, offsets, pi, pj):
+    """Write each row's pairs (in the order of :data:`broad_count_kernel`) from ``offsets[b]``."""
     nb, n = o.shape[0], o.shape[1]
     for b in prange(nb):
-        order = np.empty(n, dtype=np.int64)
         lo = np.empty(n)
         hi = np.empty(n)
+        _row_bounds(o, ext, b, lo, hi)
         _row_sweep_pairs(o, ext, b, order, lo, hi, pi, pj, offsets[b], True)
 
 
@@ -126,45 +134,110 @@ def _vel(o, e1, s1, v2, tau, b, i, m):
 
 
 @inline
-def _pair_hit(o, e1, s1, v2, tau, b, i, j, big_r, zone, knots):
-    """First contact of pair (i, j) of row b (``contacts.pair_hits``): t, nx, ny, vix, viy, vjx, vjy."""
-    knots[0] = 0.0
-    knots[1] = 1.0
-    knots[2] = min(max(s1[b, i], 0.0), 1.0)
-    knots[3] = min(max(tau[b, i], 0.0), 1.0)
-    knots[4] = min(max(s1[b, j], 0.0), 1.0)
-    knots[5] = min(max(tau[b, j], 0.0), 1.0)
-    knots.sort()
+def _at(ox, oy, ex, ey, s1, vx, vy, tau, s):
+    """x(s) of one path from its scalars (``contacts.path_position``)."""
+    s = min(s, tau)
+    if s < s1:
+        f = s / s1
+        return ox + f * (ex - ox), oy + f * (ey - oy)
+    return ex + (s - s1) * vx, ey + (s - s1) * vy
+
+
+@inline
+def _rate(ox, oy, ex, ey, s1, vx, vy, tau, m):
+    """Velocity of one path on the interval around m (``contacts.path_velocity``)."""
+    if m >= tau:
+        return 0.0, 0.0
+    if m < s1:
+        return (ex - ox) / s1, (ey - oy) / s1
+    return vx, vy
+
+
+@inline
+def _sort4(a, b, c, d):
+    """Four numbers in ascending order (a sorting network)."""
+    if a > b:
+        a, b = b, a
+    if c > d:
+        c, d = d, c
+    if a > c:
+        a, c = c, a
+    if b > d:
+        b, d = d, b
+    if b > c:
+        b, c = c, b
+    return a, b, c, d
+
+
+@inline
+def _interval_hit(dx, dy, wx, wy, length, big_r, zone0):
+    """``contacts._interval_hits`` for one interval: s in [0, length) or inf."""
+    a = wx * wx + wy * wy
+    bq = dx * wx + dy * wy
+    dd = dx * dx + dy * dy
+    c = dd - big_r * big_r
+    if not (length > 0.0 and bq < -APPROACH_TOL * np.sqrt(a * dd)):
+        return INF
+    if c <= 0.0 or zone0:
+        return 0.0
+    disc = bq * bq - a * c
+    if disc > 2.0 * GRAZE * a * big_r * big_r:
+        s = c / (-bq + np.sqrt(disc))
+        if s < length - END_TOL:
+            return s
+    return INF
+
+
+def _pair_hit(o, e1, s1, v2, tau, b, i, j, big_r, zone):
+    """First contact of pair (i, j) of row b (``contacts.pair_hits``): t, nx, ny, vix, viy,
+    vjx, vjy. Reads the two paths once and works on scalars from there (an inlined helper
+    that takes arrays pays for their reference counts at every call)."""
+    iox = o[b, i, 0]
+    ioy = o[b, i, 1]
+    iex = e1[b, i, 0]
+    iey = e1[b, i, 1]
+    is1 = s1[b, i]
+    ivx = v2[b, i, 0]
+    ivy = v2[b, i, 1]
+    itau = tau[b, i]
+    jox = o[b, j, 0]
+    joy = o[b, j, 1]
+    jex = e1[b, j, 0]
+    jey = e1[b, j, 1]
+    js1 = s1[b, j]
+    jvx = v2[b, j, 0]
+    jvy = v2[b, j, 1]
+    jtau = tau[b, j]
+    k1, k2, k3, k4 = _sort4(
+        min(max(is1, 0.0), 1.0),
+        min(max(itau, 0.0), 1.0),
+        min(max(js1, 0.0), 1.0),
+        min(max(jtau, 0.0), 1.0),
+    )
     for k in range(5):
-        lo = knots[k]
-        hi = knots[k + 1]
+        if k == 0:
+            lo, hi = 0.0, k1
+        elif k == 1:
+            lo, hi = k1, k2
+        elif k == 2:
+            lo, hi = k2, k3
+        elif k == 3:
+            lo, hi = k3, k4
+        else:
+            lo, hi = k4, 1.0
         length = hi - lo
         if not (length > 0.0):
             continue
         mid = 0.5 * (lo + hi)
-        xix, xiy = _pos(o, e1, s1, v2, tau, b, i, lo)
-        xjx, xjy = _pos(o, e1, s1, v2, tau, b, j, lo)
-        vix, viy = _vel(o, e1, s1, v2, tau, b, i, mid)
-        vjx, vjy = _vel(o, e1, s1, v2, tau, b, j, mid)
+        xix, xiy = _at(iox, ioy, iex, iey, is1, ivx, ivy, itau, lo)
+        xjx, xjy = _at(jox, joy, jex, jey, js1, jvx, jvy, jtau, lo)
+        vix, viy = _rate(iox, ioy, iex, iey, is1, ivx, ivy, itau, mid)
+        vjx, vjy = _rate(jox, joy, jex, jey, js1, jvx, jvy, jtau, mid)
         dx = xix - xjx
         dy = xiy - xjy
         wx = vix - vjx
         wy = viy - vjy
-        a = wx * wx + wy * wy
-        bq = dx * wx + dy * wy
-        dd = dx * dx + dy * dy
-        c = dd - big_r * big_r
-        if not (bq < -APPROACH_TOL * np.sqrt(a * dd)):
-            continue
-        s = INF
-        if c <= 0.0 or (zone and lo == 0.0):
-            s = 0.0
-        else:
-            disc = bq * bq - a * c
-            if disc > 2.0 * GRAZE * a * big_r * big_r:
-                s = c / (-bq + np.sqrt(disc))
-                if not (s < length - END_TOL):
-                    s = INF
+        s = _interval_hit(dx, dy, wx, wy, length, big_r, zone and lo == 0.0)
         if s < INF:
             hx = dx + s * wx
             hy = dy + s * wy
@@ -173,11 +246,14 @@ def _pair_hit(o, e1, s1, v2, tau, b, i, j, big_r, zone, knots):
                 nx = -hx / nd
                 ny = -hy / nd
             else:
-                nw = np.sqrt(a)
+                nw = np.sqrt(wx * wx + wy * wy)
                 nx = wx / nw
                 ny = wy / nw
             return lo + s, nx, ny, vix, viy, vjx, vjy
     return INF, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+
+
+_pair_hit = inline(_pair_hit)
 
 
 # ----------------------------------------------------------------------------- slides
@@ -278,7 +354,6 @@ def _contact_events(
         nrm = np.zeros((m, 2))
         vel = np.zeros((m, 4))
         stale = np.ones(m, dtype=np.bool_)
-        knots = np.empty(6)
         first = np.empty(n)
         gfirst = np.empty(ngroups)
         gstop = np.empty(ngroups)
@@ -293,7 +368,7 @@ def _contact_events(
             for k in range(m):
                 if stale[k]:
                     q = p0 + k
-                    h = _pair_hit(o, e1, s1, v2, tau, b, pi[q], pj[q], big_r[q], pzone[q], knots)
+                    h = _pair_hit(o, e1, s1, v2, tau, b, pi[q], pj[q], big_r[q], pzone[q])
                     t[k] = h[0]
                     nrm[k, 0] = h[1]
                     nrm[k, 1] = h[2]

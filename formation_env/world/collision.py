@@ -432,10 +432,11 @@ def _solid_robots(
         paths.s1[mem] = 0.0
         paths.tau[mem] = 0.0
         events(constrained)
-    pairs = np.concatenate(touched) if touched else np.zeros((0, 3), dtype=np.intp)
+    pairs = np.concatenate(touched) if len(touched) > 1 else touched[0]
     if len(pairs) == 0:  # nobody met: the paths are those of rules 1–2
         return pos, paths.tau, np.zeros((b_, n_), dtype=np.int64), slide_part
-    pairs = np.unique(pairs, axis=0)
+    if len(touched) > 1:  # a pair may have met in several passes
+        pairs = np.unique(pairs, axis=0)
     return paths.end(), paths.tau.copy(), contacts.contact_counts(pairs, (b_, n_)), slide_part
 
 
@@ -470,7 +471,8 @@ def _contact_pass_compiled(world: World, paths, gl, free, snap, slide, disp0, di
     ext = contacts.reach(paths, may)
     ext += world.robot_radius[None, :] + world.skin
     counts = np.empty(b_, dtype=np.int64)
-    _jit.pick(_contact_kernels.broad_count_kernel, b_)(paths.o, ext, counts)
+    order = np.empty((b_, n_), dtype=np.int64)
+    _jit.pick(_contact_kernels.broad_count_kernel, b_)(paths.o, ext, counts, order)
     total = int(counts.sum())
     if total == 0:
         return np.zeros((0, 3), dtype=np.intp), np.full((b_, n_), -1, dtype=np.intp)
@@ -478,7 +480,7 @@ def _contact_pass_compiled(world: World, paths, gl, free, snap, slide, disp0, di
     offsets[1:] = np.cumsum(counts)
     pi = np.empty(total, dtype=np.int64)
     pj = np.empty(total, dtype=np.int64)
-    _jit.pick(_contact_kernels.broad_fill_kernel, b_)(paths.o, ext, offsets, pi, pj)
+    _jit.pick(_contact_kernels.broad_fill_kernel, b_)(paths.o, ext, order, offsets, pi, pj)
     pb = np.repeat(np.arange(b_), counts)
     big_r, zone = contacts.pair_margins(paths.o, world.robot_radius, world.skin, pb, pi, pj)
     touched = np.zeros(total, dtype=bool)

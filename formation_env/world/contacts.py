@@ -187,12 +187,13 @@ def candidate_pairs(o: np.ndarray, ext: np.ndarray) -> tuple[np.ndarray, np.ndar
     ext = np.ascontiguousarray(np.broadcast_to(ext, o.shape[:2]), dtype=np.float64)
     b_ = o.shape[0]
     counts = np.empty(b_, dtype=np.int64)
-    _jit.pick(ck.broad_count_kernel, b_)(o, ext, counts)
+    order = np.empty(o.shape[:2], dtype=np.int64)
+    _jit.pick(ck.broad_count_kernel, b_)(o, ext, counts, order)
     offsets = np.zeros(b_ + 1, dtype=np.int64)
     offsets[1:] = np.cumsum(counts)
     pi = np.empty(int(offsets[-1]), dtype=np.int64)
     pj = np.empty(int(offsets[-1]), dtype=np.int64)
-    _jit.pick(ck.broad_fill_kernel, b_)(o, ext, offsets, pi, pj)
+    _jit.pick(ck.broad_fill_kernel, b_)(o, ext, order, offsets, pi, pj)
     return np.repeat(np.arange(b_), counts), pi.astype(np.intp), pj.astype(np.intp)
 
 
@@ -411,11 +412,12 @@ def contact_events(
 
 def contact_counts(touched: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     """(B, N) int: how many distinct partners each robot met (pairs of ``touched`` (K, 3))."""
-    out = np.zeros(shape, dtype=np.int64)
-    if len(touched):
-        np.add.at(out, (touched[:, 0], touched[:, 1]), 1)
-        np.add.at(out, (touched[:, 0], touched[:, 2]), 1)
-    return out
+    if len(touched) == 0:
+        return np.zeros(shape, dtype=np.int64)
+    rows = np.concatenate([touched[:, 0], touched[:, 0]])
+    robots = np.concatenate([touched[:, 1], touched[:, 2]])
+    flat = np.bincount(rows * shape[1] + robots, minlength=shape[0] * shape[1])
+    return flat.reshape(shape).astype(np.int64)
 
 
 def warmup() -> None:

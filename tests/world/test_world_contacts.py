@@ -409,9 +409,11 @@ def test_contact_kernels_serial_parallel_and_batch_rows_bit_for_bit() -> None:
     ext = np.ascontiguousarray(rng.uniform(0.05, 0.6, (b, n)))
     o = np.ascontiguousarray(pos)
     counts = [np.empty(b, dtype=np.int64) for _ in range(2)]
-    for build, out in zip(ck.broad_count_kernel, counts):
-        build(o, ext, out)
+    orders = [np.empty((b, n), dtype=np.int64) for _ in range(2)]
+    for build, out, order in zip(ck.broad_count_kernel, counts, orders):
+        build(o, ext, out, order)
     np.testing.assert_array_equal(counts[0], counts[1])
+    np.testing.assert_array_equal(orders[0], orders[1])
 
 
 def test_broad_phase_finds_every_overlapping_disc_pair(monkeypatch) -> None:
@@ -431,10 +433,11 @@ def test_broad_phase_finds_every_overlapping_disc_pair(monkeypatch) -> None:
     assert set(zip(*(a.tolist() for a in contacts.candidate_pairs(o, ext)))) == want
     if _jit.enabled():
         counts = np.empty(b, dtype=np.int64)
-        ck.broad_count_kernel[0](np.ascontiguousarray(o), np.ascontiguousarray(ext), counts)
+        order = np.empty((b, n), dtype=np.int64)
+        ck.broad_count_kernel[0](np.ascontiguousarray(o), np.ascontiguousarray(ext), counts, order)
         offsets = np.r_[0, np.cumsum(counts)].astype(np.int64)
         pi, pj = np.empty(offsets[-1], dtype=np.int64), np.empty(offsets[-1], dtype=np.int64)
-        ck.broad_fill_kernel[0](o, ext, offsets, pi, pj)
+        ck.broad_fill_kernel[0](o, ext, order, offsets, pi, pj)
         rows = np.repeat(np.arange(b), counts)
         assert set(zip(rows.tolist(), pi.tolist(), pj.tolist())) == want
 
