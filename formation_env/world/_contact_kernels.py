@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from formation_env._jit import inline as _jit_inline
 from formation_env._jit import kernel, prange
 from formation_env.world._kernels import INF, _distance, _query, _toi, inline
 
@@ -55,12 +56,27 @@ def _row_bounds(o, ext, b, lo, hi):
         hi[i] = o[b, i, ax] + ext[b, i]
 
 
+SMALL = 24  # rows of at most this many robots test all pairs (no sort, no allocation)
+
+
 @inline
 def _row_sweep_pairs(o, ext, b, order, lo, hi, pi, pj, start, fill):
-    """Sweep of row b over its robots sorted by ``lo`` (``order[b]``): count its pairs
-    (``fill`` False) or write them from ``start``."""
+    """Pairs of row b whose discs overlap: count them (``fill`` False) or write them from
+    ``start``. Small rows test every pair; larger ones sweep their robots sorted by ``lo``
+    (``order[b]``, filled by the caller)."""
     n = o.shape[1]
     c = 0
+    if n <= SMALL:
+        for i in range(n):
+            for j in range(i + 1, n):
+                dx = o[b, i, 0] - o[b, j, 0]
+                dy = o[b, i, 1] - o[b, j, 1]
+                if np.sqrt(dx * dx + dy * dy) <= ext[b, i] + ext[b, j]:
+                    if fill:
+                        pi[start + c] = i
+                        pj[start + c] = j
+                    c += 1
+        return c
     for k in range(n):
         i = order[b, k]
         for k2 in range(k + 1, n):
@@ -77,18 +93,29 @@ def _row_sweep_pairs(o, ext, b, order, lo, hi, pi, pj, start, fill):
     return c
 
 
+@inline
+def _row_order(o, ext, b, order, lo, hi):
+    """Sort row b's robots along its axis of larger spread (rows of at most ``SMALL``
+    robots, which test every pair, keep their order)."""
+    if o.shape[1] <= SMALL:
+        for k in range(o.shape[1]):
+            order[b, k] = k
+        return
+    _row_bounds(o, ext, b, lo, hi)
+    idx = np.argsort(lo, kind="mergesort")
+    for k in range(o.shape[1]):
+        order[b, k] = idx[k]
+
+
 def _broad_count(o, ext, counts, order):
     """Sort each row's robots along its sweep axis into ``order`` (B, N), count its pairs."""
     nb, n = o.shape[0], o.shape[1]
+    lo = np.empty((nb, n))
+    hi = np.empty((nb, n))
     dummy = np.zeros(1, dtype=np.int64)
     for b in prange(nb):
-        lo = np.empty(n)
-        hi = np.empty(n)
-        _row_bounds(o, ext, b, lo, hi)
-        idx = np.argsort(lo, kind="mergesort")
-        for k in range(n):
-            order[b, k] = idx[k]
-        counts[b] = _row_sweep_pairs(o, ext, b, order, lo, hi, dummy, dummy, 0, False)
+        _row_order(o, ext, b, order, lo[b], hi[b])
+        counts[b] = _row_sweep_pairs(o, ext, b, order, lo[b], hi[b], dummy, dummy, 0, False)
 
 
 broad_count_kernel = kernel(_broad_count)
@@ -97,14 +124,40 @@ broad_count_kernel = kernel(_broad_count)
 def _broad_fill(o, ext, order, offsets, pi, pj):
     """Write each row's pairs (in the order of :data:`broad_count_kernel`) from ``offsets[b]``."""
     nb, n = o.shape[0], o.shape[1]
+    lo = np.empty((nb, n))
+    hi = np.empty((nb, n))
     for b in prange(nb):
-        lo = np.empty(n)
-        hi = np.empty(n)
-        _row_bounds(o, ext, b, lo, hi)
-        _row_sweep_pairs(o, ext, b, order, lo, hi, pi, pj, offsets[b], True)
+        if n > SMALL:
+            _row_bounds(o, ext, b, lo[b], hi[b])
+        _row_sweep_pairs(o, ext, b, order, lo[b], hi[b], pi, pj, offsets[b], True)
 
 
 broad_fill_kernel = kernel(_broad_fill)
+
+
+def _quick_count(old, new, pos, radius, skin, counts):
+    """Candidate pairs per row for paths from ``old`` that reach at most
+    max(|new − old|, |pos − old|): ``contacts.rows_that_may_meet``."""
+    nb, n = old.shape[0], old.shape[1]
+    ext = np.empty((nb, n))
+    lo = np.empty((nb, n))
+    hi = np.empty((nb, n))
+    order = np.empty((nb, n), dtype=np.int64)
+    dummy = np.zeros(1, dtype=np.int64)
+    for b in prange(nb):
+        for i in range(n):
+            dx = new[b, i, 0] - old[b, i, 0]
+            dy = new[b, i, 1] - old[b, i, 1]
+            ex = pos[b, i, 0] - old[b, i, 0]
+            ey = pos[b, i, 1] - old[b, i, 1]
+            ext[b, i] = (
+                max(np.sqrt(dx * dx + dy * dy), np.sqrt(ex * ex + ey * ey)) + radius[i] + skin
+            )
+        _row_order(old, ext, b, order, lo[b], hi[b])
+        counts[b] = _row_sweep_pairs(old, ext, b, order, lo[b], hi[b], dummy, dummy, 0, False)
+
+
+quick_count_kernel = kernel(_quick_count)
 
 
 # ----------------------------------------------------------------------------- paths
@@ -336,6 +389,153 @@ def _slide_sweep(
 # ----------------------------------------------------------------------------- events
 
 
+def _row_events(
+    pint, pflt, geo, pmov, disp0, disp1, moving,
+    o, e1, s1, v2, tau, slid, radius, groups, ngroups, free, snap, skin, zone, slide,
+    max_rounds, b, p0, m, pi, pj, big_r, pzone, touched, slide_part,
+):  # fmt: skip
+    """The contact rounds of row b on its candidate pairs ``pi[p0:p0 + m]`` … (in place)."""
+    n = o.shape[1]
+    t = np.full(m, INF)
+    nrm = np.zeros((m, 2))
+    vel = np.zeros((m, 4))
+    stale = np.ones(m, dtype=np.bool_)
+    first = np.empty(n)
+    gfirst = np.empty(ngroups)
+    gstop = np.empty(ngroups)
+    count = np.zeros(n, dtype=np.int64)
+    rnx = np.zeros(n)  # normal of a robot's single reaction (for its slide)
+    rny = np.zeros(n)
+    rt = np.zeros(n)
+    tau0 = np.empty(n)
+    slid0 = np.empty(n, dtype=np.bool_)
+    rounds = 0
+    while True:
+        for k in range(m):
+            if stale[k]:
+                q = p0 + k
+                h = _pair_hit(o, e1, s1, v2, tau, b, pi[q], pj[q], big_r[q], pzone[q])
+                t[k] = h[0]
+                nrm[k, 0] = h[1]
+                nrm[k, 1] = h[2]
+                vel[k, 0] = h[3]
+                vel[k, 1] = h[4]
+                vel[k, 2] = h[5]
+                vel[k, 3] = h[6]
+        live = False
+        for k in range(m):
+            if t[k] < INF:
+                live = True
+                break
+        if not live:
+            break
+        rounds += 1
+        fallback = rounds > max_rounds
+        for i in range(n):
+            first[i] = INF
+            count[i] = 0
+            tau0[i] = tau[b, i]
+            slid0[i] = slid[b, i]
+        for g in range(ngroups):
+            gfirst[g] = INF
+            gstop[g] = INF
+        for k in range(m):
+            q = p0 + k
+            first[pi[q]] = min(first[pi[q]], t[k])
+            first[pj[q]] = min(first[pj[q]], t[k])
+        for i in range(n):
+            gfirst[groups[i]] = min(gfirst[groups[i]], first[i])
+        # reactions: count them per robot first (a robot with two contacts at once stops)
+        for k in range(m):
+            q = p0 + k
+            i = pi[q]
+            j = pj[q]
+            if not (t[k] < INF and t[k] <= gfirst[groups[i]] and t[k] <= gfirst[groups[j]]):
+                continue
+            touched[q] = True
+            into_i = vel[k, 0] * nrm[k, 0] + vel[k, 1] * nrm[k, 1] > 0.0
+            into_j = vel[k, 2] * nrm[k, 0] + vel[k, 3] * nrm[k, 1] < 0.0
+            neither = not into_i and not into_j
+            if into_i or neither:
+                count[i] += 1
+                rnx[i] = nrm[k, 0]
+                rny[i] = nrm[k, 1]
+                rt[i] = t[k]
+            if into_j or neither:
+                count[j] += 1
+                rnx[j] = -nrm[k, 0]
+                rny[j] = -nrm[k, 1]
+                rt[j] = t[k]
+        # stops (every reaction of a robot that does not slide), then the slides
+        for k in range(m):
+            q = p0 + k
+            i = pi[q]
+            j = pj[q]
+            if not (t[k] < INF and t[k] <= gfirst[groups[i]] and t[k] <= gfirst[groups[j]]):
+                continue
+            into_i = vel[k, 0] * nrm[k, 0] + vel[k, 1] * nrm[k, 1] > 0.0
+            into_j = vel[k, 2] * nrm[k, 0] + vel[k, 3] * nrm[k, 1] < 0.0
+            neither = not into_i and not into_j
+            for side in range(2):
+                r = i if side == 0 else j
+                if side == 0 and not (into_i or neither):
+                    continue
+                if side == 1 and not (into_j or neither):
+                    continue
+                if _can_slide(
+                    o, e1, s1, slid, free, slide, fallback, count, b, r, t[k], rnx[r], rny[r]
+                ):
+                    continue
+                st = 0.0 if (fallback or snap[groups[r]]) else t[k]
+                gstop[groups[r]] = min(gstop[groups[r]], st)
+        for i in range(n):
+            if gstop[groups[i]] < tau[b, i]:
+                tau[b, i] = gstop[groups[i]]
+        for r in range(n):
+            if count[r] == 0 or not _can_slide(
+                o, e1, s1, slid, free, slide, fallback, count, b, r, rt[r], rnx[r], rny[r]
+            ):
+                continue
+            st = rt[r]
+            s1r = s1[b, r]
+            v1x = (e1[b, r, 0] - o[b, r, 0]) / s1r
+            v1y = (e1[b, r, 1] - o[b, r, 1]) / s1r
+            dot = v1x * rnx[r] + v1y * rny[r]
+            vtx = v1x - dot * rnx[r]
+            vty = v1y - dot * rny[r]
+            x, y = _pos(o, e1, s1, v2, tau, b, r, st)
+            e1[b, r, 0] = x
+            e1[b, r, 1] = y
+            s1[b, r] = st
+            v2[b, r, 0] = vtx
+            v2[b, r, 1] = vty
+            slid[b, r] = True
+            ex = x + (1.0 - st) * vtx
+            ey = y + (1.0 - st) * vty
+            alpha, part = _slide_sweep(
+                pint, pflt, geo, pmov, disp0, disp1, moving, b, radius[r], x, y, ex, ey,
+                st, skin, zone,
+            )  # fmt: skip
+            if alpha < 1.0:
+                tau[b, r] = st + alpha * (1.0 - st)
+                slide_part[b, r] = part
+            else:
+                tau[b, r] = 1.0
+                slide_part[b, r] = -1
+        for k in range(m):
+            q = p0 + k
+            i = pi[q]
+            j = pj[q]
+            stale[k] = (
+                tau[b, i] != tau0[i] or slid[b, i] != slid0[i]
+                or tau[b, j] != tau0[j] or slid[b, j] != slid0[j]
+            )  # fmt: skip
+
+
+# one call per row: a real call (its array arguments' reference counts are paid once a row)
+_row_events = _jit_inline(_row_events)
+
+
 def _contact_events(
     pint, pflt, geo, pmov, disp0, disp1, moving,
     o, e1, s1, v2, tau, slid, radius, groups, ngroups, free, snap, skin, zone, slide,
@@ -344,146 +544,77 @@ def _contact_events(
     """``contacts.contact_events`` per row on the flat candidate pairs of each row
     (``offsets`` (B + 1,)); updates the paths in place, flags ``touched`` pairs and the
     obstacle part that ended each slide (``slide_part`` (B, N), preset to −1)."""
+    for b in prange(o.shape[0]):
+        m = offsets[b + 1] - offsets[b]
+        if m > 0:
+            _row_events(
+                pint, pflt, geo, pmov, disp0, disp1, moving, o, e1, s1, v2, tau, slid,
+                radius, groups, ngroups, free, snap, skin, zone, slide, max_rounds, b,
+                offsets[b], m, pi, pj, big_r, pzone, touched, slide_part,
+            )  # fmt: skip
+
+
+def _solid_pass(
+    pint, pflt, geo, pmov, disp0, disp1, moving,
+    o, e1, s1, v2, tau, slid, radius, groups, ngroups, free, skin, zone, slide, max_rounds,
+    slide_part, met, end,
+):  # fmt: skip
+    """One contact pass per row from scratch — reach, broad phase, margins, rounds — for teams
+    whose stopped groups need no re-projection (``collision._solid_robots``' fast path);
+    ``met`` (B, N) receives how many robots each robot met, ``end`` (B, N, 2) where it ends."""
     nb, n = o.shape[0], o.shape[1]
+    ext = np.empty((nb, n))
+    lo = np.empty((nb, n))
+    hi = np.empty((nb, n))
+    order = np.empty((nb, n), dtype=np.int64)
+    dummy = np.zeros(1, dtype=np.int64)
+    snap = np.zeros(ngroups, dtype=np.bool_)
     for b in prange(nb):
-        p0 = offsets[b]
-        m = offsets[b + 1] - p0
-        if m == 0:
-            continue
-        t = np.full(m, INF)
-        nrm = np.zeros((m, 2))
-        vel = np.zeros((m, 4))
-        stale = np.ones(m, dtype=np.bool_)
-        first = np.empty(n)
-        gfirst = np.empty(ngroups)
-        gstop = np.empty(ngroups)
-        count = np.zeros(n, dtype=np.int64)
-        rnx = np.zeros(n)  # normal of a robot's single reaction (for its slide)
-        rny = np.zeros(n)
-        rt = np.zeros(n)
-        tau0 = np.empty(n)
-        slid0 = np.empty(n, dtype=np.bool_)
-        rounds = 0
-        while True:
+        for i in range(n):  # contacts.reach
+            dx = e1[b, i, 0] - o[b, i, 0]
+            dy = e1[b, i, 1] - o[b, i, 1]
+            d1 = np.sqrt(dx * dx + dy * dy)
+            vx = v2[b, i, 0]
+            vy = v2[b, i, 1]
+            r = d1 + (1.0 - s1[b, i]) * np.sqrt(vx * vx + vy * vy)
+            if slide and free[i] and not slid[b, i]:
+                full = d1 / s1[b, i] if s1[b, i] > 0 else 0.0
+                r = max(r, full)
+            ext[b, i] = r + radius[i] + skin
+        _row_order(o, ext, b, order, lo[b], hi[b])
+        m = _row_sweep_pairs(o, ext, b, order, lo[b], hi[b], dummy, dummy, 0, False)
+        if m > 0:
+            pi = np.empty(m, dtype=np.int64)
+            pj = np.empty(m, dtype=np.int64)
+            _row_sweep_pairs(o, ext, b, order, lo[b], hi[b], pi, pj, 0, True)
+            big_r = np.empty(m)
+            pzone = np.empty(m, dtype=np.bool_)
+            for k in range(m):  # contacts.pair_margins
+                i = pi[k]
+                j = pj[k]
+                dx = o[b, i, 0] - o[b, j, 0]
+                dy = o[b, i, 1] - o[b, j, 1]
+                rr = radius[i] + radius[j]
+                g0 = np.sqrt(dx * dx + dy * dy) - rr
+                pzone[k] = g0 < zone * skin
+                big_r[k] = rr + (min(skin, g0) if pzone[k] else skin)
+            touched = np.zeros(m, dtype=np.bool_)
+            _row_events(
+                pint, pflt, geo, pmov, disp0, disp1, moving, o, e1, s1, v2, tau, slid,
+                radius, groups, ngroups, free, snap, skin, zone, slide, max_rounds, b, 0, m,
+                pi, pj, big_r, pzone, touched, slide_part,
+            )  # fmt: skip
             for k in range(m):
-                if stale[k]:
-                    q = p0 + k
-                    h = _pair_hit(o, e1, s1, v2, tau, b, pi[q], pj[q], big_r[q], pzone[q])
-                    t[k] = h[0]
-                    nrm[k, 0] = h[1]
-                    nrm[k, 1] = h[2]
-                    vel[k, 0] = h[3]
-                    vel[k, 1] = h[4]
-                    vel[k, 2] = h[5]
-                    vel[k, 3] = h[6]
-            live = False
-            for k in range(m):
-                if t[k] < INF:
-                    live = True
-                    break
-            if not live:
-                break
-            rounds += 1
-            fallback = rounds > max_rounds
-            for i in range(n):
-                first[i] = INF
-                count[i] = 0
-                tau0[i] = tau[b, i]
-                slid0[i] = slid[b, i]
-            for g in range(ngroups):
-                gfirst[g] = INF
-                gstop[g] = INF
-            for k in range(m):
-                q = p0 + k
-                first[pi[q]] = min(first[pi[q]], t[k])
-                first[pj[q]] = min(first[pj[q]], t[k])
-            for i in range(n):
-                gfirst[groups[i]] = min(gfirst[groups[i]], first[i])
-            # reactions: count them per robot first (a robot with two contacts at once stops)
-            for k in range(m):
-                q = p0 + k
-                i = pi[q]
-                j = pj[q]
-                if not (t[k] < INF and t[k] <= gfirst[groups[i]] and t[k] <= gfirst[groups[j]]):
-                    continue
-                touched[q] = True
-                into_i = vel[k, 0] * nrm[k, 0] + vel[k, 1] * nrm[k, 1] > 0.0
-                into_j = vel[k, 2] * nrm[k, 0] + vel[k, 3] * nrm[k, 1] < 0.0
-                neither = not into_i and not into_j
-                if into_i or neither:
-                    count[i] += 1
-                    rnx[i] = nrm[k, 0]
-                    rny[i] = nrm[k, 1]
-                    rt[i] = t[k]
-                if into_j or neither:
-                    count[j] += 1
-                    rnx[j] = -nrm[k, 0]
-                    rny[j] = -nrm[k, 1]
-                    rt[j] = t[k]
-            # stops (every reaction of a robot that does not slide), then the slides
-            for k in range(m):
-                q = p0 + k
-                i = pi[q]
-                j = pj[q]
-                if not (t[k] < INF and t[k] <= gfirst[groups[i]] and t[k] <= gfirst[groups[j]]):
-                    continue
-                into_i = vel[k, 0] * nrm[k, 0] + vel[k, 1] * nrm[k, 1] > 0.0
-                into_j = vel[k, 2] * nrm[k, 0] + vel[k, 3] * nrm[k, 1] < 0.0
-                neither = not into_i and not into_j
-                for side in range(2):
-                    r = i if side == 0 else j
-                    if side == 0 and not (into_i or neither):
-                        continue
-                    if side == 1 and not (into_j or neither):
-                        continue
-                    if _can_slide(
-                        o, e1, s1, slid, free, slide, fallback, count, b, r, t[k], rnx[r], rny[r]
-                    ):
-                        continue
-                    st = 0.0 if (fallback or snap[groups[r]]) else t[k]
-                    gstop[groups[r]] = min(gstop[groups[r]], st)
-            for i in range(n):
-                if gstop[groups[i]] < tau[b, i]:
-                    tau[b, i] = gstop[groups[i]]
-            for r in range(n):
-                if count[r] == 0 or not _can_slide(
-                    o, e1, s1, slid, free, slide, fallback, count, b, r, rt[r], rnx[r], rny[r]
-                ):
-                    continue
-                st = rt[r]
-                s1r = s1[b, r]
-                v1x = (e1[b, r, 0] - o[b, r, 0]) / s1r
-                v1y = (e1[b, r, 1] - o[b, r, 1]) / s1r
-                dot = v1x * rnx[r] + v1y * rny[r]
-                vtx = v1x - dot * rnx[r]
-                vty = v1y - dot * rny[r]
-                x, y = _pos(o, e1, s1, v2, tau, b, r, st)
-                e1[b, r, 0] = x
-                e1[b, r, 1] = y
-                s1[b, r] = st
-                v2[b, r, 0] = vtx
-                v2[b, r, 1] = vty
-                slid[b, r] = True
-                ex = x + (1.0 - st) * vtx
-                ey = y + (1.0 - st) * vty
-                alpha, part = _slide_sweep(
-                    pint, pflt, geo, pmov, disp0, disp1, moving, b, radius[r], x, y, ex, ey,
-                    st, skin, zone,
-                )  # fmt: skip
-                if alpha < 1.0:
-                    tau[b, r] = st + alpha * (1.0 - st)
-                    slide_part[b, r] = part
-                else:
-                    tau[b, r] = 1.0
-                    slide_part[b, r] = -1
-            for k in range(m):
-                q = p0 + k
-                i = pi[q]
-                j = pj[q]
-                stale[k] = (
-                    tau[b, i] != tau0[i] or slid[b, i] != slid0[i]
-                    or tau[b, j] != tau0[j] or slid[b, j] != slid0[j]
-                )  # fmt: skip
+                if touched[k]:
+                    met[b, pi[k]] += 1
+                    met[b, pj[k]] += 1
+        for i in range(n):
+            x, y = _pos(o, e1, s1, v2, tau, b, i, 1.0)
+            end[b, i, 0] = x
+            end[b, i, 1] = y
+
+
+solid_pass_kernel = kernel(_solid_pass)
 
 
 @inline

@@ -1,10 +1,11 @@
 """Continuous collision of one step (DESIGN §4 step 9): sweeps, group stops, pushes.
 
 :func:`resolve` takes the positions before and after a law step and returns positions at
-which no robot is inside an obstacle: every robot's circle is swept against every convex
-part (moving parts in relative motion) behind an exact broad phase, groups joined by
-constraints stop together and are re-projected, and moving obstacles push what they
-reach, and robots are solid to each other (:mod:`formation_env.world.contacts`). The ``fast`` narrow phase is analytic (:func:`formation_env.world.fast.pair_toi`,
+which no robot is inside an obstacle or another robot: every robot's circle is swept against
+every convex part (moving parts in relative motion) behind an exact broad phase, groups
+joined by constraints stop together and are re-projected, robots are solid to each other
+(:mod:`formation_env.world.contacts`), and moving obstacles push what they reach. The
+``fast`` narrow phase is analytic (:func:`formation_env.world.fast.pair_toi`,
 compiled in :mod:`formation_env.world._kernels`), the ``pymunk`` one calls
 ``Space.segment_query_first`` / ``Shape.segment_query``. Functions take the
 :class:`~formation_env.world.World` whose state they read.
@@ -262,13 +263,14 @@ def resolve(
     obstacle = np.full((b_, n_), -1, dtype=np.intp)
     pushed = np.zeros((b_, n_), dtype=bool)
     crushed = np.zeros((b_, n_), dtype=bool)
-    contacts = np.zeros((b_, n_), dtype=np.int64)
+    contacts_n = np.zeros((b_, n_), dtype=np.int64)
     if world.num_parts == 0 and not solid:
         return Resolution(
-            new.copy(), collided, np.ones((b_, n_)), obstacle, pushed, crushed, contacts
+            new.copy(), collided, np.ones((b_, n_)), obstacle, pushed, crushed, contacts_n
         )
     tab = world.table
     disp0, disp1 = world.part_displacement(t0), world.part_displacement(t1)
+    meet = None  # rows where two paths may come near each other (rule 3)
     if world.num_parts == 0:
         c0 = np.full((b_, n_), np.inf)
         radius = world.robot_radius[None, :] + np.full((b_, 1), skin)
@@ -280,9 +282,24 @@ def resolve(
             *_kernels.pack(tab), world._part_moves, _contiguous(old), _contiguous(new),
             d0, d1, moving, world.robot_radius, skin, _ZONE,
         )  # fmt: skip
-        if not solid and alpha.min() >= 1.0 and c0.min() >= 0.0:
-            # nobody stopped and nobody started overlapping: rules 2 and 3 change nothing
-            return Resolution(new.copy(), collided, alpha, obstacle, pushed, crushed, contacts)
+        if alpha.min() >= 1.0 and c0.min() >= 0.0:
+            # nobody stopped: paths end at new (rule 2 changes nothing)
+            meet = (
+                contacts.rows_that_may_meet(old, new, new, world.robot_radius, skin)
+                if solid
+                else None
+            )
+            if meet is None or not np.any(meet):
+                # nobody stopped, met or started overlapping: rules 2 to 4 change nothing
+                return Resolution(
+                    new.copy(), collided, alpha, obstacle, pushed, crushed, contacts_n
+                )
+            if disp0 is None:
+                # only robots meet (nothing moves to push them): rule 3 on the rows concerned
+                return _robots_only(
+                    world, old, new, meet, gl, free_mask, radius, project_fn, backend,
+                    mode == "slide", alpha, collided, obstacle, pushed, crushed, contacts_n,
+                )  # fmt: skip
     else:
         c0, radius, alpha, part = resolve_start(world, old, new, disp0, disp1, backend)
     hit = alpha < 1.0
@@ -295,12 +312,28 @@ def resolve(
     fraction = fg[:, gl]
 
     # rule 3: robots are solid to each other (world.contacts)
-    if solid:
+    if not solid:
+        meet = np.zeros(b_, dtype=bool)
+    elif meet is None or np.any(fg < 1.0):  # paths other than old → new: look again
+        meet = contacts.rows_that_may_meet(old, new, pos, world.robot_radius, skin)
+    if np.any(meet):
         f_obstacles = fraction
-        pos, fraction, contacts, slide_part = _solid_robots(
-            world, old, new, pos, fg, gl, free_mask, disp0, disp1, radius, project_fn,
-            backend, mode == "slide",
-        )  # fmt: skip
+        rows = np.flatnonzero(meet)
+        if len(rows) == b_:
+            pos, fraction, contacts_n, slide_part = _solid_robots(
+                world, old, new, pos, fg, gl, free_mask, disp0, disp1, radius, project_fn,
+                backend, mode == "slide",
+            )  # fmt: skip
+        else:  # only the rows where two paths come near each other (rows are independent)
+            sub = lambda a: None if a is None else a[rows]  # noqa: E731
+            got = _solid_robots(
+                world, old[rows], new[rows], pos[rows], fg[rows], gl, free_mask, sub(disp0),
+                sub(disp1), radius[rows], project_fn, backend, mode == "slide",
+            )  # fmt: skip
+            pos, fraction = pos.copy(), fraction.copy()
+            pos[rows], fraction[rows], contacts_n[rows] = got[0], got[1], got[2]
+            slide_part = np.full((b_, n_), -1, dtype=np.intp)
+            slide_part[rows] = got[3]
         # a robot stopped by another before it reached the obstacle its sweep found did not hit it
         hit &= ~((fraction < f_obstacles) & (alpha > fraction + 1e-12))
         slid_hit = slide_part >= 0
@@ -310,7 +343,7 @@ def resolve(
     obstacle[hit] = world._part_obstacle[part[hit]]
     if world.num_parts == 0 or (disp0 is None and c0.min() >= 0.0):
         # no obstacle moves and nobody started inside one: nothing to push
-        return Resolution(pos, collided, fraction, obstacle, pushed, crushed, contacts)
+        return Resolution(pos, collided, fraction, obstacle, pushed, crushed, contacts_n)
 
     # rule 4: moving obstacles push what they reach. A robot that made its whole relative
     # sweep ends outside every part. A moving part reached the robot within the step if
@@ -350,7 +383,36 @@ def resolve(
         touched = hits >= 0
         collided |= touched
         obstacle[touched] = world._part_obstacle[hits[touched]]
-    return Resolution(pos, collided, fraction, obstacle, pushed, crushed, contacts)
+    return Resolution(pos, collided, fraction, obstacle, pushed, crushed, contacts_n)
+
+
+def _robots_only(
+    world, old, new, meet, gl, free, radius, project_fn, backend, slide,
+    fraction, collided, obstacle, pushed, crushed, met,
+):  # fmt: skip
+    """:func:`resolve` when no obstacle stopped anyone and none moves: rule 3 alone, on the
+    rows where two paths come near each other (the general path gives the same)."""
+    rows = np.flatnonzero(meet)
+    ng = int(gl.max()) + 1
+    pos = new.copy()
+    fraction = fraction.copy()
+    sub_pos, sub_f, sub_met, slide_part = _solid_robots(
+        world, old[rows], new[rows], new[rows], np.ones((len(rows), ng)), gl, free, None,
+        None, radius[rows], project_fn, backend, slide,
+    )  # fmt: skip
+    pos[rows], fraction[rows], met[rows] = sub_pos, sub_f, sub_met
+    hb, hi = np.nonzero(slide_part >= 0)
+    if len(hb):  # a slide ran into an obstacle
+        collided[rows[hb], hi] = True
+        obstacle[rows[hb], hi] = world._part_obstacle[slide_part[hb, hi]]
+    return Resolution(pos, collided, fraction, obstacle, pushed, crushed, met)
+
+
+def _work_rows(b: int, n: int) -> int:
+    """The row count to pick a contact kernel's build by (:func:`formation_env._jit.pick`):
+    B rows of N robots weigh like B·N/32 rows, so small teams stay on the serial build where
+    waking the thread pool would cost more than the work (the builds agree bit for bit)."""
+    return (b * n) // 32
 
 
 def _group_min(values: np.ndarray, gl: np.ndarray, ng: int) -> np.ndarray:
@@ -397,6 +459,20 @@ def _solid_robots(
     if project_fn is not None:
         np.logical_or.at(constrained, gl, ~free)
     paths = contacts.Paths.stopped_at(old, pos, fg[:, gl])
+    if backend == "fast" and _jit.enabled() and not np.any(constrained):
+        # nobody needs re-projecting: one compiled pass does it all
+        met = np.zeros((b_, n_), dtype=np.int64)
+        slide_part = np.full((b_, n_), -1, dtype=np.int64)
+        end = np.empty((b_, n_, 2))
+        d0, moving = _disp_arg(disp0)
+        d1, _ = _disp_arg(disp1)
+        _jit.pick(_contact_kernels.solid_pass_kernel, _work_rows(b_, n_))(
+            *_kernels.pack(world.table), world._part_moves, d0, d1, moving,
+            paths.o, paths.e1, paths.s1, paths.v2, paths.tau, paths.slid, world.robot_radius,
+            gl.astype(np.int64), ng, free, world.skin, _ZONE, bool(slide),
+            world.max_contact_rounds, slide_part, met, end,
+        )  # fmt: skip
+        return end, paths.tau, met, slide_part.astype(np.intp)
     touched = []
     slide_part = np.full((b_, n_), -1, dtype=np.intp)
 
@@ -472,7 +548,7 @@ def _contact_pass_compiled(world: World, paths, gl, free, snap, slide, disp0, di
     ext += world.robot_radius[None, :] + world.skin
     counts = np.empty(b_, dtype=np.int64)
     order = np.empty((b_, n_), dtype=np.int64)
-    _jit.pick(_contact_kernels.broad_count_kernel, b_)(paths.o, ext, counts, order)
+    _jit.pick(_contact_kernels.broad_count_kernel, _work_rows(b_, n_))(paths.o, ext, counts, order)
     total = int(counts.sum())
     if total == 0:
         return np.zeros((0, 3), dtype=np.intp), np.full((b_, n_), -1, dtype=np.intp)
@@ -480,14 +556,16 @@ def _contact_pass_compiled(world: World, paths, gl, free, snap, slide, disp0, di
     offsets[1:] = np.cumsum(counts)
     pi = np.empty(total, dtype=np.int64)
     pj = np.empty(total, dtype=np.int64)
-    _jit.pick(_contact_kernels.broad_fill_kernel, b_)(paths.o, ext, order, offsets, pi, pj)
+    _jit.pick(_contact_kernels.broad_fill_kernel, _work_rows(b_, n_))(
+        paths.o, ext, order, offsets, pi, pj
+    )
     pb = np.repeat(np.arange(b_), counts)
     big_r, zone = contacts.pair_margins(paths.o, world.robot_radius, world.skin, pb, pi, pj)
     touched = np.zeros(total, dtype=bool)
     slide_part = np.full((b_, n_), -1, dtype=np.int64)
     d0, moving = _disp_arg(disp0)
     d1, _ = _disp_arg(disp1)
-    _jit.pick(_contact_kernels.contact_events_kernel, b_)(
+    _jit.pick(_contact_kernels.contact_events_kernel, _work_rows(b_, n_))(
         *_kernels.pack(world.table), world._part_moves, d0, d1, moving,
         paths.o, paths.e1, paths.s1, paths.v2, paths.tau, paths.slid, world.robot_radius,
         gl.astype(np.int64), int(gl.max()) + 1, free, snap, world.skin, _ZONE, bool(slide),

@@ -53,6 +53,7 @@ __all__ = [
     "contact_events",
     "pair_hits",
     "pair_margins",
+    "rows_that_may_meet",
 ]
 
 ZONE = 1.001  # a start gap below ZONE·skin counts as "in contact" (as for obstacles)
@@ -188,13 +189,41 @@ def candidate_pairs(o: np.ndarray, ext: np.ndarray) -> tuple[np.ndarray, np.ndar
     b_ = o.shape[0]
     counts = np.empty(b_, dtype=np.int64)
     order = np.empty(o.shape[:2], dtype=np.int64)
-    _jit.pick(ck.broad_count_kernel, b_)(o, ext, counts, order)
+    rows = (b_ * o.shape[1]) // 32  # by work: see collision._work_rows
+    _jit.pick(ck.broad_count_kernel, rows)(o, ext, counts, order)
     offsets = np.zeros(b_ + 1, dtype=np.int64)
     offsets[1:] = np.cumsum(counts)
     pi = np.empty(int(offsets[-1]), dtype=np.int64)
     pj = np.empty(int(offsets[-1]), dtype=np.int64)
-    _jit.pick(ck.broad_fill_kernel, b_)(o, ext, order, offsets, pi, pj)
+    _jit.pick(ck.broad_fill_kernel, rows)(o, ext, order, offsets, pi, pj)
     return np.repeat(np.arange(b_), counts), pi.astype(np.intp), pj.astype(np.intp)
+
+
+def rows_that_may_meet(
+    old: np.ndarray, new: np.ndarray, pos: np.ndarray, radius: np.ndarray, skin: float
+) -> np.ndarray:
+    """(B,) rows in which two robots could meet at all this step: a path from ``old`` never
+    leaves the disc of radius max(|new − old|, |pos − old|) (its target, its re-projected
+    stop, or a slide, which keeps at most the full step). Rows without a candidate pair skip
+    the contact pass, which is then a no-op."""
+    from formation_env import _jit
+    from formation_env.world import _contact_kernels as ck
+
+    b_ = old.shape[0]
+    if old.shape[1] < 2:
+        return np.zeros(b_, dtype=bool)
+    if _jit.enabled():
+        counts = np.empty(b_, dtype=np.int64)
+        rows = (b_ * old.shape[1]) // 32  # by work: see collision._work_rows
+        _jit.pick(ck.quick_count_kernel, rows)(old, new, pos, radius, float(skin), counts)
+        return counts > 0
+    d1 = np.linalg.norm(new - old, axis=-1)
+    d2 = np.linalg.norm(pos - old, axis=-1)
+    ext = np.maximum(d1, d2) + radius[None, :] + skin
+    pb = broad_pairs(old, ext)[0]
+    out = np.zeros(b_, dtype=bool)
+    out[pb] = True
+    return out
 
 
 def pair_margins(
