@@ -54,8 +54,9 @@ class RowWorlds:
         *,
         skin: float = 1e-5,
         backend: str = "fast",
+        robot_contact: str = "slide",
     ) -> None:
-        self._kw = {"skin": skin, "backend": backend}
+        self._kw = {"skin": skin, "backend": backend, "robot_contact": robot_contact}
         self.robot_radius = np.asarray(robot_radius, dtype=np.float64)
         self.num_envs = int(num_envs)
         first = World(tuple(base), self.robot_radius, 1, **self._kw)
@@ -64,6 +65,7 @@ class RowWorlds:
         self._contacts = World((), self.robot_radius, self.num_envs, **self._kw)
         self.skin = first.skin
         self.backend = first.backend
+        self.robot_contact = first.robot_contact
 
     # ------------------------------------------------------------------ rows
     def set_row(self, b: int, specs: Sequence[ObstacleSpec]) -> World:
@@ -209,8 +211,11 @@ class RowWorlds:
         project_fn: Callable[[np.ndarray], Any] | None = None,
         *,
         backend: str | None = None,
+        free: np.ndarray | Sequence[bool] | None = None,
+        robot_contact: str | None = None,
     ) -> Resolution:
-        """:meth:`World.resolve` row by row (``project_fn`` is batched, so it takes one row)."""
+        """:meth:`World.resolve` row by row (``project_fn`` is batched, so it takes one row);
+        robot–robot contacts are resolved within each row, as in one batched world."""
         res = [
             self._rows[b].resolve(
                 old_pos[b : b + 1],
@@ -220,11 +225,18 @@ class RowWorlds:
                 groups,
                 project_fn,
                 backend=backend,
+                free=free,
+                robot_contact=robot_contact,
             )
             for b in range(self.num_envs)
         ]
+        n = self.num_robots
         return Resolution(
             *(np.concatenate([getattr(r, f) for r in res]) for f in (
                 "pos", "collided", "fraction", "obstacle", "pushed", "crushed"
-            ))
-        )
+            )),
+            np.concatenate([
+                r.contacts if r.contacts is not None else np.zeros((1, n), dtype=np.int64)
+                for r in res
+            ]),
+        )  # fmt: skip
