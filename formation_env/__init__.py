@@ -124,7 +124,9 @@ def _warm(configs: Sequence[Any], batch: int) -> None:
     import numpy as np
 
     from formation_env.envs.core import FormationCore
+    from formation_env.world import contacts
 
+    contacts.warmup(rows=(batch,))  # robot–robot contacts, which scenarios at rest need not reach
     for cfg in configs:
         cfg = load_config(cfg) if not isinstance(cfg, ScenarioConfig) else cfg
         core = FormationCore(cfg, batch)
