@@ -17,7 +17,7 @@ import numpy as np
 
 from formation_env import _jit
 from formation_env.errors import InfeasibleConstraintsError, NonFiniteError, ShapeError
-from formation_env.law import _kernels
+from formation_env.law import _constrained, _kernels
 from formation_env.law._checks import as_float_array, check_positive
 from formation_env.law.constraints import (
     HolonomicConstraint,
@@ -32,7 +32,12 @@ from formation_env.law.fields import (
     evaluate_fields,
     trusted_inputs,
 )
-from formation_env.law.projection import _min_norm_correction, project_positions, project_velocity
+from formation_env.law.projection import (
+    PositionProjection,
+    _min_norm_correction,
+    project_positions,
+    project_velocity,
+)
 from formation_env.law.span import Span, _span_compiled, _span_modes
 from formation_env.law.vehicles import VehicleSpec, speed_limits, turn_rate
 
@@ -196,9 +201,17 @@ class FormationModel:
             and p.substeps == 1
         )
 
+    @functools.cached_property
+    def _tables(self):
+        """The compiled constrained law's tables of this model (``law._constrained.pack``), or
+        ``None`` where some constraint has no compiled form (the numpy path runs)."""
+        return _constrained.pack(self)
+
     def project(self, pos: np.ndarray):
         """Project ``pos`` (B, N, 2) onto the holonomic constraints; see :func:`project_positions`."""
         p = self.params
+        if self.holonomic and _compiled_law(self):
+            return _project_compiled(self, pos)
         return project_positions(
             pos,
             self.mass_coord,
@@ -343,6 +356,8 @@ def _diagnose(
             _check_geometry_output(geo, b, n_rob)
     fe = evaluate_fields(fields, pos, FieldContext(t, geo))  # step 1
     mc = model._mass_coord_rows(b)
+    if model.holonomic and _compiled_law(model):  # compiled steps 2–3
+        return _diagnose_compiled(model, fe, geo, pos)
     if model.holonomic:  # steps 2–3 on the curved constraint manifold, eq. (19.a)
         stack = _holonomic_stack(model.holonomic)
         jac_h = stack.jacobian(pos)
@@ -725,6 +740,160 @@ def _law_step_free(model, state, lam, vel_override, terms, geometry_fn, diagnosi
     return new, info
 
 
+def _compiled_law(model: FormationModel) -> bool:
+    """Whether ``model``'s constrained law runs by the kernels of :mod:`formation_env.law._constrained`."""
+    return _constrained.enabled() and model._tables is not None
+
+
+def _c(a: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(a, dtype=np.float64)
+
+
+def _project_compiled(model: FormationModel, pos: np.ndarray):
+    """:meth:`FormationModel.project` by the compiled kernel (same results to rounding)."""
+    tab = model._tables
+    p = model.params
+    pos = _c(pos)
+    b = pos.shape[0]
+    out, res, iters = np.empty_like(pos), np.empty(b), np.empty(b, dtype=np.int64)
+    _jit.pick(_constrained.project_kernel, b)(
+        pos, model.mass_coord[None], tab.hk, tab.hi, tab.hp, float(p.projection_tol),
+        int(p.projection_max_iter), 1e-10, out, res, iters,
+    )  # fmt: skip
+    return PositionProjection(out, res, iters)
+
+
+def _diagnose_compiled(model: FormationModel, fe: FieldEval, geo, pos: np.ndarray) -> Diagnosis:
+    """Steps 2–3 with holonomic constraints by the compiled kernel (``span._span_modes``)."""
+    tab = model._tables
+    p = model.params
+    b, n = fe.grad.shape
+    k = tab.num_holonomic
+    h, mu, modes = np.empty((b, n)), np.empty((b, n)), np.empty((b, n, n))
+    dim, nu, jac = np.empty(b, dtype=np.int64), np.empty((b, k)), np.empty((b, k, n))
+    gt = fe.grad_t
+    _jit.pick(_constrained.span_kernel, b)(
+        _c(pos), fe.grad, fe.hess, fe.grad if gt is None else gt, gt is not None, model.mass_coord[None],
+        tab.hk, tab.hi, tab.hp, True, float(p.mu_floor), float(p.tau), float(p.rank_tol),
+        h, mu, modes, dim, nu, jac,
+    )  # fmt: skip
+    m = int(dim.max(initial=0))
+    if m < n:  # padded to the largest tangent dimension of the batch, as the reference
+        mu, modes = np.ascontiguousarray(mu[:, :m]), np.ascontiguousarray(modes[:, :, :m])
+    return Diagnosis(fe, geo, jac, Span(h, mu, modes, dim, nu))
+
+
+_NO_VEL = np.zeros((1, 1, 2))  # placeholder for the kernel's velocity-action argument
+
+
+def _compiled_stage(model, d: Diagnosis, pos, heading, lam, vel_override, dt, integrate, wrap):
+    """Steps 4–7 (and with ``integrate`` the Euler move and step 8) by the compiled kernel, for
+    the diagnosis ``d`` at (``pos``, ``heading``): a dict of the stage's arrays."""
+    tab = model._tables
+    p = model.params
+    b, n_rob = pos.shape[:2]
+    n = 2 * n_rob
+    sp = d.span
+    fe = d.fields
+    q = fe.grad / p.tau if fe.grad_t is None else fe.grad / p.tau + fe.grad_t
+    modes, mu = sp.modes, sp.mu
+    if modes is None:  # no velocity rows and no holonomic ones: the kernel never reads them
+        modes, mu = np.zeros((b, n, 1)), np.ones((b, 1))
+    kall = d.jac.shape[1] + tab.vk.shape[0] + tab.sr.shape[0]
+    o = {
+        "vel_des": np.empty((b, n_rob, 2)), "vel": np.empty((b, n_rob, 2)), "omega": np.empty((b, n_rob)),
+        "mult": np.empty((b, kall)), "force": np.empty((b, n_rob, 2)), "sat": np.empty((b, n_rob)),
+        "heading_used": np.empty((b, n_rob)), "vres": np.empty(b), "fforce": np.empty((b, n_rob, 2)),
+    }  # fmt: skip
+    if integrate:
+        o.update(pos=np.empty((b, n_rob, 2)), heading=np.empty((b, n_rob)), hres=np.empty(b),
+                 iters=np.empty(b, dtype=np.int64))  # fmt: skip
+        dummy = (o["pos"], o["heading"], o["hres"], o["iters"])
+    else:
+        dummy = (np.empty((1, 1, 2)), np.empty((1, 1)), np.empty(1), np.empty(1, dtype=np.int64))
+    _jit.pick(_constrained.step_kernel, b)(
+        _c(pos), _c(heading), _c(sp.h), _NO_LAM if lam is None else _c(lam), lam is not None,
+        _NO_VEL if vel_override is None else _c(vel_override), vel_override is not None,
+        _c(modes), _c(mu), sp.dim, _c(d.jac), _c(sp.field_multipliers), q, model.mass_coord[None],
+        float(p.mu_floor), tab.hk, tab.hi, tab.hp, tab.vk, tab.vi, tab.sr, tab.vkind, tab.vpar,
+        tab.groups, tab.num_groups, tab.singletons, tab.has_car, float(dt), int(p.car_iterations),
+        integrate, wrap, float(p.projection_tol), int(p.projection_max_iter),
+        o["vel_des"], o["vel"], o["omega"], o["mult"], o["force"], o["sat"], o["heading_used"],
+        o["vres"], o["fforce"], *dummy,
+    )  # fmt: skip
+    return o
+
+
+def _law_step_compiled(model, state, lam, vel_override, terms, geometry_fn, diagnosis):
+    """:func:`_law_step` for a model whose constraints all have compiled forms (``model._tables``):
+    the same steps by the kernels of :mod:`formation_env.law._constrained` (results equal to
+    rounding; the numpy path stays the reference)."""
+    tab = model._tables
+    b, n_rob = state.pos.shape[:2]
+    p = model.params
+    pos, heading, t = state.pos, state.heading, state.t
+    if p.integrator == "euler":
+        dt = p.dt / p.substeps
+        first = d0 = None
+        vres = None
+        for s in range(p.substeps):
+            d = diagnosis if s == 0 and diagnosis is not None else _diagnose(model, terms, pos, t, geometry_fn)
+            o = _compiled_stage(model, d, pos, heading, lam, vel_override, dt, True, p.substeps == 1)
+            if first is None:
+                first, d0 = o, d
+            vres = o["vres"] if vres is None else np.maximum(vres, o["vres"])
+            pos, heading, t = o["pos"], o["heading"], t + dt
+        if p.substeps == 1:
+            vel_applied = first["vel"]
+        else:
+            vel_applied = (pos - state.pos) / p.dt
+            heading = (heading + np.pi) % (2 * np.pi) - np.pi
+        hres, iters = o["hres"], o["iters"]
+    else:
+        dt = p.dt
+        k1 = first = None
+        stages = []
+        for frac in (0.0, 0.5, 0.5, 1.0):
+            if k1 is None:
+                d = diagnosis if diagnosis is not None else _diagnose(model, terms, pos, t, geometry_fn)
+                ps = pos
+            else:
+                ps = pos + frac * dt * stages[-1][0]["vel"]
+                d = _diagnose(model, terms, ps, t + frac * dt, geometry_fn)
+            o = _compiled_stage(model, d, ps, heading, lam, vel_override, dt, False, False)
+            stages.append((o, d))
+            if k1 is None:
+                k1 = first = o
+                d0 = d
+        vel_avg = (stages[0][0]["vel"] + 2 * stages[1][0]["vel"] + 2 * stages[2][0]["vel"] + stages[3][0]["vel"]) / 6.0
+        sp = d0.span
+        fe = d0.fields
+        q = fe.grad / p.tau if fe.grad_t is None else fe.grad / p.tau + fe.grad_t
+        modes, mu = sp.modes, sp.mu
+        if modes is None:
+            modes, mu = np.zeros((b, 2 * n_rob, 1)), np.ones((b, 1))
+        vel_applied, vres = np.empty((b, n_rob, 2)), np.empty(b)
+        _jit.pick(_constrained.reproject_kernel, b)(
+            _c(pos), _c(heading), _c(vel_avg), _c(modes), _c(mu), sp.dim, _c(d0.jac), q, k1["omega"],
+            model.mass_coord[None], float(p.mu_floor), tab.vk, tab.vi, tab.sr, tab.vkind, tab.vpar,
+            tab.groups, tab.num_groups, tab.singletons, vel_applied, vres,
+        )  # fmt: skip
+        proj = model.project(pos + dt * vel_applied)
+        pos, t = proj.pos, t + dt
+        hres, iters = proj.residual, proj.iterations
+        heading = (heading + np.pi) % (2 * np.pi) - np.pi
+    new = LawState(pos, heading, t, vel_applied)
+    d = d0
+    info = StepInfo(
+        h=d.h, mu=d.mu, tangent_dim=d.tangent_dim, vel_des=first["vel_des"], vel=vel_applied,
+        omega=first["omega"], field_multipliers=d.field_multipliers, field_constraint_force=first["fforce"],
+        multipliers=first["mult"], constraint_force=first["force"], phi=d.fields.value,
+        saturation=first["sat"], velocity_residual=vres, holonomic_residual=hres,
+        projection_iterations=iters,
+    )  # fmt: skip
+    return new, info
+
+
 def _reproject(model, st: _Stage, vel_avg, pos, heading):
     """RK4's averaged velocity, projected back onto every velocity row at the step's start (in
     the first stage's metric) and saturated again: the velocity the step applies."""
@@ -746,6 +915,8 @@ def _reproject(model, st: _Stage, vel_avg, pos, heading):
 def _law_step(model, state, lam, vel_override, terms, geometry_fn, diagnosis):
     if _jit.enabled() and model.free_team:
         return _law_step_free(model, state, lam, vel_override, terms, geometry_fn, diagnosis)
+    if _compiled_law(model):
+        return _law_step_compiled(model, state, lam, vel_override, terms, geometry_fn, diagnosis)
     b, n_rob = state.pos.shape[:2]
     p = model.params
     pos, heading, t = state.pos, state.heading, state.t

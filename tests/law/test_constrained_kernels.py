@@ -1,0 +1,373 @@
+"""The compiled constrained law (``formation_env.law._constrained``) against the numpy reference.
+
+The numpy functions are the definition (``span._span_modes``, ``projection.project_velocity`` and
+``project_positions``, ``step._stage``); the kernels must give the same quantities to ~1e-10 on
+random inputs, at singular configurations (where rows of Δ become dependent and the tangent
+space grows), on rollouts of every constrained scenario and of synthetic teams (cars, differential
+drives, substeps, RK4); their serial and parallel builds must agree bit for bit, and a batch row
+must equal that row alone bit for bit. Modes are compared through what is basis-independent: the
+spectrum, h, and the M-orthogonal projector U Uᵀ M onto the span of the modes of each eigenvalue
+cluster (the whole tangent space here).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+import formation_env
+from formation_env import _jit
+from formation_env.envs.core import FormationCore
+from formation_env.law import (
+    CAR,
+    DIFF_DRIVE,
+    UNICYCLE,
+    CircleConstraint,
+    CollinearConstraint,
+    DistanceConstraint,
+    EqualSpeedConstraint,
+    FormationModel,
+    GoalAttraction,
+    LawParams,
+    LawState,
+    LineConstraint,
+    PinConstraint,
+    PursuitConstraint,
+    RelativePositionConstraint,
+    RigidConstraint,
+    StaticTarget,
+    TowingConstraint,
+    VehicleSpec,
+    _constrained,
+    diagnose,
+    lambda_blocks,
+    law_step,
+)
+from formation_env.law.span import _span_modes
+
+pytestmark = pytest.mark.skipif(not _jit.enabled(), reason="numba kernels switched off")
+
+SCENARIOS = ["paper_circle", "unicycle_line", "towing_chain", "rigid_transport"]
+
+
+@pytest.fixture
+def compiled(monkeypatch):
+    """The constrained kernels on for the test (restored after)."""
+    monkeypatch.setattr(_constrained, "_enabled", True)
+
+
+def _reference(monkeypatch, fn):
+    """``fn()`` with the constrained kernels off (the numpy reference), then on again."""
+    monkeypatch.setattr(_constrained, "_enabled", False)
+    try:
+        return fn()
+    finally:
+        monkeypatch.setattr(_constrained, "_enabled", True)
+
+
+def _random_holonomic(rng, which):
+    """Every holonomic kind the kernels know, on random teams, holding at ``base``."""
+    if which == 0:  # 5 robots: circle, bar, rigid triangle, relative position, line (8 rows)
+        base = rng.normal(scale=1.5, size=(5, 2))
+        c = np.array([0.3, -0.2])
+        tri = np.array([[1, 2], [2, 3], [1, 3]])
+        cons = (
+            CircleConstraint(0, c, float(np.linalg.norm(base[0] - c))),
+            DistanceConstraint(0, 1, float(np.linalg.norm(base[1] - base[0]))),
+            RigidConstraint(tri, np.linalg.norm(base[tri[:, 1]] - base[tri[:, 0]], axis=1)),
+            RelativePositionConstraint(3, 4, base[4] - base[3]),
+            LineConstraint(4, base[4], np.array([0.6, 0.8])),
+        )
+        return base, cons
+    # 4 robots: a straight bar line with a collinear row, a pin and a bar to it (6 rows)
+    ang = rng.uniform(0, np.pi)
+    u = np.array([np.cos(ang), np.sin(ang)])
+    base = np.stack([0.0 * u, 1.0 * u, 2.5 * u, 2.5 * u + rng.normal(size=2)]) + rng.normal(size=2)
+    cons = (
+        DistanceConstraint(0, 1, 1.0),
+        DistanceConstraint(1, 2, 1.5),
+        CollinearConstraint(0, 1, 2),
+        PinConstraint(3, base[3]),
+        DistanceConstraint(2, 3, float(np.linalg.norm(base[3] - base[2]))),
+    )
+    return base, cons
+
+
+def _span_pair(monkeypatch, model, pos, grad, hess, grad_t=None):
+    """(compiled, reference) Span of a model with holonomic constraints at ``pos``."""
+    from formation_env.law.constraints import _holonomic_stack
+    from formation_env.law.step import _diagnose_compiled
+
+    b = pos.shape[0]
+    p = model.params
+    fe = formation_env.law.FieldEval(np.zeros(b), grad, hess, grad_t)
+    got = _diagnose_compiled(model, fe, None, pos)
+    stack = _holonomic_stack(model.holonomic)
+    want = _span_modes(
+        grad, hess, model._mass_coord_rows(b), stack.jacobian(pos),
+        lambda w: stack.weighted_hessian(pos, w), p.mu_floor, p.tau, grad_t, p.rank_tol,
+    )  # fmt: skip
+    return got, want, stack.jacobian(pos)
+
+
+def _projector(modes, mc, dim):
+    """U Uᵀ M of each row's first ``dim`` modes (B, n, n): the M-orthogonal tangent projector."""
+    out = []
+    for r in range(modes.shape[0]):
+        u = modes[r, :, : dim[r]]
+        out.append(u @ u.T * mc[None, :])
+    return np.stack(out)
+
+
+def _assert_span_close(got, want, jac, mc, tol=1e-10):
+    sg, sw = got.span, want
+    assert np.array_equal(sg.dim, sw.dim)
+    assert sg.mu.shape == sw.mu.shape and sg.modes.shape == sw.modes.shape
+    np.testing.assert_array_equal(np.isnan(sg.mu), np.isnan(sw.mu))
+    scale = 1.0 + np.nanmax(np.abs(sw.mu), initial=0.0)
+    np.testing.assert_allclose(np.nan_to_num(sg.mu), np.nan_to_num(sw.mu), rtol=0, atol=tol * scale)
+    hs = 1.0 + np.abs(sw.h).max()
+    np.testing.assert_allclose(sg.h, sw.h, rtol=0, atol=tol * hs)
+    ns = 1.0 + np.abs(sw.field_multipliers).max()
+    np.testing.assert_allclose(sg.field_multipliers, sw.field_multipliers, rtol=0, atol=tol * ns)
+    np.testing.assert_allclose(got.jac, jac, rtol=0, atol=1e-14)
+    np.testing.assert_allclose(
+        _projector(sg.modes, mc, sg.dim), _projector(sw.modes, mc, sw.dim), rtol=0, atol=tol
+    )
+    # the padding is the reference's: zero modes, NaN spectrum beyond each row's dim
+    for r, d in enumerate(sg.dim):
+        assert np.all(sg.modes[r, :, d:] == 0) and np.all(np.isnan(sg.mu[r, d:]))
+
+
+def test_tables_cover_the_shipped_scenarios_and_refuse_nonlinear_rows():
+    for name in SCENARIOS:
+        assert FormationCore(formation_env.load_config(name), 1).model._tables is not None, name
+    model = FormationModel(np.ones(2), (), (), (EqualSpeedConstraint(0, 1),))
+    assert model._tables is None  # quadratic rows keep the numpy path
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_span_matches_numpy_on_random_inputs(monkeypatch, seed):
+    rng = np.random.default_rng(seed)
+    base, cons = _random_holonomic(rng, seed % 2)
+    nr = base.shape[0]
+    mass = rng.uniform(0.5, 2.0, nr)
+    model = FormationModel(mass, (), cons, params=LawParams(mu_floor=0.05, tau=0.7))
+    b, n = 7, 2 * nr
+    pos = model.feasible_start(base[None] + 0.05 * rng.normal(size=(b, nr, 2)))
+    a = rng.normal(size=(b, n, n))
+    hess = a + a.transpose(0, 2, 1)  # indefinite
+    grad = rng.normal(size=(b, n))
+    for grad_t in (None, rng.normal(size=(b, n))):
+        got, want, jac = _span_pair(monkeypatch, model, pos, grad, hess, grad_t)
+        _assert_span_close(got, want, jac, model.mass_coord)
+
+
+def _two_circles_and_a_bar():
+    cons = (
+        CircleConstraint(0, np.zeros(2), 1.0),
+        CircleConstraint(1, np.zeros(2), 0.5),
+        DistanceConstraint(0, 1, 0.5),
+    )
+    return FormationModel(np.array([1.0, 2.0]), (), cons, params=LawParams(mu_floor=1e-3))
+
+
+@pytest.mark.parametrize(
+    "case",
+    [
+        "rows along one ray",  # two circles and a bar, all rows along x: rank 2 of 3
+        "collinear bars",  # a straight chain of bars: infinitesimally flexible (rank drop none, but 1 soft mode)
+        "redundant rigid set",  # 4 robots, all 6 distances: rank 5
+        "pinned and barred",  # a pin and a bar through it plus a line: tangent of dim 1
+        "fully constrained",  # pins on every robot: dim 0
+    ],
+)
+def test_span_at_singular_configurations(monkeypatch, case):
+    """The tangent basis, its dimension and ν where rows of Δ are dependent (rank decisions by
+    singular values, per row), and one such row batched with regular ones."""
+    rng = np.random.default_rng(3)
+    if case == "rows along one ray":
+        model = _two_circles_and_a_bar()
+        pos = np.array([[[1.0, 0.0], [0.5, 0.0]], [[np.cos(0.6), np.sin(0.6)], [0.5 * np.cos(-0.4), 0.5 * np.sin(-0.4)]]])
+        dims = [2, 1]
+    elif case == "collinear bars":
+        pts = np.array([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]])
+        cons = (DistanceConstraint(0, 1, 1.0), DistanceConstraint(1, 2, 1.0), DistanceConstraint(0, 2, 2.0))
+        model = FormationModel(np.array([1.0, 1.5, 0.7]), (), cons)
+        pos = pts[None]
+        dims = [4]  # three collinear bars have rank 2: the middle robot's sideways motion stays
+    elif case == "redundant rigid set":
+        pts = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
+        model = FormationModel(np.ones(4), (), (RigidConstraint.from_positions(pts),))
+        pos = pts[None] + np.array([[0.3, -0.1]])
+        dims = [3]
+    elif case == "pinned and barred":
+        cons = (PinConstraint(0, np.zeros(2)), DistanceConstraint(0, 1, 1.0), LineConstraint(1, np.array([1.0, 0.0]), np.array([0.0, 1.0])))
+        model = FormationModel(np.array([1.0, 3.0]), (), cons)
+        pos = np.array([[[0.0, 0.0], [1.0, 0.0]]])
+        dims = [1]  # the bar's row and the line's row are parallel at this point: rank 3
+    else:
+        cons = (PinConstraint(0, np.zeros(2)), PinConstraint(1, np.ones(2)))
+        model = FormationModel(np.ones(2), (), cons)
+        pos = np.array([[[0.0, 0.0], [1.0, 1.0]]])
+        dims = [0]
+    b, n = pos.shape[0], pos.shape[1] * 2
+    a = rng.normal(size=(b, n, n))
+    hess = a @ a.transpose(0, 2, 1)
+    grad = rng.normal(size=(b, n))
+    got, want, jac = _span_pair(monkeypatch, model, pos, grad, hess)
+    assert got.span.dim.tolist() == dims
+    _assert_span_close(got, want, jac, model.mass_coord)
+    # the tangent basis spans null(Δ) exactly: Δ U = 0 and U is M-orthonormal
+    for r in range(b):
+        u = got.span.modes[r, :, : dims[r]]
+        np.testing.assert_allclose(jac[r] @ u, 0.0, atol=1e-12)
+        np.testing.assert_allclose(u.T @ (model.mass_coord[:, None] * u), np.eye(dims[r]), atol=1e-12)
+
+
+def test_position_projection_matches_numpy(monkeypatch, compiled):
+    rng = np.random.default_rng(4)
+    for which in (0, 1):
+        base, cons = _random_holonomic(rng, which)
+        nr = base.shape[0]
+        model = FormationModel(rng.uniform(0.5, 2.0, nr), (), cons)
+        pos = base[None] + 0.05 * rng.normal(size=(9, nr, 2))
+        _compare_projection(monkeypatch, model, pos)
+
+
+def _compare_projection(monkeypatch, model, pos):
+    got = model.project(pos)
+    want = _reference(monkeypatch, lambda: model.project(pos))
+    np.testing.assert_allclose(got.pos, want.pos, rtol=0, atol=1e-10)
+    assert np.all(got.residual < 1e-10) and np.all(want.residual < 1e-10)
+    assert np.abs(got.iterations - want.iterations).max() <= 1
+
+
+def _synthetic_models():
+    n = 4
+    goal = GoalAttraction(1.0, StaticTarget(np.array([3.0, 1.0])), np.zeros((n, 2)))
+    ang = np.linspace(0, 2, n)
+    base = 1.5 * np.stack([np.cos(ang), np.sin(ang)], -1)
+    mass = np.array([1.0, 2.0, 1.5, 1.0])
+    d01 = float(np.linalg.norm(base[1] - base[0]))
+    yield "towing and pursuit", FormationModel(
+        mass, (goal,), (DistanceConstraint(0, 1, d01), CircleConstraint(2, np.zeros(2), 1.5)),
+        (TowingConstraint(1, 0), PursuitConstraint(3, 2)), VehicleSpec.uniform(n, v_max=1.0),
+    ), base  # fmt: skip
+    yield "mixed vehicles, substeps", FormationModel(
+        mass, (goal,), (CircleConstraint(0, np.zeros(2), 1.5), CollinearConstraint(1, 2, 3)), (),
+        VehicleSpec(np.array([UNICYCLE, DIFF_DRIVE, CAR, 0]), 1.0, 2.0, 1.2, 0.3, 0.5, 0.4),
+        LawParams(dt=0.05, substeps=2),
+    ), base  # fmt: skip
+    yield "cars in a soft team", FormationModel(
+        mass, (goal,), (), (), VehicleSpec.uniform(n, CAR, v_max=1.0, steer_max=0.5, wheelbase=0.4),
+    ), base  # fmt: skip
+    yield "rk4", FormationModel(
+        mass, (goal,), (CircleConstraint(0, np.zeros(2), 1.5), CircleConstraint(1, np.zeros(2), 1.5)),
+        (TowingConstraint(3, 2),), VehicleSpec.uniform(n, v_max=0.7), LawParams(dt=0.05, integrator="rk4"),
+    ), base  # fmt: skip
+
+
+def _rollout_pair(monkeypatch, model, state, steps, fields=None, geo=None, seed=0):
+    """Step the reference, and from each of its states the kernels; yield (kernel, reference)."""
+    rng = np.random.default_rng(seed)
+    b, n = state.pos.shape[:2]
+    for k in range(steps):
+        kw = {}
+        if k % 3 == 1:
+            kw["lam"] = lambda_blocks(rng.uniform(0.0, 2.0, (b, n)), rng.uniform(-1.4, 1.4, (b, n)))
+        elif k % 3 == 2:
+            kw["vel_override"] = rng.uniform(-1.0, 1.0, (b, n, 2))
+        got = law_step(model, state, fields=fields, geometry_fn=geo, **kw)
+        want = _reference(monkeypatch, lambda kw=kw, s=state: law_step(model, s, fields=fields, geometry_fn=geo, **kw))
+        yield got, want
+        state = want[0]
+
+
+def _assert_step_close(got, want, what, tol=1e-10):
+    (sg, ig), (sw, iw) = got, want
+    for f in dataclasses.fields(sw):
+        x, y = getattr(sg, f.name), getattr(sw, f.name)
+        np.testing.assert_allclose(x, y, rtol=0, atol=tol * (1 + np.abs(y).max()), err_msg=f"{what}: state.{f.name}")
+    for f in dataclasses.fields(iw):
+        x, y = getattr(ig, f.name), getattr(iw, f.name)
+        assert x.shape == y.shape, f"{what}: info.{f.name} shape {x.shape} vs {y.shape}"
+        if f.name in ("velocity_residual", "holonomic_residual"):  # both at round-off: compare bounds
+            assert np.all(x <= 1e-9) and np.all(y <= 1e-9), f"{what}: {f.name} {x} {y}"
+            continue
+        if f.name == "projection_iterations":
+            assert np.abs(x - y).max(initial=0) <= 1, what
+            continue
+        scale = 1 + np.nanmax(np.abs(y), initial=0)
+        # multipliers of ill-conditioned rows (rigid vehicles nearly at a common centre) are large:
+        # relative to their scale
+        np.testing.assert_allclose(
+            np.nan_to_num(x), np.nan_to_num(y), rtol=0, atol=tol * scale * (100 if "multipliers" in f.name else 1),
+            err_msg=f"{what}: info.{f.name}",
+        )  # fmt: skip
+
+
+@pytest.mark.parametrize("name", SCENARIOS)
+def test_scenario_steps_match_numpy(monkeypatch, compiled, name):
+    core = FormationCore(formation_env.load_config(name), 3)
+    cs = core.initial_state([np.random.default_rng(30 + i) for i in range(3)])
+    fields = tuple(core._fields(cs.goal, cs.shift, cs.stiffness))
+    for k, pair in enumerate(_rollout_pair(monkeypatch, core.model, cs.law, 40, fields, core._geometry_fn())):
+        _assert_step_close(*pair, f"{name} step {k}")
+
+
+@pytest.mark.parametrize("case", range(4))
+def test_synthetic_steps_match_numpy(monkeypatch, compiled, case):
+    name, model, base = list(_synthetic_models())[case]
+    rng = np.random.default_rng(case)
+    pos = model.feasible_start(base[None] + 0.05 * rng.normal(size=(5, 4, 2)))
+    state = LawState(pos, rng.uniform(-3, 3, (5, 4)), np.zeros(5), 0.1 * rng.normal(size=(5, 4, 2)))
+    for k, pair in enumerate(_rollout_pair(monkeypatch, model, state, 30, seed=case)):
+        _assert_step_close(*pair, f"{name} step {k}")
+
+
+def test_closed_loop_rollout_stays_close(monkeypatch, compiled):
+    """300 pure-law steps of the towing chain, each backend on its own trajectory: the
+    trajectories agree to ~1e-9 (the law is contracting there; chaos would show as growth)."""
+    core = FormationCore(formation_env.load_config("towing_chain"), 2)
+    cs = core.initial_state([np.random.default_rng(8 + i) for i in range(2)])
+    fields = tuple(core._fields(cs.goal, cs.shift, cs.stiffness))
+    a = b = cs.law
+    for _ in range(300):
+        a, _ = law_step(core.model, a, fields=fields, geometry_fn=core._geometry_fn())
+        b, _ = _reference(monkeypatch, lambda s=b: law_step(core.model, s, fields=fields, geometry_fn=core._geometry_fn()))
+    np.testing.assert_allclose(a.pos, b.pos, rtol=0, atol=1e-8)
+
+
+def test_serial_and_parallel_builds_agree_bit_for_bit(compiled):
+    core = FormationCore(formation_env.load_config("unicycle_line"), 70)
+    cs = core.initial_state([np.random.default_rng(i) for i in range(70)])
+    fields = tuple(core._fields(cs.goal, cs.shift, cs.stiffness))
+    rng = np.random.default_rng(1)
+    lam = lambda_blocks(rng.uniform(0.0, 2.0, (70, 3)), rng.uniform(-1.4, 1.4, (70, 3)))
+    outs = []
+    for which in (0, 1):  # 0: serial below PARALLEL_MIN_ROWS (forced), 1: parallel
+        previous = _jit.PARALLEL_MIN_ROWS
+        _jit.PARALLEL_MIN_ROWS = 10**9 if which == 0 else 1
+        try:
+            d = diagnose(core.model, cs.law, fields=fields, geometry_fn=core._geometry_fn())
+            st, info = law_step(core.model, cs.law, lam=lam, fields=fields, geometry_fn=core._geometry_fn(), diagnosis=d)
+            proj = core.model.project(cs.law.pos + 0.01)
+        finally:
+            _jit.PARALLEL_MIN_ROWS = previous
+        outs.append((d.span, st, info, proj))
+    for x, y in zip(*outs):
+        for f in dataclasses.fields(x):
+            assert np.array_equal(getattr(x, f.name), getattr(y, f.name), equal_nan=True), f.name
+
+
+def test_batch_rows_equal_single_rows_bit_for_bit(compiled):
+    """The batch-versus-alone checks of ``test_constrained_speed_identity`` with the kernels on."""
+    from tests.law import test_constrained_speed_identity as ident
+
+    for name in SCENARIOS:
+        ident.test_scenario_batch_rows_match_single_runs_bitwise(name)
+    for case in range(3):
+        ident.test_synthetic_batch_rows_match_single_runs_bitwise(case)
