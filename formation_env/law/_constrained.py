@@ -34,7 +34,7 @@ import numpy as np
 
 from formation_env import _jit
 from formation_env._jit import inline, kernel, prange
-from formation_env.law._kernels import _sym_eig
+from formation_env.law._kernels import _sym_eig_t
 
 #: Whether the constrained law runs compiled (with ``formation_env._jit.enabled()``). Off by
 #: default for now: the kernels equal the numpy path to rounding, but closed-loop rollouts amplify
@@ -83,6 +83,7 @@ class Tables:
     singletons: bool
     has_car: bool
     needs_modes: bool
+    wsize: int  # scratch floats per chunk of rows (:func:`workspace_size`)
 
     @property
     def num_holonomic(self) -> int:
@@ -159,6 +160,7 @@ def pack(model) -> Tables | None:
         ng == model.num_robots,
         bool(veh.has_car),
         bool(vk or sr.size),
+        workspace_size(2 * model.num_robots, k, len(vk) + int(sr.size)),
     )
     for a in (out.hk, out.hi, out.hp, out.vk, out.vi, out.sr, out.vkind, out.vpar, out.groups):
         a.setflags(write=False)
@@ -345,6 +347,47 @@ def _velocity_rows(p, th, mh, vk, vi, sr, rows, with_slip):
     return tot
 
 
+# ----------------------------------------------------------------------------- workspace
+
+# Every kernel takes its temporaries from one scratch buffer per chunk of rows (``ws``), carved
+# into views: numba's heap allocations (~30 ns each, dozens per row) cost as much as the
+# arithmetic of these small problems. A function uses ``ws`` from its start and hands the rest,
+# ``ws[off:]``, to the functions it calls. Rows are split into ``nchunk`` contiguous chunks
+# (one in the serial build); a row's result does not depend on the chunking.
+
+
+@inline
+def _vec(ws, off, r):
+    return ws[off : off + r], off + r
+
+
+@inline
+def _mat(ws, off, r, c):
+    return ws[off : off + r * c].reshape((r, c)), off + r * c
+
+
+def workspace_size(n: int, k: int, kv: int) -> int:
+    """Scratch floats one row needs: n = 2N coordinates, k holonomic rows, kv velocity rows."""
+    km = max(k, kv, 1)
+    return 12 * n * n + 6 * n * km + 3 * km * km + 40 * n + 12 * km + 64
+
+
+def nchunk(rows: int) -> int:
+    """Chunks of ``rows`` for the kernels (one scratch buffer each): one for the serial build
+    (below ``_jit.PARALLEL_MIN_ROWS``), a few per thread for the parallel one."""
+    if rows < _jit.PARALLEL_MIN_ROWS:
+        return 1
+    threads = _jit._nb.get_num_threads() if _jit._nb is not None else 1
+    return min(rows, 8 * threads)
+
+
+@inline
+def _chunk(c, nchunk, nb):
+    """Rows [lo, hi) of chunk ``c`` of ``nchunk`` (int64 whatever the loop index type)."""
+    ci = np.int64(c)
+    return (ci * nb) // nchunk, ((ci + 1) * nb) // nchunk
+
+
 # ----------------------------------------------------------------------------- small linear algebra
 
 
@@ -409,13 +452,13 @@ def _col_norms(w, m, k, sig):
 
 
 @inline
-def _min_norm(a, k, m, rhs, winv, rcond, want_dx, dx, nu):
+def _min_norm(a, k, m, rhs, winv, rcond, want_dx, dx, nu, ws):
     """Least W⁻²-norm dx (m,) with a·dx = rhs (least squares where inconsistent) and
     ν = −(C Cᵀ)⁺ rhs (k,), C = a diag(winv): ``projection._min_norm_correction`` for one row
     (singular values under ``rcond`` times the largest dropped)."""
-    w = np.empty((m, k))
-    v = np.empty((k, k))
-    sig = np.empty(k)
+    w, off = _mat(ws, 0, m, k)
+    v, off = _mat(ws, off, k, k)
+    sig, off = _vec(ws, off, k)
     for i in range(m):
         for j in range(k):
             w[i, j] = a[j, i] * winv[i]
@@ -447,15 +490,17 @@ def _min_norm(a, k, m, rhs, winv, rcond, want_dx, dx, nu):
 
 
 @inline
-def _complement(vr, n, r, out):
+def _complement(vr, n, r, out, ws):
     """An orthonormal basis ``out`` (n, n − r) of the orthogonal complement of the r orthonormal
     columns of ``vr`` (n, r): the last n − r columns of Q in a Householder QR of ``vr``."""
-    a = np.empty((n, max(r, 1)))
-    tau = np.zeros(max(r, 1))
+    a, off = _mat(ws, 0, n, r)
+    tau, off = _vec(ws, off, r)
+    x, off = _vec(ws, off, n)
     for i in range(n):
         for j in range(r):
             a[i, j] = vr[i, j]
     for j in range(r):
+        tau[j] = 0.0
         nrm = 0.0
         for i in range(j, n):
             nrm += a[i, j] * a[i, j]
@@ -475,7 +520,6 @@ def _complement(vr, n, r, out):
             dot *= tau[j]
             for i in range(j, n):
                 a[i, c] -= dot * a[i, j]
-    x = np.empty(n)
     for c in range(n - r):
         for i in range(n):
             x[i] = 0.0
@@ -498,18 +542,18 @@ def _complement(vr, n, r, out):
 
 @inline
 def _span_row(p, g, hs, gt, has_gt, mrow, hk, hi, hp, curved_term, mu_floor, tau, rank_tol,
-              h, mu, modes, nu, jac):
+              h, mu, modes, nu, jac, ws):
     """Steps 2–3 for one row (``span._span_modes`` with holonomic constraints); returns dim."""
     n = g.shape[0]
     kk = hk.shape[0]
-    inv = np.empty(n)
+    inv, off = _vec(ws, 0, n)
     for a in range(n):
         inv[a] = 1.0 / np.sqrt(mrow[a])
     _hol_eval(p, hk, hi, hp, inv, jac, False, True)
     # one SVD of C = Δ M^(−1/2): Cᵀ V = W
-    w = np.empty((n, kk))
-    v = np.empty((kk, kk))
-    sig = np.empty(kk)
+    w, off = _mat(ws, off, n, kk)
+    v, off = _mat(ws, off, kk, kk)
+    sig, off = _vec(ws, off, kk)
     for a in range(n):
         for j in range(kk):
             w[a, j] = jac[j, a] * inv[a]
@@ -522,7 +566,7 @@ def _span_row(p, g, hs, gt, has_gt, mrow, hk, hi, hp, curved_term, mu_floor, tau
             r += 1
     d = n - r
     # ν = Σ_j u_j (v_jᵀ M^(−1/2) g)/σ_j over the kept singular values; the row space v_j = w_j/σ_j
-    vr = np.empty((n, max(r, 1)))
+    vr, off = _mat(ws, off, n, r)
     for j in range(kk):
         nu[j] = 0.0
     c = 0
@@ -538,52 +582,59 @@ def _span_row(p, g, hs, gt, has_gt, mrow, hk, hi, hp, curved_term, mu_floor, tau
         for i in range(kk):
             nu[i] += v[i, j] * cf
         c += 1
-    z = np.empty((n, max(d, 1)))
-    _complement(vr, n, r, z)
+    z, off = _mat(ws, off, n, d)
+    _complement(vr, n, r, z, ws[off:])
     for a in range(n):
         for j in range(d):
             z[a, j] *= inv[a]
     # the reduced pencil (Zᵀ (J − Σ ν_k ∇²c_k) Z, I)
-    cur = np.zeros((n, n))
+    cur, off = _mat(ws, off, n, n)
+    for a in range(n):
+        for e in range(n):
+            cur[a, e] = 0.0
     if curved_term:
         _hol_weighted_hessian(p, hk, hi, hp, nu, cur)
     for a in range(n):
         for e in range(n):
             cur[a, e] = hs[a, e] - cur[a, e]
-    t1 = np.empty((n, max(d, 1)))
+    t1, off = _mat(ws, off, n, d)
     for a in range(n):
         for j in range(d):
             acc = 0.0
             for e in range(n):
                 acc += cur[a, e] * z[e, j]
             t1[a, j] = acc
-    jt = np.empty((max(d, 1), max(d, 1)))
+    sym, off = _mat(ws, off, d, d)
     for i in range(d):
-        for j in range(d):
+        for j in range(i, d):
             acc = 0.0
             for a in range(n):
                 acc += z[a, i] * t1[a, j]
-            jt[i, j] = acc
-    sym = np.empty((max(d, 1), max(d, 1)))
+            sym[i, j] = acc
     for i in range(d):
-        for j in range(d):
-            sym[i, j] = 0.5 * (jt[i, j] + jt[j, i])
-    lam = np.empty(max(d, 1))
-    wv = np.empty((max(d, 1), max(d, 1)))
+        for j in range(i + 1, d):
+            acc = 0.0
+            for a in range(n):
+                acc += z[a, j] * t1[a, i]
+            sym[i, j] = 0.5 * (sym[i, j] + acc)
+            sym[j, i] = sym[i, j]
+    lam, off = _vec(ws, off, d)
+    wt, off = _mat(ws, off, d, d)  # eigenvectors as rows
+    ework, off = _vec(ws, off, d)
     if d > 0:
-        _sym_eig(sym[:d, :d], lam[:d], wv[:d, :d], np.empty(d))
+        _sym_eig_t(sym, lam, wt, ework)
     for a in range(n):
         for j in range(modes.shape[1]):
             if j < d:
                 acc = 0.0
                 for i in range(d):
-                    acc += z[a, i] * wv[i, j]
+                    acc += z[a, i] * wt[j, i]
                 modes[a, j] = acc
             else:
                 modes[a, j] = 0.0
     for j in range(mu.shape[0]):
         mu[j] = lam[j] if j < d else np.nan
-    coef = np.empty(max(d, 1))
+    coef, off = _vec(ws, off, d)
     for j in range(d):
         acc = 0.0
         for a in range(n):
@@ -602,15 +653,18 @@ def _span_row(p, g, hs, gt, has_gt, mrow, hk, hi, hp, curved_term, mu_floor, tau
 
 
 def _span(pos, grad, hess, grad_t, has_gt, mc, hk, hi, hp, curved_term, mu_floor, tau, rank_tol,
-          h, mu, modes, dim, nu, jac):
+          nchunk, wsize, h, mu, modes, dim, nu, jac):
     """Steps 2–3 with holonomic constraints for every row: h (B, n), μ (B, n) NaN beyond the
     row's dim, modes (B, n, n) zero beyond it, dim (B,), ν (B, K), Δ (B, K, n)."""
     nb = pos.shape[0]
-    for b in prange(nb):
-        mrow = mc[b] if mc.shape[0] > 1 else mc[0]
-        gtr = grad_t[b] if has_gt else grad[b]
-        dim[b] = _span_row(pos[b], grad[b], hess[b], gtr, has_gt, mrow, hk, hi, hp, curved_term,
-                           mu_floor, tau, rank_tol, h[b], mu[b], modes[b], nu[b], jac[b])
+    for c in prange(nchunk):
+        ws = np.empty(wsize)
+        lo, hi_ = _chunk(c, nchunk, nb)
+        for b in range(lo, hi_):
+            mrow = mc[b] if mc.shape[0] > 1 else mc[0]
+            gtr = grad_t[b] if has_gt else grad[b]
+            dim[b] = _span_row(pos[b], grad[b], hess[b], gtr, has_gt, mrow, hk, hi, hp, curved_term,
+                               mu_floor, tau, rank_tol, h[b], mu[b], modes[b], nu[b], jac[b], ws)
 
 
 span_kernel = kernel(_span)
@@ -620,19 +674,19 @@ span_kernel = kernel(_span)
 
 
 @inline
-def _modal_project(vd, mc, u, d, dcurv, rows, k, vel, nu):
+def _modal_project(vd, mc, u, d, dcurv, rows, k, vel, nu, ws):
     """Step 5 in the step's metric for one row (``project_velocity``, linear rows): Ẋ = U y with
     y the least Σ_j D_j (y_j − y_d,j)² change of y_d = UᵀM Ẋ_des meeting rows·Ẋ = 0."""
     n = vd.shape[0]
-    y = np.empty(max(d, 1))
+    y, off = _vec(ws, 0, d)
     for j in range(d):
         acc = 0.0
         for a in range(n):
             acc += u[a, j] * (mc[a] * vd[a])
         y[j] = acc
     if k > 0:
-        ry = np.empty((k, max(d, 1)))
-        rhs = np.empty(k)
+        ry, off = _mat(ws, off, k, d)
+        rhs, off = _vec(ws, off, k)
         for i in range(k):
             for j in range(d):
                 acc = 0.0
@@ -643,11 +697,11 @@ def _modal_project(vd, mc, u, d, dcurv, rows, k, vel, nu):
             for j in range(d):
                 acc += ry[i, j] * y[j]
             rhs[i] = -acc
-        winv = np.empty(max(d, 1))
+        winv, off = _vec(ws, off, d)
         for j in range(d):
             winv[j] = 1.0 / np.sqrt(dcurv[j])
-        dy = np.empty(max(d, 1))
-        _min_norm(ry, k, d, rhs, winv, 1e-10, True, dy, nu)
+        dy, off = _vec(ws, off, d)
+        _min_norm(ry, k, d, rhs, winv, 1e-10, True, dy, nu, ws[off:])
         for j in range(d):
             y[j] = y[j] + dy[j]
     for a in range(n):
@@ -688,12 +742,14 @@ def _turn(th, dx, dy, kind, vp, dt, car_speed, with_car_speed):
 
 
 @inline
-def _saturate(vel, omega, q, vkind, vpar, groups, ng, singletons, sat):
+def _saturate(vel, omega, q, vkind, vpar, groups, ng, singletons, sat, ws):
     """Step 6 for one row: one factor per group (min over members of v_lim/|v|, at most 1), all
     robots at the smallest where per-group factors would turn descent (qᵀẊ ≤ 0) into ascent."""
     nr = vkind.shape[0]
-    gmin = np.ones(ng)
-    ratio = np.empty(nr)
+    gmin, off = _vec(ws, 0, ng)
+    ratio, off = _vec(ws, off, nr)
+    for g in range(ng):
+        gmin[g] = 1.0
     for i in range(nr):
         sp = np.hypot(vel[2 * i], vel[2 * i + 1])
         lim = vpar[i, 0]
@@ -723,7 +779,7 @@ def _saturate(vel, omega, q, vkind, vpar, groups, ng, singletons, sat):
 @inline
 def _stage_row(p, th, hrow, lam, has_lam, vo, has_vel, u, murow, d, jh, q, mc, mu_floor,
                vk, vi, sr, vkind, vpar, groups, ng, singletons, has_car, dt, car_iters,
-               vel_des, vel, omega, mult, force, sat, mh):
+               vel_des, vel, omega, mult, force, sat, mh, ws):
     """Steps 4–7 of ``step._stage`` for one row (linear velocity rows); returns the residual of
     the applied velocity on every row (holonomic Δ, formation rows, no-slip rows at ``mh``)."""
     nr = th.shape[0]
@@ -731,7 +787,7 @@ def _stage_row(p, th, hrow, lam, has_lam, vo, has_vel, u, murow, d, jh, q, mc, m
     kh = jh.shape[0]
     nf = vk.shape[0]
     ns = sr.shape[0]
-    vd = np.empty(n)
+    vd, off = _vec(ws, 0, n)
     for i in range(nr):
         bx = vo[i, 0] if has_vel else hrow[2 * i]
         by = vo[i, 1] if has_vel else hrow[2 * i + 1]
@@ -745,26 +801,28 @@ def _stage_row(p, th, hrow, lam, has_lam, vo, has_vel, u, murow, d, jh, q, mc, m
         vd[2 * i + 1] = vy
         vel_des[i, 0] = vx
         vel_des[i, 1] = vy
-    dcurv = np.empty(max(d, 1))
+    dcurv, off = _vec(ws, off, d)
     for j in range(d):
         am = abs(murow[j])
         dcurv[j] = am if am > mu_floor else mu_floor
-    rows = np.empty((nf + ns, n))
-    nu = np.empty(nf + ns)
-    v = np.empty(n)
+    rows, off = _mat(ws, off, nf + ns, n)
+    nu, off = _vec(ws, off, nf + ns)
+    v, off = _vec(ws, off, n)
+    free, off = _vec(ws, off, n)
+    new, off = _vec(ws, off, nr)
     ident = kh == 0  # no holonomic rows: without velocity rows the projection is the identity
     for i in range(nr):
         mh[i] = th[i]
+    rest = ws[off:]
     if ns > 0:
         # step 7, turn then move: each vehicle turns (rate-bounded) toward the motion the
         # formation rows alone allow; the no-slip rows then use the heading after the turn
         kf = _velocity_rows(p, th, mh, vk, vi, sr, rows, False)
-        free = np.empty(n)
         if kf == 0 and ident:
             for a in range(n):
                 free[a] = vd[a]
         else:
-            _modal_project(vd, mc, u, d, dcurv, rows, kf, free, nu)
+            _modal_project(vd, mc, u, d, dcurv, rows, kf, free, nu, rest)
         for i in range(nr):
             omega[i] = _turn(th[i], free[2 * i], free[2 * i + 1], vkind[i], vpar[i], dt, 0.0, False)
         rounds = car_iters if has_car else 1
@@ -772,12 +830,11 @@ def _stage_row(p, th, hrow, lam, has_lam, vo, has_vel, u, murow, d, jh, q, mc, m
             for i in range(nr):
                 mh[i] = th[i] + dt * omega[i]
             kt = _velocity_rows(p, th, mh, vk, vi, sr, rows, True)
-            _modal_project(vd, mc, u, d, dcurv, rows, kt, v, nu)
-            _saturate(v, omega, q, vkind, vpar, groups, ng, singletons, sat)
+            _modal_project(vd, mc, u, d, dcurv, rows, kt, v, nu, rest)
+            _saturate(v, omega, q, vkind, vpar, groups, ng, singletons, sat, rest)
             if it == rounds - 1:
                 break
             settled = True
-            new = np.empty(nr)
             for i in range(nr):
                 spd = np.hypot(v[2 * i], v[2 * i + 1]) * sat[i]
                 new[i] = _turn(th[i], free[2 * i], free[2 * i + 1], vkind[i], vpar[i], dt, spd, True)
@@ -795,12 +852,12 @@ def _stage_row(p, th, hrow, lam, has_lam, vo, has_vel, u, murow, d, jh, q, mc, m
             for a in range(n):
                 v[a] = vd[a]
         else:
-            _modal_project(vd, mc, u, d, dcurv, rows, kt, v, nu)
-        _saturate(v, omega, q, vkind, vpar, groups, ng, singletons, sat)
+            _modal_project(vd, mc, u, d, dcurv, rows, kt, v, nu, rest)
+        _saturate(v, omega, q, vkind, vpar, groups, ng, singletons, sat, rest)
     kt = nf + (ns if ns > 0 else 0)
     if kh > 0:  # the holonomic rows' share of the correction (M-orthogonal, off the tangent)
-        rhs = np.empty(kh)
-        winv = np.empty(n)
+        rhs, off2 = _vec(rest, 0, kh)
+        winv, off2 = _vec(rest, off2, n)
         for a in range(n):
             winv[a] = 1.0 / np.sqrt(mc[a])
         for i in range(kh):
@@ -808,7 +865,7 @@ def _stage_row(p, th, hrow, lam, has_lam, vo, has_vel, u, murow, d, jh, q, mc, m
             for a in range(n):
                 acc += jh[i, a] * vd[a]
             rhs[i] = -acc
-        _min_norm(jh, kh, n, rhs, winv, 1e-10, False, winv, mult[:kh])
+        _min_norm(jh, kh, n, rhs, winv, 1e-10, False, winv, mult[:kh], rest[off2:])
     for i in range(kt):
         mult[kh + i] = nu[i]
     res = 0.0
@@ -838,42 +895,8 @@ def _stage_row(p, th, hrow, lam, has_lam, vo, has_vel, u, murow, d, jh, q, mc, m
 
 
 @inline
-def _project_row(x, mrow, hk, hi, hp, tol, max_iter, rcond):
-    """``project_positions`` for one row, in place on ``x`` (N, 2): (max |c| after, iterations)."""
-    nr = x.shape[0]
-    n = 2 * nr
-    kk = hk.shape[0]
-    c = np.empty(kk)
-    jac = np.empty((kk, n))
-    winv = np.empty(n)
-    for a in range(n):
-        winv[a] = 1.0 / np.sqrt(mrow[a])
-    rhs = np.empty(kk)
-    dx = np.empty(n)
-    nu = np.empty(kk)
-    iters = 0
-    converged = False
-    for _ in range(max_iter):
-        _hol_eval(x, hk, hi, hp, c, jac, True, False)
-        if not _maxabs(c) >= tol:
-            converged = True
-            break
-        _hol_eval(x, hk, hi, hp, c, jac, False, True)
-        for i in range(kk):
-            rhs[i] = -c[i]
-        _min_norm(jac, kk, n, rhs, winv, rcond, True, dx, nu)
-        for i in range(nr):
-            x[i, 0] += dx[2 * i]
-            x[i, 1] += dx[2 * i + 1]
-        iters += 1
-    if not converged:
-        _hol_eval(x, hk, hi, hp, c, jac, True, False)
-    return _maxabs(c), iters
-
-
-@inline
 def _maxabs(c):
-    """max |c_k| with NaN propagated (as ``np.max``); 0 for no rows is never asked."""
+    """max |c_k| with NaN propagated (as ``np.max``)."""
     out = -np.inf
     for i in range(c.shape[0]):
         a = abs(c[i])
@@ -884,107 +907,150 @@ def _maxabs(c):
     return out
 
 
+@inline
+def _project_row(x, mrow, hk, hi, hp, tol, max_iter, rcond, ws):
+    """``project_positions`` for one row, in place on ``x`` (N, 2): (max |c| after, iterations)."""
+    nr = x.shape[0]
+    n = 2 * nr
+    kk = hk.shape[0]
+    c, off = _vec(ws, 0, kk)
+    jac, off = _mat(ws, off, kk, n)
+    winv, off = _vec(ws, off, n)
+    rhs, off = _vec(ws, off, kk)
+    dx, off = _vec(ws, off, n)
+    nu, off = _vec(ws, off, kk)
+    rest = ws[off:]
+    for a in range(n):
+        winv[a] = 1.0 / np.sqrt(mrow[a])
+    iters = 0
+    converged = False
+    for _ in range(max_iter):
+        _hol_eval(x, hk, hi, hp, c, jac, True, False)
+        if not _maxabs(c) >= tol:
+            converged = True
+            break
+        _hol_eval(x, hk, hi, hp, c, jac, False, True)
+        for i in range(kk):
+            rhs[i] = -c[i]
+        _min_norm(jac, kk, n, rhs, winv, rcond, True, dx, nu, rest)
+        for i in range(nr):
+            x[i, 0] += dx[2 * i]
+            x[i, 1] += dx[2 * i + 1]
+        iters += 1
+    if not converged:
+        _hol_eval(x, hk, hi, hp, c, jac, True, False)
+    return _maxabs(c), iters
+
+
 def _step(pos, heading, h, lam, has_lam, vo, has_vel, modes, mu, dim, jac, nu_f, q, mc, mu_floor,
           hk, hi, hp, vk, vi, sr, vkind, vpar, groups, ng, singletons, has_car, dt, car_iters,
-          integrate, wrap, tol, max_iter,
+          integrate, wrap, tol, max_iter, nchunk, wsize,
           vel_des, vel, omega, mult, force, sat, mh, vres, fforce, pos_out, heading_out, hres, iters):
     """Steps 4–7 for every row and, with ``integrate``, the Euler move over ``dt`` and the position
     projection (step 8); ``wrap`` wraps the new heading to [−π, π). ``fforce`` (B, N, 2) = Δᵀν_f,
     the constraints' reaction to the field."""
     nb = pos.shape[0]
     kk = hk.shape[0]
-    for b in prange(nb):
-        mrow = mc[b] if mc.shape[0] > 1 else mc[0]
-        kf = jac.shape[1]
-        for a in range(jac.shape[2]):
-            acc = 0.0
-            for r in range(kf):
-                acc += jac[b, r, a] * nu_f[b, r]
-            fforce[b, a // 2, a % 2] = acc
-        zero = b - b  # the row index's own integer type (prange: unsigned)
-        lb = b if has_lam else zero
-        vb = b if has_vel else zero
-        vres[b] = _stage_row(
-            pos[b], heading[b], h[b], lam[lb], has_lam, vo[vb], has_vel, modes[b], mu[b], dim[b], jac[b], q[b], mrow, mu_floor, vk, vi, sr, vkind,
-            vpar, groups, ng, singletons, has_car, dt, car_iters,
-            vel_des[b], vel[b], omega[b], mult[b], force[b], sat[b], mh[b],
-        )  # fmt: skip
-        if integrate:
-            nr = pos.shape[1]
-            for i in range(nr):
-                pos_out[b, i, 0] = pos[b, i, 0] + dt * vel[b, i, 0]
-                pos_out[b, i, 1] = pos[b, i, 1] + dt * vel[b, i, 1]
-                th = heading[b, i] + dt * omega[b, i]
-                heading_out[b, i] = _wrap(th) if wrap else th
-            if kk > 0:
-                hres[b], iters[b] = _project_row(pos_out[b], mrow, hk, hi, hp, tol, max_iter, 1e-10)
-            else:
-                hres[b] = 0.0
-                iters[b] = 0
+    for c in prange(nchunk):
+        ws = np.empty(wsize)
+        lo, hi_ = _chunk(c, nchunk, nb)
+        for b in range(lo, hi_):
+            mrow = mc[b] if mc.shape[0] > 1 else mc[0]
+            kf = jac.shape[1]
+            for a in range(jac.shape[2]):
+                acc = 0.0
+                for r in range(kf):
+                    acc += jac[b, r, a] * nu_f[b, r]
+                fforce[b, a // 2, a % 2] = acc
+            lb = b if has_lam else 0
+            vb = b if has_vel else 0
+            vres[b] = _stage_row(
+                pos[b], heading[b], h[b], lam[lb], has_lam, vo[vb], has_vel, modes[b], mu[b], dim[b],
+                jac[b], q[b], mrow, mu_floor, vk, vi, sr, vkind, vpar, groups, ng, singletons, has_car,
+                dt, car_iters, vel_des[b], vel[b], omega[b], mult[b], force[b], sat[b], mh[b], ws,
+            )  # fmt: skip
+            if integrate:
+                nr = pos.shape[1]
+                for i in range(nr):
+                    pos_out[b, i, 0] = pos[b, i, 0] + dt * vel[b, i, 0]
+                    pos_out[b, i, 1] = pos[b, i, 1] + dt * vel[b, i, 1]
+                    th = heading[b, i] + dt * omega[b, i]
+                    heading_out[b, i] = _wrap(th) if wrap else th
+                if kk > 0:
+                    hres[b], iters[b] = _project_row(pos_out[b], mrow, hk, hi, hp, tol, max_iter, 1e-10, ws)
+                else:
+                    hres[b] = 0.0
+                    iters[b] = 0
 
 
 step_kernel = kernel(_step)
 
 
 def _reproject(pos, heading, vel_avg, modes, mu, dim, jac, q, omega, mc, mu_floor,
-               vk, vi, sr, vkind, vpar, groups, ng, singletons, vel, vres):
+               vk, vi, sr, vkind, vpar, groups, ng, singletons, nchunk, wsize, vel, vres):
     """RK4's averaged velocity projected back onto the velocity rows at the step's start in the
     first stage's metric, saturated again (``step._reproject``); residual on every row."""
     nb = pos.shape[0]
-    for b in prange(nb):
-        mrow = mc[b] if mc.shape[0] > 1 else mc[0]
-        nr = pos.shape[1]
-        n = 2 * nr
-        d = dim[b]
-        dcurv = np.empty(max(d, 1))
-        for j in range(d):
-            am = abs(mu[b, j])
-            dcurv[j] = am if am > mu_floor else mu_floor
-        rows = np.empty((vk.shape[0] + sr.shape[0], n))
-        kt = _velocity_rows(pos[b], heading[b], heading[b], vk, vi, sr, rows, sr.shape[0] > 0)
-        vd = np.empty(n)
-        for i in range(nr):
-            vd[2 * i] = vel_avg[b, i, 0]
-            vd[2 * i + 1] = vel_avg[b, i, 1]
-        v = np.empty(n)
-        nu = np.empty(kt)
-        kh = jac.shape[1]
-        if kt == 0 and kh == 0:
-            for a in range(n):
-                v[a] = vd[a]
-        else:
-            _modal_project(vd, mrow, modes[b], d, dcurv, rows, kt, v, nu)
-        sat = np.empty(nr)
-        _saturate(v, omega[b], q[b], vkind, vpar, groups, ng, singletons, sat)
-        res = 0.0
-        bad = False
-        for i in range(nr):
-            vel[b, i, 0] = v[2 * i] * sat[i]
-            vel[b, i, 1] = v[2 * i + 1] * sat[i]
-        for r in range(kh + kt):
-            acc = 0.0
-            for a in range(n):
-                row = jac[b, r, a] if r < kh else rows[r - kh, a]
-                acc += row * vel[b, a // 2, a % 2]
-            if acc != acc:
-                bad = True
-            elif abs(acc) > res:
-                res = abs(acc)
-        vres[b] = np.nan if bad else res
+    for c in prange(nchunk):
+        ws = np.empty(wsize)
+        lo, hi_ = _chunk(c, nchunk, nb)
+        for b in range(lo, hi_):
+            mrow = mc[b] if mc.shape[0] > 1 else mc[0]
+            nr = pos.shape[1]
+            n = 2 * nr
+            d = dim[b]
+            dcurv, off = _vec(ws, 0, d)
+            for j in range(d):
+                am = abs(mu[b, j])
+                dcurv[j] = am if am > mu_floor else mu_floor
+            rows, off = _mat(ws, off, vk.shape[0] + sr.shape[0], n)
+            kt = _velocity_rows(pos[b], heading[b], heading[b], vk, vi, sr, rows, sr.shape[0] > 0)
+            vd, off = _vec(ws, off, n)
+            for i in range(nr):
+                vd[2 * i] = vel_avg[b, i, 0]
+                vd[2 * i + 1] = vel_avg[b, i, 1]
+            v, off = _vec(ws, off, n)
+            nu, off = _vec(ws, off, kt)
+            sat, off = _vec(ws, off, nr)
+            kh = jac.shape[1]
+            if kt == 0 and kh == 0:
+                for a in range(n):
+                    v[a] = vd[a]
+            else:
+                _modal_project(vd, mrow, modes[b], d, dcurv, rows, kt, v, nu, ws[off:])
+            _saturate(v, omega[b], q[b], vkind, vpar, groups, ng, singletons, sat, ws[off:])
+            res = 0.0
+            bad = False
+            for i in range(nr):
+                vel[b, i, 0] = v[2 * i] * sat[i]
+                vel[b, i, 1] = v[2 * i + 1] * sat[i]
+            for r in range(kh + kt):
+                acc = 0.0
+                for a in range(n):
+                    row = jac[b, r, a] if r < kh else rows[r - kh, a]
+                    acc += row * vel[b, a // 2, a % 2]
+                if acc != acc:
+                    bad = True
+                elif abs(acc) > res:
+                    res = abs(acc)
+            vres[b] = np.nan if bad else res
 
 
 reproject_kernel = kernel(_reproject)
 
 
-def _project(pos, mc, hk, hi, hp, tol, max_iter, rcond, pos_out, res, iters):
+def _project(pos, mc, hk, hi, hp, tol, max_iter, rcond, nchunk, wsize, pos_out, res, iters):
     """``projection.project_positions`` for every row (``pos_out`` starts as a copy of ``pos``)."""
     nb = pos.shape[0]
-    for b in prange(nb):
-        mrow = mc[b] if mc.shape[0] > 1 else mc[0]
-        for i in range(pos.shape[1]):
-            pos_out[b, i, 0] = pos[b, i, 0]
-            pos_out[b, i, 1] = pos[b, i, 1]
-        res[b], iters[b] = _project_row(pos_out[b], mrow, hk, hi, hp, tol, max_iter, rcond)
+    for c in prange(nchunk):
+        ws = np.empty(wsize)
+        lo, hi_ = _chunk(c, nchunk, nb)
+        for b in range(lo, hi_):
+            mrow = mc[b] if mc.shape[0] > 1 else mc[0]
+            for i in range(pos.shape[1]):
+                pos_out[b, i, 0] = pos[b, i, 0]
+                pos_out[b, i, 1] = pos[b, i, 1]
+            res[b], iters[b] = _project_row(pos_out[b], mrow, hk, hi, hp, tol, max_iter, rcond, ws)
 
 
 project_kernel = kernel(_project)

@@ -245,21 +245,16 @@ repulsion_kernel = kernel(_repulsion)
 
 
 @inline
-def _sym_eig(A, d, V, e):
-    """Eigenvalues ``d`` (n,) ascending and orthonormal eigenvectors ``V`` (n, n, columns) of the
-    symmetric ``A`` (n, n, read only); ``e`` (n,) is work space.
-
-    Householder tridiagonalisation and the implicit QL method with shifts: the ``tred2`` and
-    ``tql2`` routines of EISPACK as given in JAMA (public domain), with an iteration cap.
-    Written out rather than calling LAPACK: for the small matrices of a team it is faster
-    than numba's ``np.linalg.eigh`` (no workspace queries or copies) and needs no SciPy.
-    """
+def _sym_eig_t(A, d, W, e):
+    """:func:`_sym_eig` with the eigenvectors as the *rows* of ``W`` (W = Vᵀ): the same
+    floating-point operations in the same order (bit-identical results), with every inner loop
+    running along contiguous memory, so the QL rotations and the Householder updates vectorise."""
     n = A.shape[0]
     for i in range(n):
         for j in range(n):
-            V[i, j] = A[i, j]
+            W[j, i] = A[i, j]
     for j in range(n):
-        d[j] = V[n - 1, j]
+        d[j] = W[j, n - 1]
     # tred2
     for i in range(n - 1, 0, -1):
         scale = 0.0
@@ -269,9 +264,9 @@ def _sym_eig(A, d, V, e):
         if scale == 0.0:
             e[i] = d[i - 1]
             for j in range(i):
-                d[j] = V[i - 1, j]
-                V[i, j] = 0.0
-                V[j, i] = 0.0
+                d[j] = W[j, i - 1]
+                W[j, i] = 0.0
+                W[i, j] = 0.0
         else:
             for k in range(i):
                 d[k] /= scale
@@ -287,11 +282,11 @@ def _sym_eig(A, d, V, e):
                 e[j] = 0.0
             for j in range(i):
                 f = d[j]
-                V[j, i] = f
-                g = e[j] + V[j, j] * f
+                W[i, j] = f
+                g = e[j] + W[j, j] * f
                 for k in range(j + 1, i):
-                    g += V[k, j] * d[k]
-                    e[k] += V[k, j] * f
+                    g += W[j, k] * d[k]
+                    e[k] += W[j, k] * f
                 e[j] = g
             f = 0.0
             for j in range(i):
@@ -304,29 +299,29 @@ def _sym_eig(A, d, V, e):
                 f = d[j]
                 g = e[j]
                 for k in range(j, i):
-                    V[k, j] -= f * e[k] + g * d[k]
-                d[j] = V[i - 1, j]
-                V[i, j] = 0.0
+                    W[j, k] -= f * e[k] + g * d[k]
+                d[j] = W[j, i - 1]
+                W[j, i] = 0.0
         d[i] = h
     for i in range(n - 1):
-        V[n - 1, i] = V[i, i]
-        V[i, i] = 1.0
+        W[i, n - 1] = W[i, i]
+        W[i, i] = 1.0
         h = d[i + 1]
         if h != 0.0:
             for k in range(i + 1):
-                d[k] = V[k, i + 1] / h
+                d[k] = W[i + 1, k] / h
             for j in range(i + 1):
                 g = 0.0
                 for k in range(i + 1):
-                    g += V[k, i + 1] * V[k, j]
+                    g += W[i + 1, k] * W[j, k]
                 for k in range(i + 1):
-                    V[k, j] -= g * d[k]
+                    W[j, k] -= g * d[k]
         for k in range(i + 1):
-            V[k, i + 1] = 0.0
+            W[i + 1, k] = 0.0
     for j in range(n):
-        d[j] = V[n - 1, j]
-        V[n - 1, j] = 0.0
-    V[n - 1, n - 1] = 1.0
+        d[j] = W[j, n - 1]
+        W[j, n - 1] = 0.0
+    W[n - 1, n - 1] = 1.0
     e[0] = 0.0
     # tql2
     for i in range(1, n):
@@ -376,9 +371,9 @@ def _sym_eig(A, d, V, e):
                     p = c * d[i] - s * g
                     d[i + 1] = h + s * (c * g + s * d[i])
                     for k in range(n):
-                        h = V[k, i + 1]
-                        V[k, i + 1] = s * V[k, i] + c * h
-                        V[k, i] = c * V[k, i] - s * h
+                        h = W[i + 1, k]
+                        W[i + 1, k] = s * W[i, k] + c * h
+                        W[i, k] = c * W[i, k] - s * h
                 p = -s * s2 * c3 * el1 * e[l] / dl1
                 e[l] = s * p
                 d[l] = c * p
@@ -398,9 +393,28 @@ def _sym_eig(A, d, V, e):
             d[k] = d[i]
             d[i] = p
             for j in range(n):
-                p = V[j, i]
-                V[j, i] = V[j, k]
-                V[j, k] = p
+                p = W[i, j]
+                W[i, j] = W[k, j]
+                W[k, j] = p
+
+
+
+@inline
+def _sym_eig(A, d, V, e):
+    """Eigenvalues ``d`` (n,) ascending and orthonormal eigenvectors ``V`` (n, n, columns) of the
+    symmetric ``A`` (n, n, read only); ``e`` (n,) is work space.
+
+    Householder tridiagonalisation and the implicit QL method with shifts: the ``tred2`` and
+    ``tql2`` routines of EISPACK as given in JAMA (public domain), with an iteration cap.
+    Written out rather than calling LAPACK: for the small matrices of a team it is faster
+    than numba's ``np.linalg.eigh`` (no workspace queries or copies) and needs no SciPy.
+    """
+    n = A.shape[0]
+    w = np.empty((n, n))
+    _sym_eig_t(A, d, w, e)
+    for i in range(n):
+        for j in range(n):
+            V[i, j] = w[j, i]
 
 
 def _span(grad, hess, mc, mu_floor, tau, grad_t, has_gt, want_modes, h, mu, modes):
@@ -417,8 +431,8 @@ def _span(grad, hess, mc, mu_floor, tau, grad_t, has_gt, want_modes, h, mu, mode
             for k in range(n):
                 c[a, k] = 0.5 * (s[a] * hess[b, a, k] * s[k] + s[k] * hess[b, k, a] * s[a])
         lam = np.empty(n)
-        w = np.empty((n, n))
-        _sym_eig(c, lam, w, np.empty(n))
+        wt = np.empty((n, n))  # eigenvectors as rows
+        _sym_eig_t(c, lam, wt, np.empty(n))
         for m in range(n):
             mu[b, m] = lam[m]
         coef = np.zeros(n)
@@ -428,18 +442,18 @@ def _span(grad, hess, mc, mu_floor, tau, grad_t, has_gt, want_modes, h, mu, mode
                 q = grad[b, a] / tau
                 if has_gt:
                     q += grad_t[b, a]
-                acc += s[a] * w[a, m] * q
+                acc += s[a] * wt[m, a] * q
             am = abs(lam[m])
             coef[m] = acc / (am if am > mu_floor else mu_floor)
         for a in range(n):
             acc = 0.0
             for m in range(n):
-                acc += w[a, m] * coef[m]
+                acc += wt[m, a] * coef[m]
             h[b, a] = -s[a] * acc
         if want_modes:
             for a in range(n):
                 for m in range(n):
-                    modes[b, a, m] = s[a] * w[a, m]
+                    modes[b, a, m] = s[a] * wt[m, a]
 
 
 span_kernel = kernel(_span)

@@ -758,7 +758,7 @@ def _project_compiled(model: FormationModel, pos: np.ndarray):
     out, res, iters = np.empty_like(pos), np.empty(b), np.empty(b, dtype=np.int64)
     _jit.pick(_constrained.project_kernel, b)(
         pos, model.mass_coord[None], tab.hk, tab.hi, tab.hp, float(p.projection_tol),
-        int(p.projection_max_iter), 1e-10, out, res, iters,
+        int(p.projection_max_iter), 1e-10, _constrained.nchunk(b), tab.wsize, out, res, iters,
     )  # fmt: skip
     return PositionProjection(out, res, iters)
 
@@ -775,7 +775,7 @@ def _diagnose_compiled(model: FormationModel, fe: FieldEval, geo, pos: np.ndarra
     _jit.pick(_constrained.span_kernel, b)(
         _c(pos), fe.grad, fe.hess, fe.grad if gt is None else gt, gt is not None, model.mass_coord[None],
         tab.hk, tab.hi, tab.hp, True, float(p.mu_floor), float(p.tau), float(p.rank_tol),
-        h, mu, modes, dim, nu, jac,
+        _constrained.nchunk(b), tab.wsize, h, mu, modes, dim, nu, jac,
     )  # fmt: skip
     m = int(dim.max(initial=0))
     if m < n:  # padded to the largest tangent dimension of the batch, as the reference
@@ -817,7 +817,7 @@ def _compiled_stage(model, d: Diagnosis, pos, heading, lam, vel_override, dt, in
         _c(modes), _c(mu), sp.dim, _c(d.jac), _c(sp.field_multipliers), q, model.mass_coord[None],
         float(p.mu_floor), tab.hk, tab.hi, tab.hp, tab.vk, tab.vi, tab.sr, tab.vkind, tab.vpar,
         tab.groups, tab.num_groups, tab.singletons, tab.has_car, float(dt), int(p.car_iterations),
-        integrate, wrap, float(p.projection_tol), int(p.projection_max_iter),
+        integrate, wrap, float(p.projection_tol), int(p.projection_max_iter), _constrained.nchunk(b), tab.wsize,
         o["vel_des"], o["vel"], o["omega"], o["mult"], o["force"], o["sat"], o["heading_used"],
         o["vres"], o["fforce"], *dummy,
     )  # fmt: skip
@@ -876,7 +876,7 @@ def _law_step_compiled(model, state, lam, vel_override, terms, geometry_fn, diag
         _jit.pick(_constrained.reproject_kernel, b)(
             _c(pos), _c(heading), _c(vel_avg), _c(modes), _c(mu), sp.dim, _c(d0.jac), q, k1["omega"],
             model.mass_coord[None], float(p.mu_floor), tab.vk, tab.vi, tab.sr, tab.vkind, tab.vpar,
-            tab.groups, tab.num_groups, tab.singletons, vel_applied, vres,
+            tab.groups, tab.num_groups, tab.singletons, _constrained.nchunk(b), tab.wsize, vel_applied, vres,
         )  # fmt: skip
         proj = model.project(pos + dt * vel_applied)
         pos, t = proj.pos, t + dt
