@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import functools
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -31,6 +31,7 @@ from formation_env.law import (
     lambda_blocks,
     law_step,
 )
+from formation_env.law import _constrained as _law_constrained
 from formation_env.law import _kernels as _law_kernels
 from formation_env.law.constraints import holonomic_residuals
 from formation_env.law.fields import FieldEval
@@ -61,6 +62,9 @@ class CoreState:
     episode_return: np.ndarray  # (B,) team return so far
     reached: np.ndarray | None = None  # (B,) bool: succeeded at some step of this episode
     formation_error: np.ndarray | None = None  # (B, N, 2) at ``law.pos``, when the step computed it
+    #: the observation of this state, when the step computed it with the bookkeeping (a one-item
+    #: list: the first :meth:`FormationCore.observe` of the state takes it, later ones recompute)
+    obs_cache: list | None = field(default=None, repr=False, compare=False)
 
 
 @dataclass(frozen=True)
@@ -570,7 +574,7 @@ class FormationCore:
             old,
             lam=dec.get("lam"),
             vel_override=dec.get("vel_override"),
-            fields=tuple(fields),
+            fields=fields if type(fields) is tuple else tuple(fields),
             geometry_fn=self._geometry_fn(),
             diagnosis=reuse,
             check=False,
@@ -582,31 +586,41 @@ class FormationCore:
         hit = res.collided
         vel = (pos - old.pos) / self.model.params.dt
         law = LawState(pos, new.heading, new.t, vel)
-        hol_res = (
-            np.max(np.abs(holonomic_residuals(self.model.holonomic, pos)), axis=1)
-            if self.model.holonomic
-            else np.zeros(self.num_envs)
-        )
-        h, mu, curv, geo = self._diagnose(law, state.goal, shift, stiff, fields)
+        hol_res = self._holonomic_residual(pos)
+        jit = _jit.enabled()
+        if jit:  # the robots' own curvature comes with the bookkeeping below
+            geo = diagnose(self.model, law, fields=fields, geometry_fn=self._geo_fn, check=False)
+            h, mu = geo.h, geo.span.mu
+        else:
+            h, mu, curv, geo = self._diagnose(law, state.goal, shift, stiff, fields)
         contacts = self.world.robot_contacts(pos)
-        collisions = hit.astype(np.int64) + contacts
         goal_now = sc.goal_position(state.goal, law.t)
-        dist, ferr_vec, ferr = self._team_errors(pos, goal_now, shift)
         clearance = self.world.clearance(pos, law.t)
         before = state.reached if state.reached is not None else np.zeros(self.num_envs, bool)
-        pdist = self._progress_distance(pos, goal_now, shift, dist)
-        hol_vel = hol_res + info.velocity_residual
-        terms, reward, success, ret, collided_any = self._rewards(
-            dist,
-            pdist,
-            state.distance,
-            ferr,
-            collisions,
-            hol_vel,
-            actions,
-            before,
-            state.episode_return,
-        )
+        obs_cache = None
+        if jit:  # team errors, rewards, curvature and the new observation in one kernel pass
+            book = self._bookkeeping(
+                law, goal_now, shift, state.distance, hit, contacts, hol_res, info.velocity_residual,
+                actions, before, state.episode_return, h, geo.fields.hess, mu,
+            )  # fmt: skip
+            collisions, dist, ferr_vec, ferr, pdist, terms, reward, success, ret, collided_any, curv, obs = book
+            obs_cache = [obs]
+        else:
+            collisions = hit.astype(np.int64) + contacts
+            dist, ferr_vec, ferr = self._team_errors(pos, goal_now, shift)
+            pdist = self._progress_distance(pos, goal_now, shift, dist)
+            hol_vel = hol_res + info.velocity_residual
+            terms, reward, success, ret, collided_any = self._rewards(
+                dist,
+                pdist,
+                state.distance,
+                ferr,
+                collisions,
+                hol_vel,
+                actions,
+                before,
+                state.episode_return,
+            )
         steps = state.steps + 1
         terminated = (success & cfg.episode.terminate_on_success) | (
             collided_any & cfg.episode.terminate_on_collision
@@ -627,6 +641,7 @@ class FormationCore:
             ret,
             before | success,
             ferr_vec,
+            obs_cache,
         )
         out = StepOutput(
             reward=reward,
@@ -642,6 +657,63 @@ class FormationCore:
             multipliers=info.multipliers,
         )
         return new_state, out
+
+    def _holonomic_residual(self, pos: np.ndarray) -> np.ndarray:
+        """max |c(X)| (B,) of the holonomic constraints at ``pos`` (zeros without any)."""
+        model = self.model
+        if not model.holonomic:
+            return np.zeros(pos.shape[0])
+        if _law_constrained.enabled() and model._tables is not None:
+            tab = model._tables
+            out = np.empty(pos.shape[0])
+            _jit.pick(_law_constrained.residual_kernel, pos.shape[0])(pos, tab.hk, tab.hi, tab.hp, out)
+            return out
+        return np.max(np.abs(holonomic_residuals(model.holonomic, pos)), axis=1)
+
+    def _bookkeeping(
+        self, law, goal_now, shift, prev, hit, contacts, hol_res, vel_res, actions, before, ret_prev, h, hess, mu
+    ):
+        """:meth:`_team_errors`, :meth:`_progress_distance`, :meth:`_rewards`, :meth:`_curvature`
+        and :meth:`observe` of the new state in one compiled pass
+        (``envs._kernels.bookkeeping_kernel``; the same per-row code, so the same results bit for
+        bit). Returns (collisions, dist, formation error vector, its norm, progress distance, terms,
+        reward, success, return, collided, curvature, observation)."""
+        cfg, rw = self.config, self.config.reward
+        pos = law.pos
+        b, n = pos.shape[:2]
+        pdist_in = prev  # a placeholder of the right type unless the distance is geodesic
+        has_pdist = self._geodesic is not None
+        if has_pdist:  # the geodesic progress distance does not need the straight one
+            pdist_in = np.ascontiguousarray(self._progress_distance(pos, goal_now, shift, None), dtype=np.float64)
+        lid = cfg.observation.lidar
+        rays = (
+            self.world.lidar(pos, law.heading, law.t, lid.rays, lid.range, lid.fov, lid.include_robots)
+            if lid.rays > 0
+            else pos
+        )
+        coll_i = np.empty((b, n), dtype=np.int64)
+        dist, ferr, ferr_norm, pdist = np.empty((b, n)), np.empty((b, n, 2)), np.empty((b, n)), np.empty((b, n))
+        coll, hol_vel = np.empty((b, n)), np.empty(b)
+        terms = np.empty((len(REWARD_TERMS), b, n))
+        reward = np.empty((b, n))
+        success, first, hit_any = np.empty(b, dtype=bool), np.empty(b, dtype=bool), np.empty(b, dtype=bool)
+        ret = np.empty(b)
+        obs = np.empty((b, n, self.obs_dim), dtype=np.float32)
+        curv = np.empty((b, n, 2))
+        _jit.pick(_env_kernels.bookkeeping_kernel, b)(
+            pos, goal_now, self.scenario.slots, shift, cfg.goal.target == "centroid", self._centroid_weights,
+            pdist_in, has_pdist, prev, self._goal_mask, coll_i, hit, contacts, hol_res, vel_res, actions,
+            before, float(cfg.goal.tolerance), float(cfg.episode.formation_tolerance),
+            bool(self.scenario.has_formation_field), self._reward_weights, bool(rw.shared), self._n_goal,
+            ret_prev, law.vel, law.heading, self._k_neigh, cfg.observation.neighbours != "all", rays, lid.rays,
+            h, hess, self.model.mass, np.ascontiguousarray(mu), bool(cfg.observation.spectrum),
+            float(cfg.observation.clip), dist, ferr, ferr_norm, pdist, coll, hol_vel, terms, reward, success,
+            first, ret, hit_any, curv, obs,
+        )  # fmt: skip
+        return (
+            coll_i, dist, ferr, ferr_norm, pdist, dict(zip(REWARD_TERMS, terms)), reward, success, ret,
+            hit_any, curv, obs,
+        )  # fmt: skip
 
     def _rewards(self, dist, pdist, prev, ferr, collisions, hol_vel, actions, before, ret_prev):
         """Weighted reward terms (dict of (B, N)), their sum (B, N), success (B,), the team
@@ -743,6 +815,8 @@ class FormationCore:
         ``rows`` (indices, only where :attr:`observes_rows`): observe just those rows.
         """
         cfg = self.config
+        if rows is None and state.obs_cache:
+            return state.obs_cache.pop()
         if rows is not None:
             if not self.observes_rows:
                 raise FormationError("observe: rows need observation.lidar.rays == 0")

@@ -9,6 +9,7 @@ observations, reward terms in ``infos``. Invalid actions raise
 from __future__ import annotations
 
 import dataclasses
+import functools
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -94,6 +95,12 @@ def check_reset_options(options: object, config: ScenarioConfig) -> np.ndarray |
 def reward_terms(info: Mapping[str, Any]) -> dict[str, float]:
     """The weighted reward terms of one agent's info, by name (``info["reward_progress"]`` → ``"progress"``)."""
     return {k[len("reward_") :]: v for k, v in info.items() if k.startswith("reward_")}
+
+
+@functools.lru_cache(maxsize=8)
+def _reward_keys(terms: tuple[str, ...]) -> tuple[str, ...]:
+    """The infos' keys of the reward terms (``reward_<term>``), made once per term list."""
+    return tuple(f"reward_{k}" for k in terms)
 
 
 def _neutral(value: Any) -> Any:
@@ -267,11 +274,14 @@ class FormationParallelEnv(ParallelEnv):
         trunc = bool(out.truncated[0])
         agents = self.agents
         index = [self._index[a] for a in agents]
-        observations = {a: obs[i] for a, i in zip(agents, index)}
+        if agents == self.possible_agents:  # every agent, in order (always, during an episode)
+            observations = dict(zip(agents, obs))
+        else:
+            observations = {a: obs[i] for a, i in zip(agents, index)}
         reward = out.reward[0].tolist()
         rewards = {a: reward[i] for a, i in zip(agents, index)}
-        terminations = {a: term for a in agents}
-        truncations = {a: trunc for a in agents}
+        terminations = dict.fromkeys(agents, term)
+        truncations = dict.fromkeys(agents, trunc)
         infos = self._infos(out, agents, index)
         self._last = {"out": out, "actions": arr}
         if term or trunc:
@@ -300,7 +310,8 @@ class FormationParallelEnv(ParallelEnv):
         Flat: every value a number or a bool (TorchRL makes one tensor per key and cannot take
         a nested dict); the reward terms are ``reward_<term>`` (:func:`reward_terms` collects them).
         """
-        terms = {k: v[0].tolist() for k, v in out.terms.items()}
+        keys = _reward_keys(tuple(out.terms))
+        terms = [v[0].tolist() for v in out.terms.values()]
         clear = out.clearance[0].tolist()
         coll = out.collisions[0].tolist()
         sat = out.saturation[0].tolist()
@@ -308,19 +319,18 @@ class FormationParallelEnv(ParallelEnv):
         hres = float(out.holonomic_residual[0])
         vres = float(out.velocity_residual[0])
         success = bool(self._state.success[0])
-        return {
-            a: {
-                **{f"reward_{k}": v[i] for k, v in terms.items()},
-                "holonomic_residual": hres,
-                "velocity_residual": vres,
-                "clearance": clear[i],
-                "collisions": int(coll[i]),
-                "saturation": sat[i],
-                "formation_error": ferr[i],
-                "success": success,
-            }
-            for a, i in zip(agents, index)
-        }
+        infos = {}
+        for a, i in zip(agents, index):
+            info = dict(zip(keys, [v[i] for v in terms]))
+            info["holonomic_residual"] = hres
+            info["velocity_residual"] = vres
+            info["clearance"] = clear[i]
+            info["collisions"] = int(coll[i])
+            info["saturation"] = sat[i]
+            info["formation_error"] = ferr[i]
+            info["success"] = success
+            infos[a] = info
+        return infos
 
     # ------------------------------------------------------------------ extras
     def state(self) -> np.ndarray:

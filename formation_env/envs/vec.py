@@ -37,6 +37,7 @@ of a row share one episode. So a call on sub-env ``b * N + i`` acts on row b:
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -206,7 +207,7 @@ class FormationVecEnv(VecEnv):
         dones = np.repeat(done_rows, n)
         # per-step diagnostics stay in arrays (``last_output``): 4·B dicts of floats per step would
         # cost more than the law; SB3 needs only the episode-end keys
-        infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
+        infos: list[dict[str, Any]] = list(itertools.starmap(dict, itertools.repeat((), self.num_envs)))
         for b in np.flatnonzero(done_rows):
             trunc = bool(out.truncated[b] and not out.terminated[b])
             for i in range(n):

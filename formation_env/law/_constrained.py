@@ -84,6 +84,9 @@ class Tables:
     has_car: bool
     needs_modes: bool
     wsize: int  # scratch floats per chunk of rows (:func:`workspace_size`)
+    num_velocity: int  # linear velocity rows: formation rows and no-slip rows
+    span_args: tuple  # the model's constant arguments of span_kernel
+    stage_args: tuple  # the model's constant arguments of step_kernel
 
     @property
     def num_holonomic(self) -> int:
@@ -146,6 +149,7 @@ def pack(model) -> Tables | None:
     groups = np.asarray(model.groups, dtype=np.int64)
     ng = int(groups.max()) + 1
     k = len(hk)
+    p = model.params
     out = Tables(
         np.array(hk, dtype=np.int64),
         np.array(hi, dtype=np.int64).reshape(k, 3),
@@ -161,9 +165,21 @@ def pack(model) -> Tables | None:
         bool(veh.has_car),
         bool(vk or sr.size),
         workspace_size(2 * model.num_robots, k, len(vk) + int(sr.size)),
+        len(vk) + int(sr.size),
+        (),
+        (),
     )
     for a in (out.hk, out.hi, out.hp, out.vk, out.vi, out.sr, out.vkind, out.vpar, out.groups):
         a.setflags(write=False)
+    mc = model.mass_coord[None]
+    span_args = (mc, out.hk, out.hi, out.hp, True, float(p.mu_floor), float(p.tau), float(p.rank_tol))
+    stage_args = (
+        float(p.tau), mc, float(p.mu_floor), out.hk, out.hi, out.hp, out.vk, out.vi, out.sr, out.vkind,
+        out.vpar, out.groups, out.num_groups, out.singletons, out.has_car, int(p.car_iterations),
+        float(p.projection_tol), int(p.projection_max_iter),
+    )
+    object.__setattr__(out, "span_args", span_args)
+    object.__setattr__(out, "stage_args", stage_args)
     return out
 
 
@@ -942,20 +958,24 @@ def _project_row(x, mrow, hk, hi, hp, tol, max_iter, rcond, ws):
     return _maxabs(c), iters
 
 
-def _step(pos, heading, h, lam, has_lam, vo, has_vel, modes, mu, dim, jac, nu_f, q, mc, mu_floor,
-          hk, hi, hp, vk, vi, sr, vkind, vpar, groups, ng, singletons, has_car, dt, car_iters,
-          integrate, wrap, tol, max_iter, nchunk, wsize,
+def _step(pos, heading, h, lam, has_lam, vo, has_vel, modes, mu, dim, jac, nu_f, grad, grad_t, has_gt,
+          tau, mc, mu_floor, hk, hi, hp, vk, vi, sr, vkind, vpar, groups, ng, singletons, has_car,
+          car_iters, tol, max_iter, dt, integrate, wrap, nchunk, wsize,
           vel_des, vel, omega, mult, force, sat, mh, vres, fforce, pos_out, heading_out, hres, iters):
     """Steps 4–7 for every row and, with ``integrate``, the Euler move over ``dt`` and the position
-    projection (step 8); ``wrap`` wraps the new heading to [−π, π). ``fforce`` (B, N, 2) = Δᵀν_f,
-    the constraints' reaction to the field."""
+    projection (step 8); ``wrap`` wraps the new heading to [−π, π). q = g/τ + ∂g/∂t (the descent
+    test of step 6); ``fforce`` (B, N, 2) = Δᵀν_f, the constraints' reaction to the field."""
     nb = pos.shape[0]
     kk = hk.shape[0]
+    n = grad.shape[1]
     for c in prange(nchunk):
-        ws = np.empty(wsize)
+        ws = np.empty(wsize + n)
+        q = ws[wsize:]
         lo, hi_ = _chunk(c, nchunk, nb)
         for b in range(lo, hi_):
             mrow = mc[b] if mc.shape[0] > 1 else mc[0]
+            for a in range(n):
+                q[a] = grad[b, a] / tau + grad_t[b, a] if has_gt else grad[b, a] / tau
             kf = jac.shape[1]
             for a in range(jac.shape[2]):
                 acc = 0.0
@@ -966,8 +986,8 @@ def _step(pos, heading, h, lam, has_lam, vo, has_vel, modes, mu, dim, jac, nu_f,
             vb = b if has_vel else 0
             vres[b] = _stage_row(
                 pos[b], heading[b], h[b], lam[lb], has_lam, vo[vb], has_vel, modes[b], mu[b], dim[b],
-                jac[b], q[b], mrow, mu_floor, vk, vi, sr, vkind, vpar, groups, ng, singletons, has_car,
-                dt, car_iters, vel_des[b], vel[b], omega[b], mult[b], force[b], sat[b], mh[b], ws,
+                jac[b], q, mrow, mu_floor, vk, vi, sr, vkind, vpar, groups, ng, singletons, has_car,
+                dt, car_iters, vel_des[b], vel[b], omega[b], mult[b], force[b], sat[b], mh[b], ws[:wsize],
             )  # fmt: skip
             if integrate:
                 nr = pos.shape[1]
@@ -977,7 +997,7 @@ def _step(pos, heading, h, lam, has_lam, vo, has_vel, modes, mu, dim, jac, nu_f,
                     th = heading[b, i] + dt * omega[b, i]
                     heading_out[b, i] = _wrap(th) if wrap else th
                 if kk > 0:
-                    hres[b], iters[b] = _project_row(pos_out[b], mrow, hk, hi, hp, tol, max_iter, 1e-10, ws)
+                    hres[b], iters[b] = _project_row(pos_out[b], mrow, hk, hi, hp, tol, max_iter, 1e-10, ws[:wsize])
                 else:
                     hres[b] = 0.0
                     iters[b] = 0

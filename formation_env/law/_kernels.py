@@ -459,18 +459,23 @@ def _span(grad, hess, mc, mu_floor, tau, grad_t, has_gt, want_modes, h, mu, mode
 span_kernel = kernel(_span)
 
 
+@inline
+def _block_curvature_row(b, hess, mass, out):
+    """One row of :func:`_block_curvature`."""
+    for i in range(out.shape[1]):
+        a = hess[b, 2 * i, 2 * i] / mass[i]
+        c = hess[b, 2 * i + 1, 2 * i + 1] / mass[i]
+        off = 0.5 * (hess[b, 2 * i, 2 * i + 1] / mass[i] + hess[b, 2 * i + 1, 2 * i] / mass[i])
+        mid = 0.5 * (a + c)
+        rad = np.hypot(0.5 * (a - c), off)
+        out[b, i, 0] = mid - rad
+        out[b, i, 1] = mid + rad
+
+
 def _block_curvature(hess, mass, out):
     """Ascending eigenvalues (B, N, 2) of each robot's own block M_i⁻¹ J_ii (closed form)."""
-    nb, n = out.shape[0], out.shape[1]
-    for b in prange(nb):
-        for i in range(n):
-            a = hess[b, 2 * i, 2 * i] / mass[i]
-            c = hess[b, 2 * i + 1, 2 * i + 1] / mass[i]
-            off = 0.5 * (hess[b, 2 * i, 2 * i + 1] / mass[i] + hess[b, 2 * i + 1, 2 * i] / mass[i])
-            mid = 0.5 * (a + c)
-            rad = np.hypot(0.5 * (a - c), off)
-            out[b, i, 0] = mid - rad
-            out[b, i, 1] = mid + rad
+    for b in prange(out.shape[0]):
+        _block_curvature_row(b, hess, mass, out)
 
 
 block_curvature_kernel = kernel(_block_curvature)

@@ -25,12 +25,12 @@ from formation_env.law.constraints import (
     _holonomic_stack,
 )
 from formation_env.law.fields import (
+    _TRUSTED,
     FieldContext,
     FieldEval,
     FieldTerm,
     ObstacleGeometry,
     evaluate_fields,
-    trusted_inputs,
 )
 from formation_env.law.projection import (
     PositionProjection,
@@ -431,14 +431,12 @@ def diagnose(
     """
     if check:
         state = _check_state(model, state)
-    with trusted_inputs():
-        return _diagnose(
-            model,
-            model.fields if fields is None else tuple(fields),
-            state.pos,
-            state.t,
-            geometry_fn,
-        )
+    terms = model.fields if fields is None else fields if type(fields) is tuple else tuple(fields)
+    token = _TRUSTED.set(True)
+    try:
+        return _diagnose(model, terms, state.pos, state.t, geometry_fn)
+    finally:
+        _TRUSTED.reset(token)
 
 
 @dataclass(frozen=True)
@@ -688,7 +686,7 @@ def law_step(
     Returns:
         The new state and a :class:`StepInfo`. Inputs are never modified.
     """
-    terms = model.fields if fields is None else tuple(fields)
+    terms = model.fields if fields is None else fields if type(fields) is tuple else tuple(fields)
     if check:
         state = _check_state(model, state)
         b, n = state.pos.shape[:2]
@@ -696,8 +694,11 @@ def law_step(
             lam = as_float_array("lam", lam, (b, n, 2, 2))
         if vel_override is not None:
             vel_override = as_float_array("vel_override", vel_override, (b, n, 2))
-    with trusted_inputs():
+    token = _TRUSTED.set(True)  # trusted_inputs() without contextlib's generator (per step)
+    try:
         return _law_step(model, state, lam, vel_override, terms, geometry_fn, diagnosis)
+    finally:
+        _TRUSTED.reset(token)
 
 
 _NO_LAM = np.zeros((1, 1, 2, 2))  # placeholder for the kernel's λ argument when λ = I
@@ -766,62 +767,56 @@ def _project_compiled(model: FormationModel, pos: np.ndarray):
 def _diagnose_compiled(model: FormationModel, fe: FieldEval, geo, pos: np.ndarray) -> Diagnosis:
     """Steps 2–3 with holonomic constraints by the compiled kernel (``span._span_modes``)."""
     tab = model._tables
-    p = model.params
     b, n = fe.grad.shape
     k = tab.num_holonomic
     h, mu, modes = np.empty((b, n)), np.empty((b, n)), np.empty((b, n, n))
     dim, nu, jac = np.empty(b, dtype=np.int64), np.empty((b, k)), np.empty((b, k, n))
     gt = fe.grad_t
     _jit.pick(_constrained.span_kernel, b)(
-        _c(pos), fe.grad, fe.hess, fe.grad if gt is None else gt, gt is not None, model.mass_coord[None],
-        tab.hk, tab.hi, tab.hp, True, float(p.mu_floor), float(p.tau), float(p.rank_tol),
+        _c(pos), fe.grad, fe.hess, fe.grad if gt is None else gt, gt is not None, *tab.span_args,
         _constrained.nchunk(b), tab.wsize, h, mu, modes, dim, nu, jac,
     )  # fmt: skip
-    m = int(dim.max(initial=0))
+    m = int(dim.max()) if b else 0
     if m < n:  # padded to the largest tangent dimension of the batch, as the reference
         mu, modes = np.ascontiguousarray(mu[:, :m]), np.ascontiguousarray(modes[:, :, :m])
     return Diagnosis(fe, geo, jac, Span(h, mu, modes, dim, nu))
 
 
 _NO_VEL = np.zeros((1, 1, 2))  # placeholder for the kernel's velocity-action argument
+_NO_POS, _NO_HEAD = np.empty((1, 1, 2)), np.empty((1, 1))
+_NO_RES, _NO_ITERS = np.empty(1), np.empty(1, dtype=np.int64)
 
 
 def _compiled_stage(model, d: Diagnosis, pos, heading, lam, vel_override, dt, integrate, wrap):
     """Steps 4–7 (and with ``integrate`` the Euler move and step 8) by the compiled kernel, for
-    the diagnosis ``d`` at (``pos``, ``heading``): a dict of the stage's arrays."""
+    the diagnosis ``d`` at (``pos``, ``heading``). Returns (vel_des, vel, omega, multipliers,
+    constraint force, saturation, vres, field constraint force, new pos, new heading, holonomic
+    residual, projection iterations); the last four only with ``integrate``."""
     tab = model._tables
-    p = model.params
     b, n_rob = pos.shape[:2]
-    n = 2 * n_rob
     sp = d.span
     fe = d.fields
-    q = fe.grad / p.tau if fe.grad_t is None else fe.grad / p.tau + fe.grad_t
+    gt = fe.grad_t
     modes, mu = sp.modes, sp.mu
     if modes is None:  # no velocity rows and no holonomic ones: the kernel never reads them
-        modes, mu = np.zeros((b, n, 1)), np.ones((b, 1))
-    kall = d.jac.shape[1] + tab.vk.shape[0] + tab.sr.shape[0]
-    o = {
-        "vel_des": np.empty((b, n_rob, 2)), "vel": np.empty((b, n_rob, 2)), "omega": np.empty((b, n_rob)),
-        "mult": np.empty((b, kall)), "force": np.empty((b, n_rob, 2)), "sat": np.empty((b, n_rob)),
-        "heading_used": np.empty((b, n_rob)), "vres": np.empty(b), "fforce": np.empty((b, n_rob, 2)),
-    }  # fmt: skip
+        modes, mu = np.zeros((b, 2 * n_rob, 1)), np.ones((b, 1))
+    vel_des, vel, force, fforce = (np.empty((b, n_rob, 2)) for _ in range(4))
+    omega, sat, used = np.empty((b, n_rob)), np.empty((b, n_rob)), np.empty((b, n_rob))
+    mult, vres = np.empty((b, d.jac.shape[1] + tab.num_velocity)), np.empty(b)
     if integrate:
-        o.update(pos=np.empty((b, n_rob, 2)), heading=np.empty((b, n_rob)), hres=np.empty(b),
-                 iters=np.empty(b, dtype=np.int64))  # fmt: skip
-        dummy = (o["pos"], o["heading"], o["hres"], o["iters"])
+        new_pos, new_heading = np.empty((b, n_rob, 2)), np.empty((b, n_rob))
+        hres, iters = np.empty(b), np.empty(b, dtype=np.int64)
     else:
-        dummy = (np.empty((1, 1, 2)), np.empty((1, 1)), np.empty(1), np.empty(1, dtype=np.int64))
+        new_pos, new_heading, hres, iters = _NO_POS, _NO_HEAD, _NO_RES, _NO_ITERS
     _jit.pick(_constrained.step_kernel, b)(
         _c(pos), _c(heading), _c(sp.h), _NO_LAM if lam is None else _c(lam), lam is not None,
         _NO_VEL if vel_override is None else _c(vel_override), vel_override is not None,
-        _c(modes), _c(mu), sp.dim, _c(d.jac), _c(sp.field_multipliers), q, model.mass_coord[None],
-        float(p.mu_floor), tab.hk, tab.hi, tab.hp, tab.vk, tab.vi, tab.sr, tab.vkind, tab.vpar,
-        tab.groups, tab.num_groups, tab.singletons, tab.has_car, float(dt), int(p.car_iterations),
-        integrate, wrap, float(p.projection_tol), int(p.projection_max_iter), _constrained.nchunk(b), tab.wsize,
-        o["vel_des"], o["vel"], o["omega"], o["mult"], o["force"], o["sat"], o["heading_used"],
-        o["vres"], o["fforce"], *dummy,
+        _c(modes), _c(mu), sp.dim, _c(d.jac), _c(sp.field_multipliers), fe.grad,
+        fe.grad if gt is None else gt, gt is not None, *tab.stage_args, float(dt), integrate, wrap,
+        _constrained.nchunk(b), tab.wsize, vel_des, vel, omega, mult, force, sat, used, vres, fforce,
+        new_pos, new_heading, hres, iters,
     )  # fmt: skip
-    return o
+    return vel_des, vel, omega, mult, force, sat, vres, fforce, new_pos, new_heading, hres, iters
 
 
 def _law_step_compiled(model, state, lam, vel_override, terms, geometry_fn, diagnosis):
@@ -834,38 +829,33 @@ def _law_step_compiled(model, state, lam, vel_override, terms, geometry_fn, diag
     pos, heading, t = state.pos, state.heading, state.t
     if p.integrator == "euler":
         dt = p.dt / p.substeps
-        first = d0 = None
-        vres = None
+        first = d0 = vres = None
         for s in range(p.substeps):
             d = diagnosis if s == 0 and diagnosis is not None else _diagnose(model, terms, pos, t, geometry_fn)
             o = _compiled_stage(model, d, pos, heading, lam, vel_override, dt, True, p.substeps == 1)
             if first is None:
                 first, d0 = o, d
-            vres = o["vres"] if vres is None else np.maximum(vres, o["vres"])
-            pos, heading, t = o["pos"], o["heading"], t + dt
+            vres = o[6] if vres is None else np.maximum(vres, o[6])
+            pos, heading, t = o[8], o[9], t + dt
         if p.substeps == 1:
-            vel_applied = first["vel"]
+            vel_applied = first[1]
         else:
             vel_applied = (pos - state.pos) / p.dt
             heading = (heading + np.pi) % (2 * np.pi) - np.pi
-        hres, iters = o["hres"], o["iters"]
+        hres, iters = o[10], o[11]
     else:
         dt = p.dt
-        k1 = first = None
         stages = []
         for frac in (0.0, 0.5, 0.5, 1.0):
-            if k1 is None:
+            if not stages:
                 d = diagnosis if diagnosis is not None else _diagnose(model, terms, pos, t, geometry_fn)
                 ps = pos
             else:
-                ps = pos + frac * dt * stages[-1][0]["vel"]
+                ps = pos + frac * dt * stages[-1][0][1]
                 d = _diagnose(model, terms, ps, t + frac * dt, geometry_fn)
-            o = _compiled_stage(model, d, ps, heading, lam, vel_override, dt, False, False)
-            stages.append((o, d))
-            if k1 is None:
-                k1 = first = o
-                d0 = d
-        vel_avg = (stages[0][0]["vel"] + 2 * stages[1][0]["vel"] + 2 * stages[2][0]["vel"] + stages[3][0]["vel"]) / 6.0
+            stages.append((_compiled_stage(model, d, ps, heading, lam, vel_override, dt, False, False), d))
+        (first, d0), (k2, _), (k3, _), (k4, _) = stages
+        vel_avg = (first[1] + 2 * k2[1] + 2 * k3[1] + k4[1]) / 6.0
         sp = d0.span
         fe = d0.fields
         q = fe.grad / p.tau if fe.grad_t is None else fe.grad / p.tau + fe.grad_t
@@ -874,7 +864,7 @@ def _law_step_compiled(model, state, lam, vel_override, terms, geometry_fn, diag
             modes, mu = np.zeros((b, 2 * n_rob, 1)), np.ones((b, 1))
         vel_applied, vres = np.empty((b, n_rob, 2)), np.empty(b)
         _jit.pick(_constrained.reproject_kernel, b)(
-            _c(pos), _c(heading), _c(vel_avg), _c(modes), _c(mu), sp.dim, _c(d0.jac), q, k1["omega"],
+            _c(pos), _c(heading), _c(vel_avg), _c(modes), _c(mu), sp.dim, _c(d0.jac), q, first[2],
             model.mass_coord[None], float(p.mu_floor), tab.vk, tab.vi, tab.sr, tab.vkind, tab.vpar,
             tab.groups, tab.num_groups, tab.singletons, _constrained.nchunk(b), tab.wsize, vel_applied, vres,
         )  # fmt: skip
@@ -883,13 +873,10 @@ def _law_step_compiled(model, state, lam, vel_override, terms, geometry_fn, diag
         hres, iters = proj.residual, proj.iterations
         heading = (heading + np.pi) % (2 * np.pi) - np.pi
     new = LawState(pos, heading, t, vel_applied)
-    d = d0
+    sp = d0.span
     info = StepInfo(
-        h=d.h, mu=d.mu, tangent_dim=d.tangent_dim, vel_des=first["vel_des"], vel=vel_applied,
-        omega=first["omega"], field_multipliers=d.field_multipliers, field_constraint_force=first["fforce"],
-        multipliers=first["mult"], constraint_force=first["force"], phi=d.fields.value,
-        saturation=first["sat"], velocity_residual=vres, holonomic_residual=hres,
-        projection_iterations=iters,
+        d0.h, sp.mu, sp.dim, first[0], vel_applied, first[2], sp.field_multipliers, first[7], first[3],
+        first[4], d0.fields.value, first[5], vres, hres, iters,
     )  # fmt: skip
     return new, info
 
