@@ -459,6 +459,61 @@ def _span(grad, hess, mc, mu_floor, tau, grad_t, has_gt, want_modes, h, mu, mode
 span_kernel = kernel(_span)
 
 
+#: From this matrix size up the unconstrained span solves its eigenproblem with LAPACK
+#: (numba's ``np.linalg.eigh``, which needs SciPy) instead of the compiled tred2/tql2: measured
+#: crossover between n = 60 (LAPACK 231 µs, compiled 217 µs) and n = 100 (619 µs against
+#: 842 µs) with single-threaded BLAS, 2.4× at n = 200 (``python benchmarks/bench_law.py --only eig``).
+EIG_LAPACK_MIN_N = 80
+
+
+def _span_lapack(grad, hess, mc, mu_floor, tau, grad_t, has_gt, want_modes, h, mu, modes):
+    """:func:`_span` with the eigenproblem solved by LAPACK (large n; see :data:`EIG_LAPACK_MIN_N`)."""
+    nb, n = grad.shape[0], grad.shape[1]
+    for b in prange(nb):
+        mrow = mc[b] if mc.shape[0] > 1 else mc[0]
+        s = np.empty(n)
+        for a in range(n):
+            s[a] = 1.0 / np.sqrt(mrow[a])
+        c = np.empty((n, n))
+        for a in range(n):
+            for k in range(n):
+                c[a, k] = 0.5 * (s[a] * hess[b, a, k] * s[k] + s[k] * hess[b, k, a] * s[a])
+        lam, w = np.linalg.eigh(c)  # ascending, eigenvectors as columns
+        for m in range(n):
+            mu[b, m] = lam[m]
+        coef = np.zeros(n)
+        for m in range(n):
+            acc = 0.0
+            for a in range(n):
+                q = grad[b, a] / tau
+                if has_gt:
+                    q += grad_t[b, a]
+                acc += s[a] * w[a, m] * q
+            am = abs(lam[m])
+            coef[m] = acc / (am if am > mu_floor else mu_floor)
+        for a in range(n):
+            acc = 0.0
+            for m in range(n):
+                acc += w[a, m] * coef[m]
+            h[b, a] = -s[a] * acc
+        if want_modes:
+            for a in range(n):
+                for m in range(n):
+                    modes[b, a, m] = s[a] * w[a, m]
+
+
+span_lapack_kernel = kernel(_span_lapack)
+
+
+def lapack_available() -> bool:
+    """Whether numba's LAPACK bindings can be used (they come from SciPy)."""
+    try:
+        import scipy.linalg.cython_lapack  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
 @inline
 def _block_curvature_row(b, hess, mass, out):
     """One row of :func:`_block_curvature`."""

@@ -23,6 +23,7 @@ mode matrix ``U`` with zero columns beyond a row's ``dim``.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -110,10 +111,16 @@ def _span_compiled(grad, hess, mc, mu_floor, tau, grad_t, want_modes=False):
     mu = np.empty((b, n))
     modes = np.empty((b, n, n)) if want_modes else np.empty((1, 1, 1))
     gt = grad if grad_t is None else grad_t
-    _jit.pick(_kernels.span_kernel, b)(
+    big = n >= _kernels.EIG_LAPACK_MIN_N and _lapack()  # LAPACK wins from there (measured)
+    _jit.pick(_kernels.span_lapack_kernel if big else _kernels.span_kernel, b)(
         grad, hess, mc, float(mu_floor), float(tau), gt, grad_t is not None, want_modes, h, mu, modes
     )
     return h, mu, (modes if want_modes else None)
+
+
+@functools.lru_cache(maxsize=1)
+def _lapack() -> bool:
+    return _kernels.lapack_available()
 
 
 def _weighted(q: np.ndarray, modes: np.ndarray, curv: np.ndarray) -> np.ndarray:
