@@ -56,11 +56,14 @@ TOP = (
     ("formation_env.envs.core", "law_step", "law step"),
     ("formation_env.world:World", "resolve", "collision resolve"),
     ("formation_env.envs.core", "holonomic_residuals", "holonomic residuals"),
+    ("formation_env.envs.core:FormationCore", "_holonomic_residual", "holonomic residuals"),
     ("formation_env.envs.core:FormationCore", "_diagnose", "diagnosis for observation"),
+    ("formation_env.envs.core", "diagnose", "diagnosis for observation"),
     ("formation_env.world:World", "robot_contacts", "contacts and clearance"),
     ("formation_env.world:World", "clearance", "contacts and clearance"),
     ("formation_env.envs.core:FormationCore", "_team_errors", "team errors"),
     ("formation_env.envs.core:FormationCore", "_rewards", "rewards"),
+    ("formation_env.envs.core:FormationCore", "_bookkeeping", "team errors, rewards, curvature, observation (one kernel)"),
     ("formation_env.envs.core:FormationCore", "observe", "observation"),
     ("formation_env.envs.core:FormationCore", "reset", "auto-reset"),
 )
@@ -81,6 +84,8 @@ INNER = (
     ("formation_env.law.step", "velocity_residual", "velocity residual"),
     ("formation_env.law.step:FormationModel", "project", "position projection"),
     ("formation_env.law.step", "_law_step_free", "free-team stage kernel"),
+    ("formation_env.law.step", "_compiled_stage", "constrained stage kernel (steps 4–8)"),
+    ("formation_env.law.step", "_diagnose_compiled", "constrained span kernel (steps 2–3)"),
 )
 TOP_NAMES = tuple(dict.fromkeys(name for *_, name in TOP))
 API = "API wrapper (outside the phases)"

@@ -115,9 +115,11 @@ def test_profile_step_quick_has_every_phase(no_peers):
     assert "hooks not found" not in out, out
     for phase in ("**law step**", "› position projection", "› velocity projection", "› saturation",
                   "**collision resolve**", "**diagnosis for observation**", "› tangent basis",
-                  "› span / eigensolve", "› fields", "**observation**", "**rewards**", "API wrapper",
+                  "› span / eigensolve", "› fields", "**observation**", "API wrapper",
                   "compiled kernels"):
         assert phase in out, phase
+    # the compiled env step fuses team errors, rewards and the observation into one kernel
+    assert "**rewards**" in out or "**team errors, rewards, curvature, observation (one kernel)**" in out
 
 
 def test_cli_bench_dispatches_to_the_new_scripts(no_peers):

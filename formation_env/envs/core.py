@@ -36,6 +36,7 @@ from formation_env.law import _kernels as _law_kernels
 from formation_env.law.constraints import holonomic_residuals
 from formation_env.law.fields import FieldEval
 from formation_env.law.span import Span
+from formation_env.law.step import _build
 from formation_env.scenario import Scenario, obstacle_specs
 
 __all__ = ["CoreState", "FormationCore", "StepOutput", "observation_layout"]
@@ -585,7 +586,7 @@ class FormationCore:
         pos = res.pos
         hit = res.collided
         vel = (pos - old.pos) / self.model.params.dt
-        law = LawState(pos, new.heading, new.t, vel)
+        law = _build(LawState, pos, new.heading, new.t, vel)
         hol_res = self._holonomic_residual(pos)
         jit = _jit.enabled()
         if jit:  # the robots' own curvature comes with the bookkeeping below
@@ -626,7 +627,8 @@ class FormationCore:
             collided_any & cfg.episode.terminate_on_collision
         )
         truncated = (steps >= self.max_cycles) & ~terminated
-        new_state = CoreState(
+        new_state = _build(
+            CoreState,
             law,
             state.goal,
             steps,
@@ -643,19 +645,10 @@ class FormationCore:
             ferr_vec,
             obs_cache,
         )
-        out = StepOutput(
-            reward=reward,
-            terminated=terminated,
-            truncated=truncated,
-            terms=terms,
-            holonomic_residual=hol_res,
-            velocity_residual=info.velocity_residual,
-            clearance=clearance,
-            collisions=collisions,
-            saturation=info.saturation,
-            formation_error=ferr,
-            multipliers=info.multipliers,
-        )
+        out = _build(
+            StepOutput, reward, terminated, truncated, terms, hol_res, info.velocity_residual, clearance,
+            collisions, info.saturation, ferr, info.multipliers,
+        )  # fmt: skip
         return new_state, out
 
     def _holonomic_residual(self, pos: np.ndarray) -> np.ndarray:

@@ -9,6 +9,7 @@ the law asks it for obstacle distances through ``geometry_fn`` and never imports
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -730,15 +731,28 @@ def _law_step_free(model, state, lam, vel_override, terms, geometry_fn, diagnosi
     )
     zero = np.zeros(b)
     heading = (state.heading + np.pi) % (2 * np.pi) - np.pi
-    new = LawState(pos, heading, state.t + p.dt, vel)
-    info = StepInfo(
-        h=d.h, mu=d.mu, tangent_dim=d.tangent_dim, vel_des=vel_des, vel=vel, omega=np.zeros((b, n)),
-        field_multipliers=np.zeros((b, 0)), field_constraint_force=np.zeros((b, n, 2)),
-        multipliers=np.zeros((b, 0)), constraint_force=np.zeros((b, n, 2)), phi=d.fields.value,
-        saturation=sat, velocity_residual=zero, holonomic_residual=zero,
-        projection_iterations=np.zeros(b, dtype=np.int64),
+    new = _build(LawState, pos, heading, state.t + p.dt, vel)
+    sp = d.span
+    info = _build(
+        StepInfo, d.h, sp.mu, sp.dim, vel_des, vel, np.zeros((b, n)), np.zeros((b, 0)), np.zeros((b, n, 2)),
+        np.zeros((b, 0)), np.zeros((b, n, 2)), d.fields.value, sat, zero, zero, np.zeros(b, dtype=np.int64),
     )  # fmt: skip
     return new, info
+
+
+_FIELD_NAMES: dict[type, tuple[str, ...]] = {}
+
+
+def _build(cls, *values):
+    """``cls(*values)`` for the law's and the env's frozen result dataclasses (no
+    ``__post_init__``), without the generated ``__init__``'s one ``object.__setattr__`` per field:
+    a 15-field StepInfo cost ~4 µs that way, several per env step."""
+    names = _FIELD_NAMES.get(cls)
+    if names is None:
+        names = _FIELD_NAMES[cls] = tuple(f.name for f in dataclasses.fields(cls))
+    obj = object.__new__(cls)
+    obj.__dict__.update(zip(names, values))
+    return obj
 
 
 def _compiled_law(model: FormationModel) -> bool:
@@ -779,7 +793,7 @@ def _diagnose_compiled(model: FormationModel, fe: FieldEval, geo, pos: np.ndarra
     m = int(dim.max()) if b else 0
     if m < n:  # padded to the largest tangent dimension of the batch, as the reference
         mu, modes = np.ascontiguousarray(mu[:, :m]), np.ascontiguousarray(modes[:, :, :m])
-    return Diagnosis(fe, geo, jac, Span(h, mu, modes, dim, nu))
+    return _build(Diagnosis, fe, geo, jac, _build(Span, h, mu, modes, dim, nu))
 
 
 _NO_VEL = np.zeros((1, 1, 2))  # placeholder for the kernel's velocity-action argument
@@ -872,11 +886,11 @@ def _law_step_compiled(model, state, lam, vel_override, terms, geometry_fn, diag
         pos, t = proj.pos, t + dt
         hres, iters = proj.residual, proj.iterations
         heading = (heading + np.pi) % (2 * np.pi) - np.pi
-    new = LawState(pos, heading, t, vel_applied)
+    new = _build(LawState, pos, heading, t, vel_applied)
     sp = d0.span
-    info = StepInfo(
-        d0.h, sp.mu, sp.dim, first[0], vel_applied, first[2], sp.field_multipliers, first[7], first[3],
-        first[4], d0.fields.value, first[5], vres, hres, iters,
+    info = _build(
+        StepInfo, d0.h, sp.mu, sp.dim, first[0], vel_applied, first[2], sp.field_multipliers, first[7],
+        first[3], first[4], d0.fields.value, first[5], vres, hres, iters,
     )  # fmt: skip
     return new, info
 
