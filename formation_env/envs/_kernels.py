@@ -13,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from formation_env._jit import inline, kernel, prange
+from formation_env.law._constrained import _hol_eval, _maxabs
 from formation_env.law._kernels import _block_curvature_row
 
 
@@ -278,10 +279,12 @@ def _nan_to_num(x):
 
 def _bookkeeping(
     pos, goal, slots, shift, centroid, wgt, pdist_in, has_pdist,
-    prev, gmask, coll_i, hit_b, contacts, hol_res, vel_res, actions, before, tol, ftol, has_form,
-    w, shared, n_goal, ret_prev,
+    prev, gmask, coll_i, hit_b, contacts, hol_kernel, hk, hi, hp, hol_res, vel_res, actions, before, tol, ftol,
+    has_form, w, shared, n_goal, ret_prev,
     vel, heading, k, nearest, lidar, nrays, h, hess, mass, mu, spectrum, clip,
+    steps_prev, max_cycles, term_success, term_collision,
     dist, ferr, ferr_norm, pdist, coll, hol_vel, terms, reward, success, first, ret, hit, curv, out,
+    steps, terminated, truncated, reached,
 ):
     """One pass per row of the env step's bookkeeping, fused: team errors (:func:`_team`), the
     collision count, rewards (:func:`_rewards`) and the observation (:func:`_observe`) of the new
@@ -289,11 +292,17 @@ def _bookkeeping(
     robots' own curvature ``curv`` (B, N, 2) from the Hessian ``hess`` (as
     ``law._kernels.block_curvature_kernel``). ``pdist_in`` is the progress distance where it is not
     the straight one (``has_pdist``); ``mu`` (B, m) the modal spectrum, whose first entry the
-    observation reads (as ``np.nan_to_num``)."""
+    observation reads (as ``np.nan_to_num``). With ``hol_kernel`` the holonomic residual
+    max |c(X)| is computed here into ``hol_res`` from the compiled law's tables (``hk``, ``hi``,
+    ``hp``); the episode ends (steps, terminated, truncated, reached) as ``FormationCore.step``."""
     nb, n = pos.shape[0], pos.shape[1]
     dim = out.shape[2]
     mu_min = np.empty(nb)
     for b in prange(nb):
+        if hol_kernel:
+            c = np.empty(hk.shape[0])
+            _hol_eval(pos[b], hk, hi, hp, c, c[:0].reshape((0, 0)), True, False)
+            hol_res[b] = _maxabs(c)
         row = np.empty(dim)
         rel = np.empty((max(n - 1, 1), 2))
         dst = np.empty(max(n - 1, 1))
@@ -312,6 +321,10 @@ def _bookkeeping(
         mu_min[b] = _nan_to_num(mu[b, 0]) if mu.shape[1] > 0 else 0.0
         _observe_row(b, pos, goal, slots, shift, vel, heading, ferr, k, nearest, lidar, nrays, h, curv,
                      mu_min, spectrum, clip, out, row, rel, dst, order)
+        steps[b] = steps_prev[b] + 1
+        terminated[b] = (success[b] and term_success) or (hit[b] and term_collision)
+        truncated[b] = steps[b] >= max_cycles and not terminated[b]
+        reached[b] = before[b] or success[b]
 
 
 bookkeeping_kernel = kernel(_bookkeeping)

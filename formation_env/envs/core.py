@@ -192,6 +192,9 @@ def _merge_diagnosis(full: Diagnosis, sub: Diagnosis, idx: np.ndarray) -> Diagno
     return Diagnosis(fields, geo, _put_rows(full.jac, sub.jac, idx), span)
 
 
+_NO_TABLES = (np.zeros(0, dtype=np.int64), np.zeros((0, 3), dtype=np.int64), np.zeros((0, 5)))
+
+
 def _signed_log(x: np.ndarray) -> np.ndarray:
     return np.sign(x) * np.log1p(np.abs(x))
 
@@ -587,8 +590,10 @@ class FormationCore:
         hit = res.collided
         vel = (pos - old.pos) / self.model.params.dt
         law = _build(LawState, pos, new.heading, new.t, vel)
-        hol_res = self._holonomic_residual(pos)
         jit = _jit.enabled()
+        model = self.model
+        hol_in_kernel = jit and bool(model.holonomic) and _law_constrained.enabled() and model._tables is not None
+        hol_res = None if hol_in_kernel else self._holonomic_residual(pos)
         if jit:  # the robots' own curvature comes with the bookkeeping below
             geo = diagnose(self.model, law, fields=fields, geometry_fn=self._geo_fn, check=False)
             h, mu = geo.h, geo.span.mu
@@ -599,12 +604,13 @@ class FormationCore:
         clearance = self.world.clearance(pos, law.t)
         before = state.reached if state.reached is not None else np.zeros(self.num_envs, bool)
         obs_cache = None
-        if jit:  # team errors, rewards, curvature and the new observation in one kernel pass
+        if jit:  # team errors, rewards, curvature, episode ends and the new observation in one pass
             book = self._bookkeeping(
                 law, goal_now, shift, state.distance, hit, contacts, hol_res, info.velocity_residual,
-                actions, before, state.episode_return, h, geo.fields.hess, mu,
+                actions, before, state.episode_return, h, geo.fields.hess, mu, state.steps,
             )  # fmt: skip
-            collisions, dist, ferr_vec, ferr, pdist, terms, reward, success, ret, collided_any, curv, obs = book
+            (collisions, dist, ferr_vec, ferr, pdist, terms, reward, success, ret, curv, obs, hol_res, steps,
+             terminated, truncated, reached) = book  # fmt: skip
             obs_cache = [obs]
         else:
             collisions = hit.astype(np.int64) + contacts
@@ -622,11 +628,12 @@ class FormationCore:
                 before,
                 state.episode_return,
             )
-        steps = state.steps + 1
-        terminated = (success & cfg.episode.terminate_on_success) | (
-            collided_any & cfg.episode.terminate_on_collision
-        )
-        truncated = (steps >= self.max_cycles) & ~terminated
+            steps = state.steps + 1
+            terminated = (success & cfg.episode.terminate_on_success) | (
+                collided_any & cfg.episode.terminate_on_collision
+            )
+            truncated = (steps >= self.max_cycles) & ~terminated
+            reached = before | success
         new_state = _build(
             CoreState,
             law,
@@ -641,7 +648,7 @@ class FormationCore:
             geo,
             success,
             ret,
-            before | success,
+            reached,
             ferr_vec,
             obs_cache,
         )
@@ -664,16 +671,23 @@ class FormationCore:
         return np.max(np.abs(holonomic_residuals(model.holonomic, pos)), axis=1)
 
     def _bookkeeping(
-        self, law, goal_now, shift, prev, hit, contacts, hol_res, vel_res, actions, before, ret_prev, h, hess, mu
-    ):
-        """:meth:`_team_errors`, :meth:`_progress_distance`, :meth:`_rewards`, :meth:`_curvature`
-        and :meth:`observe` of the new state in one compiled pass
+        self, law, goal_now, shift, prev, hit, contacts, hol_res, vel_res, actions, before, ret_prev, h, hess, mu,
+        steps_prev,
+    ):  # fmt: skip
+        """:meth:`_team_errors`, :meth:`_progress_distance`, :meth:`_rewards`, :meth:`_curvature`,
+        the episode ends and :meth:`observe` of the new state in one compiled pass
         (``envs._kernels.bookkeeping_kernel``; the same per-row code, so the same results bit for
-        bit). Returns (collisions, dist, formation error vector, its norm, progress distance, terms,
-        reward, success, return, collided, curvature, observation)."""
+        bit), with the holonomic residual too when ``hol_res`` is ``None`` (the compiled law's
+        tables). Returns (collisions, dist, formation error vector, its norm, progress distance,
+        terms, reward, success, return, curvature, observation, holonomic residual, steps,
+        terminated, truncated, reached)."""
         cfg, rw = self.config, self.config.reward
         pos = law.pos
         b, n = pos.shape[:2]
+        hol_kernel = hol_res is None
+        tab = self.model._tables if hol_kernel else None
+        hk, hi, hp = (tab.hk, tab.hi, tab.hp) if hol_kernel else _NO_TABLES
+        hol = np.empty(b) if hol_kernel else hol_res
         pdist_in = prev  # a placeholder of the right type unless the distance is geodesic
         has_pdist = self._geodesic is not None
         if has_pdist:  # the geodesic progress distance does not need the straight one
@@ -693,19 +707,24 @@ class FormationCore:
         ret = np.empty(b)
         obs = np.empty((b, n, self.obs_dim), dtype=np.float32)
         curv = np.empty((b, n, 2))
+        steps = np.empty(b, dtype=np.int64)
+        terminated, truncated, reached = (np.empty(b, dtype=bool) for _ in range(3))
+        ep = cfg.episode
         _jit.pick(_env_kernels.bookkeeping_kernel, b)(
             pos, goal_now, self.scenario.slots, shift, cfg.goal.target == "centroid", self._centroid_weights,
-            pdist_in, has_pdist, prev, self._goal_mask, coll_i, hit, contacts, hol_res, vel_res, actions,
+            pdist_in, has_pdist, prev, self._goal_mask, coll_i, hit, contacts, hol_kernel, hk, hi, hp, hol, vel_res,
+            actions,
             before, float(cfg.goal.tolerance), float(cfg.episode.formation_tolerance),
             bool(self.scenario.has_formation_field), self._reward_weights, bool(rw.shared), self._n_goal,
             ret_prev, law.vel, law.heading, self._k_neigh, cfg.observation.neighbours != "all", rays, lid.rays,
             h, hess, self.model.mass, np.ascontiguousarray(mu), bool(cfg.observation.spectrum),
-            float(cfg.observation.clip), dist, ferr, ferr_norm, pdist, coll, hol_vel, terms, reward, success,
-            first, ret, hit_any, curv, obs,
+            float(cfg.observation.clip), steps_prev, int(self.max_cycles), bool(ep.terminate_on_success),
+            bool(ep.terminate_on_collision), dist, ferr, ferr_norm, pdist, coll, hol_vel, terms, reward, success,
+            first, ret, hit_any, curv, obs, steps, terminated, truncated, reached,
         )  # fmt: skip
         return (
-            coll_i, dist, ferr, ferr_norm, pdist, dict(zip(REWARD_TERMS, terms)), reward, success, ret,
-            hit_any, curv, obs,
+            coll_i, dist, ferr, ferr_norm, pdist, dict(zip(REWARD_TERMS, terms)), reward, success, ret, curv,
+            obs, hol, steps, terminated, truncated, reached,
         )  # fmt: skip
 
     def _rewards(self, dist, pdist, prev, ferr, collisions, hol_vel, actions, before, ret_prev):

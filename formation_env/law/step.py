@@ -822,10 +822,12 @@ def _compiled_stage(model, d: Diagnosis, pos, heading, lam, vel_override, dt, in
         hres, iters = np.empty(b), np.empty(b, dtype=np.int64)
     else:
         new_pos, new_heading, hres, iters = _NO_POS, _NO_HEAD, _NO_RES, _NO_ITERS
+    # the diagnosis' arrays are C-contiguous by construction (kernel outputs, numpy results,
+    # merged copies); the state and the actions may come from a caller
     _jit.pick(_constrained.step_kernel, b)(
-        _c(pos), _c(heading), _c(sp.h), _NO_LAM if lam is None else _c(lam), lam is not None,
+        _c(pos), _c(heading), sp.h, _NO_LAM if lam is None else _c(lam), lam is not None,
         _NO_VEL if vel_override is None else _c(vel_override), vel_override is not None,
-        _c(modes), _c(mu), sp.dim, _c(d.jac), _c(sp.field_multipliers), fe.grad,
+        modes, mu, sp.dim, d.jac, sp.field_multipliers, fe.grad,
         fe.grad if gt is None else gt, gt is not None, *tab.stage_args, float(dt), integrate, wrap,
         _constrained.nchunk(b), tab.wsize, vel_des, vel, omega, mult, force, sat, used, vres, fforce,
         new_pos, new_heading, hres, iters,

@@ -74,7 +74,31 @@ def test_fused_bookkeeping_equals_the_separate_kernels_bit_for_bit(name, overrid
             assert np.array_equal(new.local_curv, want["curv"])
             assert np.array_equal(core.observe(new), want["obs"])
             assert out.collisions.dtype == np.int64
+            steps = state.steps + 1
+            ep = cfg.episode
+            term = (new.success & ep.terminate_on_success) | (np.any(out.collisions > 0, 1) & ep.terminate_on_collision)
+            assert np.array_equal(new.steps, steps) and np.array_equal(out.terminated, term)
+            assert np.array_equal(out.truncated, (steps >= core.max_cycles) & ~term)
+            before = state.reached if state.reached is not None else False
+            assert np.array_equal(new.reached, before | new.success)
             state = new
+
+
+@pytest.mark.parametrize("name", ["paper_circle", "rigid_transport", "unicycle_line"])
+def test_holonomic_residual_in_the_bookkeeping_pass(monkeypatch, name):
+    """With the compiled law on, the step's max |c(X)| comes from the bookkeeping pass: the
+    numpy constraints' residual to rounding."""
+    from formation_env.law import _constrained
+    from formation_env.law.constraints import holonomic_residuals
+
+    monkeypatch.setattr(_constrained, "_enabled", True)
+    core = FormationCore(formation_env.load_config(name), 4)
+    state = core.initial_state([np.random.default_rng(i) for i in range(4)])
+    rng = np.random.default_rng(2)
+    for _ in range(5):
+        state, out = core.step(state, rng.uniform(-1, 1, (4, core.num_robots, core.action_dim)))
+        want = np.max(np.abs(holonomic_residuals(core.model.holonomic, state.law.pos)), axis=1)
+        np.testing.assert_allclose(out.holonomic_residual, want, rtol=1e-12, atol=1e-15)
 
 
 def test_the_cached_observation_is_handed_out_once():
