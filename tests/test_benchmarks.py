@@ -113,10 +113,15 @@ def test_profile_step_quick_has_every_phase(no_peers):
     out = _run([str(BENCH / "profile_step.py"), "--quick", "--scenario", "towing_chain", "--kernels"], no_peers)
     # a hook that no longer finds its function would silently drop a phase: update profile_step.py
     assert "hooks not found" not in out, out
-    for phase in ("**law step**", "› position projection", "› velocity projection", "› saturation",
-                  "**collision resolve**", "**diagnosis for observation**", "› tangent basis",
-                  "› span / eigensolve", "› fields", "**observation**", "API wrapper",
-                  "compiled kernels"):
+    from formation_env.law import _constrained
+
+    if _constrained.enabled():  # the compiled constrained law: its two kernels are the phases
+        law_phases = ("› constrained stage kernel (steps 4–8)", "› constrained span kernel (steps 2–3)")
+    else:
+        law_phases = ("› position projection", "› velocity projection", "› saturation", "› tangent basis",
+                      "› span / eigensolve")
+    for phase in ("**law step**", *law_phases, "**collision resolve**", "**diagnosis for observation**",
+                  "› fields", "**observation**", "API wrapper", "compiled kernels"):
         assert phase in out, phase
     # the compiled env step fuses team errors, rewards and the observation into one kernel
     assert "**rewards**" in out or "**team errors, rewards, curvature, observation (one kernel)**" in out
