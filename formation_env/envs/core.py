@@ -79,10 +79,12 @@ class StepOutput:
     holonomic_residual: np.ndarray  # (B,)
     velocity_residual: np.ndarray  # (B,)
     clearance: np.ndarray  # (B, N)
-    collisions: np.ndarray  # (B, N) int: obstacle hits + robot contacts this step
+    collisions: np.ndarray  # (B, N) int: obstacle hits + robot contact events + crushes this step
     saturation: np.ndarray  # (B, N)
     formation_error: np.ndarray  # (B, N)
     multipliers: np.ndarray  # (B, k)
+    crushed: np.ndarray | None = None  # (B, N) bool: a moving obstacle crushed the robot this step
+    contacts: np.ndarray | None = None  # (B, N) int: robot–robot contact events this step
 
 
 def observation_layout(cfg: ScenarioConfig, num_robots: int) -> list[tuple[str, int]]:
@@ -219,15 +221,34 @@ class FormationCore:
         sc = self.scenario
         self.num_robots = n = sc.num_robots
         self.model = sc.model
+        #: procedural layouts (``config.layout``): the generator, and each row's layout seed and
+        #: layout (redrawn at every reset of the row); None for fixed obstacles
+        self.procedural = None
+        self.layout_seeds = np.full(self.num_envs, -1, dtype=np.int64)
+        self.row_layouts: list[Any] = [None] * self.num_envs
         try:
             specs = obstacle_specs(config)
-            self.world = World(specs, sc.radius, self.num_envs, skin=config.world.skin)
-            # one row at t = 0 to check spawns (each reset row is drawn on its own)
-            self._spawn_world = (
-                self.world
-                if self.num_envs == 1
-                else World(specs, sc.radius, 1, skin=config.world.skin)
-            )
+            wc = config.world
+            if config.layout is not None:
+                from formation_env.envs.procedural import LayoutGenerator
+                from formation_env.envs.row_worlds import RowWorlds
+
+                self.procedural = LayoutGenerator(config, sc.slots, sc.nominal_spawn, sc.radius, specs)
+                self.world = RowWorlds(
+                    self.procedural.base, sc.radius, self.num_envs, skin=wc.skin,
+                    robot_contact=wc.robot_contact,
+                )  # fmt: skip
+                self._spawn_world = self.world.row(0)
+            else:
+                self.world = World(
+                    specs, sc.radius, self.num_envs, skin=wc.skin, robot_contact=wc.robot_contact
+                )
+                # one row at t = 0 to check spawns (each reset row is drawn on its own)
+                self._spawn_world = (
+                    self.world
+                    if self.num_envs == 1
+                    else World(specs, sc.radius, 1, skin=wc.skin, robot_contact=wc.robot_contact)
+                )
             check_spawn_near_constraints(config, sc)
             self._spawn_world.check_spawn(sc.nominal_spawn[None], np.zeros(1))
             check_goal_clear(config, sc, self._spawn_world)
@@ -235,11 +256,16 @@ class FormationCore:
             raise
         except FormationError as exc:
             raise ConfigError(f"scenario {config.name!r}: {exc}") from None
+        # robots that may slide along a contact: in no constraint, holonomic vehicles
+        held = np.zeros(n, dtype=bool)
+        for con in (*self.model.holonomic, *self.model.velocity):
+            held[list(con.robots)] = True
+        self._free_robots = ~held & ~self.model.vehicles.nonholonomic
         rep = config.fields.obstacle
         self._obstacle_reach = (
             rep.d0 if rep is not None else 1.0
         )  # FIRAS influence on the clearance
-        self._needs_geometry = bool(config.obstacles) and rep is not None
+        self._needs_geometry = bool(config.obstacles or config.layout) and rep is not None
         # the world's own answers need no re-checking by the law: trusted geometry functions for
         # the batch and for one row (partial re-diagnosis at resets)
         self._geo_fn = self._row_geo_fn = None
@@ -267,7 +293,11 @@ class FormationCore:
         self.max_cycles = config.episode.max_cycles
         self._field_cache: tuple[bytes, tuple] | None = None
         self._geodesic = None
-        if config.reward.progress_metric == "geodesic":
+        if config.reward.progress_metric == "geodesic" and self.procedural is not None:
+            from formation_env.envs.geodesic import RowGeodesicFields
+
+            self._geodesic = RowGeodesicFields(self.num_envs)  # one field per row's layout
+        elif config.reward.progress_metric == "geodesic":
             from formation_env.envs.geodesic import geodesic_field
 
             goal = np.asarray(config.goal.point, dtype=np.float64)
@@ -287,6 +317,8 @@ class FormationCore:
     # ------------------------------------------------------------------ helpers
     def _arena_bounds(self) -> tuple[float, float, float, float]:
         """The render bounds, or a box around spawn, goal and obstacles with a margin."""
+        if self.config.layout is not None:
+            return tuple(self.config.layout.arena)
         if self.config.render.bounds is not None:
             return tuple(self.config.render.bounds)
         pts = [
@@ -362,7 +394,7 @@ class FormationCore:
         ``state``'s diagnosis, which is of the same state (a batch row never depends on another)."""
         b = law.pos.shape[0]
         diag = state.diag
-        if diag is None or idx.size * 32 > b or self.mode == "shaping":
+        if diag is None or idx.size * 32 > b or self.mode == "shaping" or self.procedural is not None:
             return self._diagnose(law, goal, shift, stiff)
         geo_fn = self._row_geo_fn  # the one-row world answers for one row at a time
         h, curv = state.h.copy(), state.local_curv.copy()
@@ -443,10 +475,35 @@ class FormationCore:
         )
         return self.reset(blank, np.ones(b, dtype=bool), rngs, goals)
 
+    def _draw_layout(self, b: int, rng: np.random.Generator) -> None:
+        """Row ``b``'s new procedural layout: a seed from ``rng`` in the config's split, its
+        obstacles in the row's world and, for the geodesic reward, its distance field."""
+        from formation_env.envs.procedural import draw_layout_seed
+
+        seed = draw_layout_seed(rng, self.config.layout.split)
+        layout = self.procedural.generate(seed)
+        world = self.world.set_row(b, self.procedural.base + layout.specs)
+        self.layout_seeds[b] = seed
+        self.row_layouts[b] = layout
+        if self._geodesic is not None:
+            from formation_env.envs.geodesic import geodesic_field
+
+            self._geodesic.set_row(
+                b,
+                geodesic_field(
+                    world.table,
+                    np.asarray(self.config.goal.point, dtype=np.float64),
+                    self._arena_bounds(),
+                    self.config.reward.geodesic_resolution,
+                    0.5 * float(self.scenario.radius.max()),
+                ),
+            )
+
     def _sample_row(
-        self, rng: np.random.Generator, goal_point: np.ndarray | None = None
+        self, rng: np.random.Generator, goal_point: np.ndarray | None = None, b: int | None = None
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         cfg = self.config
+        spawn_world = self._spawn_world if self.procedural is None or b is None else self.world.row(b)
         sp = cfg.robots.spawn
         sc = self.scenario
         n = self.num_robots
@@ -469,7 +526,7 @@ class FormationCore:
             except FormationError as exc:
                 last_err = exc
                 continue
-            clear = self._spawn_world.clearance(pos[None], np.zeros(1))[0]
+            clear = spawn_world.clearance(pos[None], np.zeros(1))[0]
             if np.all(clear > 1e-3) and self._robots_apart(pos):
                 break
         else:
@@ -516,8 +573,10 @@ class FormationCore:
         vel = state.law.vel.copy()
         goal = state.goal.copy()
         for b in idx:
+            if self.procedural is not None:
+                self._draw_layout(b, rngs[b])  # drawn for the configured goal
             pos[b], heading[b], goal[b] = self._sample_row(
-                rngs[b], None if goals is None else goals.get(int(b))
+                rngs[b], None if goals is None else goals.get(int(b)), b
             )
             t[b] = 0.0
             vel[b] = 0.0
@@ -584,8 +643,9 @@ class FormationCore:
             check=False,
         )
         res = self.world.resolve(
-            old.pos, new.pos, old.t, new.t, self.model.groups, self.model.project
-        )
+            old.pos, new.pos, old.t, new.t, self.model.groups, self.model.project,
+            free=self._free_robots,
+        )  # fmt: skip
         pos = res.pos
         hit = res.collided
         vel = (pos - old.pos) / self.model.params.dt
@@ -599,7 +659,14 @@ class FormationCore:
             h, mu = geo.h, geo.span.mu
         else:
             h, mu, curv, geo = self._diagnose(law, state.goal, shift, stiff, fields)
-        contacts = self.world.robot_contacts(pos)
+        # collisions of the step: obstacle hits, robot–robot contact events (pairs that met and
+        # stopped or slid; with world.robot_contact "off", overlaps at the end) and crushes
+        if self.world.robot_contact == "off":
+            contacts = self.world.robot_contacts(pos)
+        else:
+            contacts = res.contacts
+        robot_contacts = contacts
+        contacts = contacts + res.crushed  # a crushed robot counts one collision more
         goal_now = sc.goal_position(state.goal, law.t)
         clearance = self.world.clearance(pos, law.t)
         before = state.reached if state.reached is not None else np.zeros(self.num_envs, bool)
@@ -634,6 +701,10 @@ class FormationCore:
             )
             truncated = (steps >= self.max_cycles) & ~terminated
             reached = before | success
+        if cfg.episode.terminate_on_crush:
+            crush_end = np.any(res.crushed, axis=1)
+            terminated = terminated | crush_end
+            truncated = truncated & ~crush_end
         new_state = _build(
             CoreState,
             law,
@@ -654,7 +725,7 @@ class FormationCore:
         )
         out = _build(
             StepOutput, reward, terminated, truncated, terms, hol_res, info.velocity_residual, clearance,
-            collisions, info.saturation, ferr, info.multipliers,
+            collisions, info.saturation, ferr, info.multipliers, res.crushed, robot_contacts,
         )  # fmt: skip
         return new_state, out
 

@@ -314,6 +314,7 @@ class FormationParallelEnv(ParallelEnv):
         terms = [v[0].tolist() for v in out.terms.values()]
         clear = out.clearance[0].tolist()
         coll = out.collisions[0].tolist()
+        crush = [False] * len(coll) if out.crushed is None else out.crushed[0].tolist()
         sat = out.saturation[0].tolist()
         ferr = out.formation_error[0].tolist()
         hres = float(out.holonomic_residual[0])
@@ -326,6 +327,7 @@ class FormationParallelEnv(ParallelEnv):
             info["velocity_residual"] = vres
             info["clearance"] = clear[i]
             info["collisions"] = int(coll[i])
+            info["crushed"] = bool(crush[i])
             info["saturation"] = sat[i]
             info["formation_error"] = ferr[i]
             info["success"] = success
