@@ -9,6 +9,7 @@ the law asks it for obstacle distances through ``geometry_fn`` and never imports
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -17,7 +18,7 @@ import numpy as np
 
 from formation_env import _jit
 from formation_env.errors import InfeasibleConstraintsError, NonFiniteError, ShapeError
-from formation_env.law import _kernels
+from formation_env.law import _constrained, _kernels
 from formation_env.law._checks import as_float_array, check_positive
 from formation_env.law.constraints import (
     HolonomicConstraint,
@@ -25,14 +26,19 @@ from formation_env.law.constraints import (
     _holonomic_stack,
 )
 from formation_env.law.fields import (
+    _TRUSTED,
     FieldContext,
     FieldEval,
     FieldTerm,
     ObstacleGeometry,
     evaluate_fields,
-    trusted_inputs,
 )
-from formation_env.law.projection import _min_norm_correction, project_positions, project_velocity
+from formation_env.law.projection import (
+    PositionProjection,
+    _min_norm_correction,
+    project_positions,
+    project_velocity,
+)
 from formation_env.law.span import Span, _span_compiled, _span_modes
 from formation_env.law.vehicles import VehicleSpec, speed_limits, turn_rate
 
@@ -201,6 +207,12 @@ class FormationModel:
             and p.substeps == 1
         )
 
+    @functools.cached_property
+    def _tables(self):
+        """The compiled constrained law's tables of this model (``law._constrained.pack``), or
+        ``None`` where some constraint has no compiled form (the numpy path runs)."""
+        return _constrained.pack(self)
+
     def project(self, pos: np.ndarray):
         """Project ``pos`` (B, N, 2) onto the holonomic constraints; see :func:`project_positions`
         (in the local scheme group by group, which is the same projection: no constraint joins
@@ -210,6 +222,8 @@ class FormationModel:
             from formation_env.law import local
 
             return local.project(self, pos)
+        if self.holonomic and _compiled_law(self):
+            return _project_compiled(self, pos)
         return project_positions(
             pos,
             self.mass_coord,
@@ -358,6 +372,8 @@ def _diagnose(
             _check_geometry_output(geo, b, n_rob)
     fe = evaluate_fields(fields, pos, FieldContext(t, geo))  # step 1
     mc = model._mass_coord_rows(b)
+    if model.holonomic and _compiled_law(model):  # compiled steps 2–3
+        return _diagnose_compiled(model, fe, geo, pos)
     if model.holonomic:  # steps 2–3 on the curved constraint manifold, eq. (19.a)
         stack = _holonomic_stack(model.holonomic)
         jac_h = stack.jacobian(pos)
@@ -431,14 +447,12 @@ def diagnose(
     """
     if check:
         state = _check_state(model, state)
-    with trusted_inputs():
-        return _diagnose(
-            model,
-            model.fields if fields is None else tuple(fields),
-            state.pos,
-            state.t,
-            geometry_fn,
-        )
+    terms = model.fields if fields is None else fields if type(fields) is tuple else tuple(fields)
+    token = _TRUSTED.set(True)
+    try:
+        return _diagnose(model, terms, state.pos, state.t, geometry_fn)
+    finally:
+        _TRUSTED.reset(token)
 
 
 @dataclass(frozen=True)
@@ -692,7 +706,7 @@ def law_step(
     Returns:
         The new state and a :class:`StepInfo`. Inputs are never modified.
     """
-    terms = model.fields if fields is None else tuple(fields)
+    terms = model.fields if fields is None else fields if type(fields) is tuple else tuple(fields)
     if check:
         state = _check_state(model, state)
         b, n = state.pos.shape[:2]
@@ -700,8 +714,11 @@ def law_step(
             lam = as_float_array("lam", lam, (b, n, 2, 2))
         if vel_override is not None:
             vel_override = as_float_array("vel_override", vel_override, (b, n, 2))
-    with trusted_inputs():
+    token = _TRUSTED.set(True)  # trusted_inputs() without contextlib's generator (per step)
+    try:
         return _law_step(model, state, lam, vel_override, terms, geometry_fn, diagnosis)
+    finally:
+        _TRUSTED.reset(token)
 
 
 _NO_LAM = np.zeros((1, 1, 2, 2))  # placeholder for the kernel's λ argument when λ = I
@@ -733,13 +750,169 @@ def _law_step_free(model, state, lam, vel_override, terms, geometry_fn, diagnosi
     )
     zero = np.zeros(b)
     heading = (state.heading + np.pi) % (2 * np.pi) - np.pi
-    new = LawState(pos, heading, state.t + p.dt, vel)
-    info = StepInfo(
-        h=d.h, mu=d.mu, tangent_dim=d.tangent_dim, vel_des=vel_des, vel=vel, omega=np.zeros((b, n)),
-        field_multipliers=np.zeros((b, 0)), field_constraint_force=np.zeros((b, n, 2)),
-        multipliers=np.zeros((b, 0)), constraint_force=np.zeros((b, n, 2)), phi=d.fields.value,
-        saturation=sat, velocity_residual=zero, holonomic_residual=zero,
-        projection_iterations=np.zeros(b, dtype=np.int64),
+    new = _build(LawState, pos, heading, state.t + p.dt, vel)
+    sp = d.span
+    info = _build(
+        StepInfo, d.h, sp.mu, sp.dim, vel_des, vel, np.zeros((b, n)), np.zeros((b, 0)), np.zeros((b, n, 2)),
+        np.zeros((b, 0)), np.zeros((b, n, 2)), d.fields.value, sat, zero, zero, np.zeros(b, dtype=np.int64),
+    )  # fmt: skip
+    return new, info
+
+
+_FIELD_NAMES: dict[type, tuple[str, ...]] = {}
+
+
+def _build(cls, *values):
+    """``cls(*values)`` for the law's and the env's frozen result dataclasses (no
+    ``__post_init__``), without the generated ``__init__``'s one ``object.__setattr__`` per field:
+    a 15-field StepInfo cost ~4 µs that way, several per env step."""
+    names = _FIELD_NAMES.get(cls)
+    if names is None:
+        names = _FIELD_NAMES[cls] = tuple(f.name for f in dataclasses.fields(cls))
+    obj = object.__new__(cls)
+    obj.__dict__.update(zip(names, values))
+    return obj
+
+
+def _compiled_law(model: FormationModel) -> bool:
+    """Whether ``model``'s constrained law runs by the kernels of :mod:`formation_env.law._constrained`."""
+    # the local scheme has its own per-group path (law.local); the compiled law is the global one
+    return model.params.scheme == "global" and _constrained.enabled() and model._tables is not None
+
+
+def _c(a: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(a, dtype=np.float64)
+
+
+def _project_compiled(model: FormationModel, pos: np.ndarray):
+    """:meth:`FormationModel.project` by the compiled kernel (same results to rounding)."""
+    tab = model._tables
+    p = model.params
+    pos = _c(pos)
+    b = pos.shape[0]
+    out, res, iters = np.empty_like(pos), np.empty(b), np.empty(b, dtype=np.int64)
+    _jit.pick(_constrained.project_kernel, b)(
+        pos, model.mass_coord[None], tab.hk, tab.hi, tab.hp, float(p.projection_tol),
+        int(p.projection_max_iter), 1e-10, _constrained.nchunk(b), tab.wsize, out, res, iters,
+    )  # fmt: skip
+    return PositionProjection(out, res, iters)
+
+
+def _diagnose_compiled(model: FormationModel, fe: FieldEval, geo, pos: np.ndarray) -> Diagnosis:
+    """Steps 2–3 with holonomic constraints by the compiled kernel (``span._span_modes``)."""
+    tab = model._tables
+    b, n = fe.grad.shape
+    k = tab.num_holonomic
+    h, mu, modes = np.empty((b, n)), np.empty((b, n)), np.empty((b, n, n))
+    dim, nu, jac = np.empty(b, dtype=np.int64), np.empty((b, k)), np.empty((b, k, n))
+    gt = fe.grad_t
+    _jit.pick(_constrained.span_kernel, b)(
+        _c(pos), fe.grad, fe.hess, fe.grad if gt is None else gt, gt is not None, *tab.span_args,
+        _constrained.nchunk(b), tab.wsize, h, mu, modes, dim, nu, jac,
+    )  # fmt: skip
+    m = int(dim.max()) if b else 0
+    if m < n:  # padded to the largest tangent dimension of the batch, as the reference
+        mu, modes = np.ascontiguousarray(mu[:, :m]), np.ascontiguousarray(modes[:, :, :m])
+    return _build(Diagnosis, fe, geo, jac, _build(Span, h, mu, modes, dim, nu))
+
+
+_NO_VEL = np.zeros((1, 1, 2))  # placeholder for the kernel's velocity-action argument
+_NO_POS, _NO_HEAD = np.empty((1, 1, 2)), np.empty((1, 1))
+_NO_RES, _NO_ITERS = np.empty(1), np.empty(1, dtype=np.int64)
+
+
+def _compiled_stage(model, d: Diagnosis, pos, heading, lam, vel_override, dt, integrate, wrap):
+    """Steps 4–7 (and with ``integrate`` the Euler move and step 8) by the compiled kernel, for
+    the diagnosis ``d`` at (``pos``, ``heading``). Returns (vel_des, vel, omega, multipliers,
+    constraint force, saturation, vres, field constraint force, new pos, new heading, holonomic
+    residual, projection iterations); the last four only with ``integrate``."""
+    tab = model._tables
+    b, n_rob = pos.shape[:2]
+    sp = d.span
+    fe = d.fields
+    gt = fe.grad_t
+    modes, mu = sp.modes, sp.mu
+    if modes is None:  # no velocity rows and no holonomic ones: the kernel never reads them
+        modes, mu = np.zeros((b, 2 * n_rob, 1)), np.ones((b, 1))
+    vel_des, vel, force, fforce = (np.empty((b, n_rob, 2)) for _ in range(4))
+    omega, sat, used = np.empty((b, n_rob)), np.empty((b, n_rob)), np.empty((b, n_rob))
+    mult, vres = np.empty((b, d.jac.shape[1] + tab.num_velocity)), np.empty(b)
+    if integrate:
+        new_pos, new_heading = np.empty((b, n_rob, 2)), np.empty((b, n_rob))
+        hres, iters = np.empty(b), np.empty(b, dtype=np.int64)
+    else:
+        new_pos, new_heading, hres, iters = _NO_POS, _NO_HEAD, _NO_RES, _NO_ITERS
+    # the diagnosis' arrays are C-contiguous by construction (kernel outputs, numpy results,
+    # merged copies); the state and the actions may come from a caller
+    _jit.pick(_constrained.step_kernel, b)(
+        _c(pos), _c(heading), sp.h, _NO_LAM if lam is None else _c(lam), lam is not None,
+        _NO_VEL if vel_override is None else _c(vel_override), vel_override is not None,
+        modes, mu, sp.dim, d.jac, sp.field_multipliers, fe.grad,
+        fe.grad if gt is None else gt, gt is not None, *tab.stage_args, float(dt), integrate, wrap,
+        _constrained.nchunk(b), tab.wsize, vel_des, vel, omega, mult, force, sat, used, vres, fforce,
+        new_pos, new_heading, hres, iters,
+    )  # fmt: skip
+    return vel_des, vel, omega, mult, force, sat, vres, fforce, new_pos, new_heading, hres, iters
+
+
+def _law_step_compiled(model, state, lam, vel_override, terms, geometry_fn, diagnosis):
+    """:func:`_law_step` for a model whose constraints all have compiled forms (``model._tables``):
+    the same steps by the kernels of :mod:`formation_env.law._constrained` (results equal to
+    rounding; the numpy path stays the reference)."""
+    tab = model._tables
+    b, n_rob = state.pos.shape[:2]
+    p = model.params
+    pos, heading, t = state.pos, state.heading, state.t
+    if p.integrator == "euler":
+        dt = p.dt / p.substeps
+        first = d0 = vres = None
+        for s in range(p.substeps):
+            d = diagnosis if s == 0 and diagnosis is not None else _diagnose(model, terms, pos, t, geometry_fn)
+            o = _compiled_stage(model, d, pos, heading, lam, vel_override, dt, True, p.substeps == 1)
+            if first is None:
+                first, d0 = o, d
+            vres = o[6] if vres is None else np.maximum(vres, o[6])
+            pos, heading, t = o[8], o[9], t + dt
+        if p.substeps == 1:
+            vel_applied = first[1]
+        else:
+            vel_applied = (pos - state.pos) / p.dt
+            heading = (heading + np.pi) % (2 * np.pi) - np.pi
+        hres, iters = o[10], o[11]
+    else:
+        dt = p.dt
+        stages = []
+        for frac in (0.0, 0.5, 0.5, 1.0):
+            if not stages:
+                d = diagnosis if diagnosis is not None else _diagnose(model, terms, pos, t, geometry_fn)
+                ps = pos
+            else:
+                ps = pos + frac * dt * stages[-1][0][1]
+                d = _diagnose(model, terms, ps, t + frac * dt, geometry_fn)
+            stages.append((_compiled_stage(model, d, ps, heading, lam, vel_override, dt, False, False), d))
+        (first, d0), (k2, _), (k3, _), (k4, _) = stages
+        vel_avg = (first[1] + 2 * k2[1] + 2 * k3[1] + k4[1]) / 6.0
+        sp = d0.span
+        fe = d0.fields
+        q = fe.grad / p.tau if fe.grad_t is None else fe.grad / p.tau + fe.grad_t
+        modes, mu = sp.modes, sp.mu
+        if modes is None:
+            modes, mu = np.zeros((b, 2 * n_rob, 1)), np.ones((b, 1))
+        vel_applied, vres = np.empty((b, n_rob, 2)), np.empty(b)
+        _jit.pick(_constrained.reproject_kernel, b)(
+            _c(pos), _c(heading), _c(vel_avg), _c(modes), _c(mu), sp.dim, _c(d0.jac), q, first[2],
+            model.mass_coord[None], float(p.mu_floor), tab.vk, tab.vi, tab.sr, tab.vkind, tab.vpar,
+            tab.groups, tab.num_groups, tab.singletons, _constrained.nchunk(b), tab.wsize, vel_applied, vres,
+        )  # fmt: skip
+        proj = model.project(pos + dt * vel_applied)
+        pos, t = proj.pos, t + dt
+        hres, iters = proj.residual, proj.iterations
+        heading = (heading + np.pi) % (2 * np.pi) - np.pi
+    new = _build(LawState, pos, heading, t, vel_applied)
+    sp = d0.span
+    info = _build(
+        StepInfo, d0.h, sp.mu, sp.dim, first[0], vel_applied, first[2], sp.field_multipliers, first[7],
+        first[3], first[4], d0.fields.value, first[5], vres, hres, iters,
     )  # fmt: skip
     return new, info
 
@@ -769,6 +942,8 @@ def _reproject(model, st: _Stage, vel_avg, pos, heading):
 def _law_step(model, state, lam, vel_override, terms, geometry_fn, diagnosis):
     if _jit.enabled() and model.free_team:
         return _law_step_free(model, state, lam, vel_override, terms, geometry_fn, diagnosis)
+    if _compiled_law(model):
+        return _law_step_compiled(model, state, lam, vel_override, terms, geometry_fn, diagnosis)
     b, n_rob = state.pos.shape[:2]
     p = model.params
     pos, heading, t = state.pos, state.heading, state.t
