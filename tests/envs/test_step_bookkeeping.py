@@ -121,7 +121,7 @@ def test_parallel_env_infos_keep_their_keys_and_order():
     keys = list(next(iter(infos.values())))
     assert keys == [
         "reward_progress", "reward_formation", "reward_collision", "reward_residual", "reward_energy",
-        "reward_success", "holonomic_residual", "velocity_residual", "clearance", "collisions",
+        "reward_success", "holonomic_residual", "velocity_residual", "clearance", "collisions", "crushed",
         "saturation", "formation_error", "success",
     ]  # fmt: skip
     assert all(list(i) == keys for i in infos.values())
