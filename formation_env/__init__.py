@@ -85,6 +85,7 @@ def warmup(
     else:
         configs = [load_config(name) for name in list_scenarios()]
         configs.append(load_config("corridor", {"observation.lidar.rays": 4}))  # the lidar kernels
+        configs.append(load_config("swarm", {"robots.count": 40}))  # large teams' neighbour grid
     from formation_env import _jit
 
     if processes is None:
