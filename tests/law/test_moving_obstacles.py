@@ -104,3 +104,16 @@ def test_diagnosis_carries_the_feed_forward_into_h():
     geo = lambda pos, t: _disc_geometry(pos, t, np.array([-1.0, 0.0]), np.array([1.0, 0.0]), 0.4)  # noqa: E731
     d = diagnose(model, state, geometry_fn=geo)
     assert d.fields.grad_t is not None and d.h[0, 0, 0] > 0.0  # pushed along the disc's motion
+
+
+def test_moving_goal_pure_law_gets_out_of_the_way_of_its_moving_obstacles():
+    """Issue 11's scenario-level regression: with the obstacles' velocities in the law (FIRAS
+    feed-forward ∂g/∂t, DESIGN §4 step 3) and pushes in the world, the pure law on moving_goal
+    collided in every one of 100 seeded episodes (1.00); now at most 10% may (100 seeds in
+    docs/results.md). 16 seeds here, the results' first."""
+    from formation_env.agents.evaluate import evaluate
+
+    res = evaluate("moving_goal", "pure", episodes=16, seed=0)
+    rate = np.mean([r.collided for r in res])
+    assert rate <= 0.10, f"pure law on moving_goal collided in {rate:.0%} of 16 episodes"
+    assert np.mean([r.success for r in res]) >= 0.9
