@@ -74,6 +74,7 @@ obstacles:
   - 8.5
   - 1.0
   radius: 0.3
+layout: null
 goal:
   type: point
   point:
@@ -104,6 +105,7 @@ law:
   tau: 0.5
   mu_floor: 0.05
   v_max: 1.0
+  scheme: global
 control:
   mode: shaping
   sigma_max: 2.0
@@ -133,6 +135,7 @@ episode:
   max_cycles: 500
   terminate_on_success: true
   terminate_on_collision: false
+  terminate_on_crush: false
   formation_tolerance: 0.3
 render:
   fps: 20
@@ -141,8 +144,10 @@ render:
   - -4.0
   - 14.0
   - 4.0
+  camera: follow
   size:
   - 768
   - 384
 world:
   skin: 1.0e-05
+  robot_contact: slide

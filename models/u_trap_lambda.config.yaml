@@ -66,6 +66,7 @@ obstacles:
   - 4.0
   - -1.6
   thickness: 0.15
+layout: null
 goal:
   type: point
   point:
@@ -96,6 +97,7 @@ law:
   tau: 0.5
   mu_floor: 0.05
   v_max: 1.0
+  scheme: global
 control:
   mode: lambda
   sigma_max: 2.0
@@ -125,6 +127,7 @@ episode:
   max_cycles: 400
   terminate_on_success: true
   terminate_on_collision: false
+  terminate_on_crush: false
   formation_tolerance: 0.4
 render:
   fps: 20
@@ -133,8 +136,10 @@ render:
   - -4.0
   - 8.5
   - 4.0
+  camera: follow
   size:
   - 640
   - 512
 world:
   skin: 1.0e-05
+  robot_contact: slide

@@ -62,6 +62,7 @@ obstacles:
   - 0.4
   - 3.0
   angle: 0.0
+layout: null
 goal:
   type: point
   point:
@@ -89,6 +90,7 @@ law:
   tau: 0.5
   mu_floor: 0.05
   v_max: 1.0
+  scheme: global
 control:
   mode: shaping
   sigma_max: 2.0
@@ -118,6 +120,7 @@ episode:
   max_cycles: 500
   terminate_on_success: true
   terminate_on_collision: false
+  terminate_on_crush: false
   formation_tolerance: 0.3
 render:
   fps: 20
@@ -126,8 +129,10 @@ render:
   - -4.0
   - 10.5
   - 4.0
+  camera: follow
   size:
   - 768
   - 512
 world:
   skin: 1.0e-05
+  robot_contact: slide

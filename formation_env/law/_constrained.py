@@ -36,12 +36,12 @@ from formation_env import _jit
 from formation_env._jit import inline, kernel, prange
 from formation_env.law._kernels import _sym_eig_t
 
-#: Whether the constrained law runs compiled (with ``formation_env._jit.enabled()``). Off by
-#: default for now: the kernels equal the numpy path to rounding, but closed-loop rollouts amplify
-#: rounding, and one shipped model's recorded evaluation (``unicycle_line_lambda``, 500 steps)
-#: moves by 1.7% in its return when the constrained law is compiled (outcome and length equal).
-#: ``FORMATION_ENV_CONSTRAINED_JIT=1`` (or :func:`set_enabled`) switches the kernels on.
-_enabled = os.environ.get("FORMATION_ENV_CONSTRAINED_JIT", "0") not in ("", "0")
+#: Whether the constrained law runs compiled (with ``formation_env._jit.enabled()``). On by
+#: default: the kernels equal the numpy path to rounding (``tests/law/test_constrained_kernels.py``);
+#: closed-loop rollouts amplify rounding, so recorded evaluations were regenerated with it on.
+#: ``FORMATION_ENV_CONSTRAINED_JIT=0`` (or :func:`set_enabled`) keeps the numpy constrained law
+#: while the rest stays compiled.
+_enabled = os.environ.get("FORMATION_ENV_CONSTRAINED_JIT", "1") not in ("", "0")
 
 
 def enabled() -> bool:

@@ -44,12 +44,6 @@ def test_eval_reproduces_committed_rows(model):
         assert math.isclose(r.episode_return, float(row["episode_return"]), rel_tol=tol, abs_tol=tol)
 
 
-#: shipped models that the committed results show doing worse than the pure law; issue 14
-#: retrains them with the start-from-the-law recipes once the law and contact issues land
-#: (strict: a retrained model that passes turns this into a failure, to remove it from here)
-BELOW_THE_LAW = {"unicycle_line_lambda", "corridor_shaping"}
-
-
 def _rates(path: Path) -> tuple[float, float]:
     rows = list(csv.DictReader(path.open()))
     return (
@@ -58,19 +52,7 @@ def _rates(path: Path) -> tuple[float, float]:
     )
 
 
-@pytest.mark.parametrize(
-    "model",
-    [
-        pytest.param(
-            m,
-            marks=pytest.mark.xfail(strict=True, reason="trained before issue 14; retrained at its final training"),
-        )
-        if m.stem in BELOW_THE_LAW
-        else m
-        for m in MODELS
-    ],
-    ids=[p.stem for p in MODELS],
-)
+@pytest.mark.parametrize("model", MODELS, ids=[p.stem for p in MODELS])
 def test_shipped_models_do_no_worse_than_the_pure_law(model):
     """On the committed 100 held-out episodes: success at least the pure law's, collisions at most
     the pure law's + 0.05 (issue 14's bar for every shipped model)."""
