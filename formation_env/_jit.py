@@ -44,8 +44,9 @@ PARALLEL_MIN_ROWS = 64
 
 #: what the first compilation of a process prints (to stderr, once)
 COMPILE_MESSAGE = (
-    "formation_env: compiling numba kernels on first use (about 1-2 minutes for all of them on "
-    "a 2-core machine, less for one scenario); the code is cached on disk, so this happens once. "
+    "formation_env: compiling numba kernels on first use (about 4 minutes for all of them on "
+    "a 2-core machine, under a minute for one scenario); the code is cached on disk, so this "
+    "happens once. "
     "Set FORMATION_ENV_QUIET=1 to hide this line."
 )
 
