@@ -16,6 +16,7 @@ from formation_env.agents.evaluate import evaluate
 from formation_env.agents.train import load_recipe
 
 from formation_env import _jit, load_config
+from formation_env.law import _constrained
 
 ROOT = Path(__file__).resolve().parents[2]
 MODELS = sorted((ROOT / "models").glob("*.zip"))
@@ -40,7 +41,10 @@ def test_eval_reproduces_committed_rows(model):
         assert r.seed == int(row["seed"])
         assert r.success == (row["success"] == "True")
         assert r.steps == int(row["steps"])
-        tol = 1e-6 if _jit.enabled() else 5e-2
+        # the rows were recorded with every kernel on (the default); the numpy reference (or the
+        # numpy constrained law, FORMATION_ENV_CONSTRAINED_JIT=0) differs by rounding, which a
+        # closed loop amplifies: same outcome and length, the return within 5%
+        tol = 1e-6 if _jit.enabled() and _constrained.enabled() else 5e-2
         assert math.isclose(r.episode_return, float(row["episode_return"]), rel_tol=tol, abs_tol=tol)
 
 
