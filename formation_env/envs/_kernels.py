@@ -179,22 +179,45 @@ def _slog(x):
 
 
 @inline
+def _obs_own(b, i, pos, goal, slots, shift, vel, heading, ferr, row):
+    """Columns 0–9 of robot i's observation (DESIGN §6): its offset from its slot and from the
+    goal, its velocity, its heading's cos and sin, the team's formation error."""
+    row[0] = pos[b, i, 0] - (goal[b, 0] + slots[i, 0] + shift[b, i, 0])
+    row[1] = pos[b, i, 1] - (goal[b, 1] + slots[i, 1] + shift[b, i, 1])
+    row[2] = pos[b, i, 0] - goal[b, 0]
+    row[3] = pos[b, i, 1] - goal[b, 1]
+    row[4] = vel[b, i, 0]
+    row[5] = vel[b, i, 1]
+    row[6] = np.cos(heading[b, i])
+    row[7] = np.sin(heading[b, i])
+    row[8] = ferr[b, i, 0]
+    row[9] = ferr[b, i, 1]
+
+
+@inline
+def _obs_rest(b, i, col, lidar, nrays, h, curv, mu_min, spectrum, clip, row, out):
+    """The columns after the neighbours (lidar from ``col``, then the spectrum), and the clipped
+    row written to ``out[b, i]``."""
+    for r in range(nrays):
+        row[col + r] = lidar[b, i, r]
+    col += nrays
+    if spectrum:
+        row[col] = h[b, i, 0]
+        row[col + 1] = h[b, i, 1]
+        row[col + 2] = _slog(curv[b, i, 0])
+        row[col + 3] = _slog(curv[b, i, 1])
+        row[col + 4] = _slog(mu_min[b])
+    for c in range(out.shape[2]):
+        out[b, i, c] = min(max(row[c], -clip), clip)
+
+
+@inline
 def _observe_row(b, pos, goal, slots, shift, vel, heading, ferr, k, nearest, lidar, nrays, h, curv,
                  mu_min, spectrum, clip, out, row, rel, dist, order):
     """One row of :func:`_observe` (``row``, ``rel``, ``dist``, ``order``: scratch)."""
     n = pos.shape[1]
-    dim = out.shape[2]
     for i in range(n):
-        row[0] = pos[b, i, 0] - (goal[b, 0] + slots[i, 0] + shift[b, i, 0])
-        row[1] = pos[b, i, 1] - (goal[b, 1] + slots[i, 1] + shift[b, i, 1])
-        row[2] = pos[b, i, 0] - goal[b, 0]
-        row[3] = pos[b, i, 1] - goal[b, 1]
-        row[4] = vel[b, i, 0]
-        row[5] = vel[b, i, 1]
-        row[6] = np.cos(heading[b, i])
-        row[7] = np.sin(heading[b, i])
-        row[8] = ferr[b, i, 0]
-        row[9] = ferr[b, i, 1]
+        _obs_own(b, i, pos, goal, slots, shift, vel, heading, ferr, row)
         col = 10
         if k > 0:
             m = 0
@@ -217,17 +240,7 @@ def _observe_row(b, pos, goal, slots, shift, vel, heading, ferr, k, nearest, lid
                 row[col + 2 * a] = rel[order[a], 0]
                 row[col + 2 * a + 1] = rel[order[a], 1]
             col += 2 * k
-        for r in range(nrays):
-            row[col + r] = lidar[b, i, r]
-        col += nrays
-        if spectrum:
-            row[col] = h[b, i, 0]
-            row[col + 1] = h[b, i, 1]
-            row[col + 2] = _slog(curv[b, i, 0])
-            row[col + 3] = _slog(curv[b, i, 1])
-            row[col + 4] = _slog(mu_min[b])
-        for c in range(dim):
-            out[b, i, c] = min(max(row[c], -clip), clip)
+        _obs_rest(b, i, col, lidar, nrays, h, curv, mu_min, spectrum, clip, row, out)
 
 
 def _observe(

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from formation_env._jit import kernel, prange
-from formation_env.envs._kernels import _slog
+from formation_env.envs._kernels import _obs_own, _obs_rest
 
 
 def _observe_nbr(
@@ -23,33 +23,14 @@ def _observe_nbr(
     for b in prange(nb):
         row = np.empty(dim)
         for i in range(n):
-            row[0] = pos[b, i, 0] - (goal[b, 0] + slots[i, 0] + shift[b, i, 0])
-            row[1] = pos[b, i, 1] - (goal[b, 1] + slots[i, 1] + shift[b, i, 1])
-            row[2] = pos[b, i, 0] - goal[b, 0]
-            row[3] = pos[b, i, 1] - goal[b, 1]
-            row[4] = vel[b, i, 0]
-            row[5] = vel[b, i, 1]
-            row[6] = np.cos(heading[b, i])
-            row[7] = np.sin(heading[b, i])
-            row[8] = ferr[b, i, 0]
-            row[9] = ferr[b, i, 1]
+            _obs_own(b, i, pos, goal, slots, shift, vel, heading, ferr, row)
             col = 10
             for a in range(k):
                 j = nbr[b, i, a]
                 row[col + 2 * a] = pos[b, j, 0] - pos[b, i, 0]
                 row[col + 2 * a + 1] = pos[b, j, 1] - pos[b, i, 1]
             col += 2 * k
-            for r in range(nrays):
-                row[col + r] = lidar[b, i, r]
-            col += nrays
-            if spectrum:
-                row[col] = h[b, i, 0]
-                row[col + 1] = h[b, i, 1]
-                row[col + 2] = _slog(curv[b, i, 0])
-                row[col + 3] = _slog(curv[b, i, 1])
-                row[col + 4] = _slog(mu_min[b])
-            for c in range(dim):
-                out[b, i, c] = min(max(row[c], -clip), clip)
+            _obs_rest(b, i, col, lidar, nrays, h, curv, mu_min, spectrum, clip, row, out)
 
 
 observe_nbr_kernel = kernel(_observe_nbr)
