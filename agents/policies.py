@@ -401,6 +401,13 @@ class SB3Policy(Policy):
     def bind(self, core: FormationCore) -> Policy:
         super().bind(core)
         want = self.model.observation_space.shape
+        #: a centralised-critic model (formation_env.agents.critic) acts on the first
+        #: ``local_obs_dim`` entries: the rest, the critic's, is padded with zeros it never reads
+        local = getattr(self.model.policy, "local_obs_dim", None)
+        self._pad = 0
+        if local is not None and local == core.obs_dim and len(want) == 1:
+            self._pad = int(want[0]) - local
+            want = (local,)
         if want != (core.obs_dim,) or self.model.action_space.shape != (core.action_dim,):
             raise ConfigError(
                 f"policy: model {self.name} expects observations {want} and actions {self.model.action_space.shape}, "
@@ -411,6 +418,8 @@ class SB3Policy(Policy):
         return self
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
+        if getattr(self, "_pad", 0):
+            obs = np.concatenate([obs, np.zeros((obs.shape[0], self._pad), obs.dtype)], axis=1)
         act, _ = self.model.predict(obs, deterministic=self.deterministic)
         return np.asarray(act, np.float32)
 

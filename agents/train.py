@@ -76,6 +76,9 @@ class PPOConfig(BaseModel):
     # tanh-squashed actions (gSDE only): without it the Gaussian mean drifts past the Box bounds,
     # where clipping hides the gradient, and the policy freezes at a saturated action
     squash_output: bool = False
+    # a centralised critic (formation_env.agents.critic): the value function also sees every
+    # robot's observation and the env's global state; the actor still acts on its own
+    central_critic: bool = False
 
 
 class EvalConfig(BaseModel):
@@ -296,8 +299,19 @@ def make_model(recipe: TrainRecipe, venv: Any, *, verbose: int = 0) -> Any:
     from stable_baselines3 import PPO
 
     p = recipe.ppo
+    policy: Any = "MlpPolicy"
+    extra: dict[str, Any] = {}
+    if p.central_critic:
+        from formation_env.agents.critic import CentralCriticObs, CentralCriticPolicy
+
+        inner = venv
+        while not isinstance(inner, CentralCriticObs):
+            inner = getattr(inner, "venv", None)
+            if inner is None:
+                raise ConfigError("ppo.central_critic: the env must be wrapped in CentralCriticObs")
+        policy, extra = CentralCriticPolicy, {"local_obs_dim": inner.local_dim}
     model = PPO(
-        "MlpPolicy",
+        policy,
         venv,
         n_steps=p.n_steps,
         batch_size=p.batch_size,
@@ -315,6 +329,7 @@ def make_model(recipe: TrainRecipe, venv: Any, *, verbose: int = 0) -> Any:
             "net_arch": list(p.net_arch),
             "log_std_init": p.log_std_init,
             "squash_output": p.squash_output,
+            **extra,
         },
         seed=recipe.seed,
         device="cpu",
@@ -356,7 +371,12 @@ def train(
     cfg = evaluation_config(cfg)  # evaluations and the saved config: held-out layouts
     (out / "config.yaml").write_text(yaml.safe_dump(cfg.model_dump(), sort_keys=False))
     (out / "recipe.yaml").write_text(yaml.safe_dump(recipe.model_dump(), sort_keys=False))
-    venv = VecMonitor(make_vec_env(training_config(cfg), recipe.num_envs, seed=recipe.seed))
+    venv = make_vec_env(training_config(cfg), recipe.num_envs, seed=recipe.seed)
+    if recipe.ppo.central_critic:
+        from formation_env.agents.critic import CentralCriticObs
+
+        venv = CentralCriticObs(venv)
+    venv = VecMonitor(venv)
     model = make_model(recipe, venv, verbose=verbose)
     model.set_logger(configure(str(out), ["csv"]))
     eval_path = out / "eval.csv"

@@ -4,7 +4,8 @@ The whole batch runs as one :class:`~formation_env.envs.core.FormationCore` of b
 one law step, one world query per step for all B envs, no per-env Python loop in the law.
 Sub-env ``b * N + i`` is robot i of env b. All robots of an env finish together; a finished
 env is reset automatically and its robots' infos carry ``terminal_observation`` and
-``TimeLimit.truncated`` (SB3's conventions).
+``TimeLimit.truncated`` (SB3's conventions), and ``terminal_state``, the row's global state
+(``parallel_env(...).state()``) at the end, for centralised critics.
 
 Per-step diagnostics (residuals, clearances, collisions, formation errors) are arrays in
 ``last_output`` rather than per-sub-env info dicts.
@@ -208,11 +209,15 @@ class FormationVecEnv(VecEnv):
         # per-step diagnostics stay in arrays (``last_output``): 4·B dicts of floats per step would
         # cost more than the law; SB3 needs only the episode-end keys
         infos: list[dict[str, Any]] = list(itertools.starmap(dict, itertools.repeat((), self.num_envs)))
-        for b in np.flatnonzero(done_rows):
+        finished = np.flatnonzero(done_rows)
+        # the finished rows' global state (PettingZoo's state()) for centralised critics
+        term_state = self.core.global_state(self._state)[finished] if finished.size else None
+        for k, b in enumerate(finished):
             trunc = bool(out.truncated[b] and not out.terminated[b])
             for i in range(n):
                 infos[b * n + i].update(
                     terminal_observation=obs[b, i].copy(),
+                    terminal_state=term_state[k],
                     **{"TimeLimit.truncated": trunc},
                     success=bool(self._state.success[b]),
                     episode_return=float(self._state.episode_return[b]),
