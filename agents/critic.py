@@ -8,7 +8,10 @@ robot's one-hot index. :class:`CentralCriticPolicy` reads only the first ``local
 entries in its actor (its actor features are the observation with the rest zeroed) and the
 whole vector in its critic, so a trained model acts on plain observations:
 :class:`~formation_env.agents.policies.SB3Policy` pads them with zeros, which the actor never
-reads (tested).
+reads (tested). With ``ppo.actor_team`` the actor also reads its teammates' observations and
+its index (a team that shares what its robots see; the formation law itself is centralised:
+J is the team's Hessian); SB3Policy then builds that input from the batch of a team's
+observations.
 
 Centralised training with decentralised execution, as in MAPPO (Yu et al., 2022) with its
 "agent-specific global state".
@@ -27,7 +30,7 @@ from stable_baselines3.common.vec_env import VecEnvWrapper
 
 from formation_env.errors import ConfigError
 
-__all__ = ["CentralCriticObs", "CentralCriticPolicy", "LocalFeatures", "central_dim"]
+__all__ = ["CentralCriticObs", "CentralCriticPolicy", "LocalFeatures", "actor_input", "actor_mask", "central_dim"]
 
 
 def central_dim(obs_dim: int, state_dim: int, num_robots: int) -> int:
@@ -82,16 +85,25 @@ class CentralCriticObs(VecEnvWrapper):
         return out, rewards, dones, infos
 
 
-class LocalFeatures(BaseFeaturesExtractor):
-    """The actor's features: the observation with everything past ``local_obs_dim`` zeroed, so
-    the actor acts on a robot's own observation only (its weights on the zeros get no gradient)."""
+def actor_mask(dim: int, local_obs_dim: int, num_robots: int, team: bool) -> np.ndarray:
+    """(dim,) 1 where the actor reads the augmented observation: the robot's own part, and with
+    ``team`` also the team's observations and the robot's index (never the global state)."""
+    mask = np.zeros(dim, np.float32)
+    mask[:local_obs_dim] = 1.0
+    if team:
+        mask[local_obs_dim : local_obs_dim * (1 + num_robots)] = 1.0
+        mask[dim - num_robots :] = 1.0
+    return mask
 
-    def __init__(self, observation_space: spaces.Box, local_obs_dim: int) -> None:
+
+class LocalFeatures(BaseFeaturesExtractor):
+    """The actor's features: the observation with what the actor does not read zeroed
+    (:func:`actor_mask`; its weights on the zeros get no gradient)."""
+
+    def __init__(self, observation_space: spaces.Box, local_obs_dim: int, num_robots: int = 0, team: bool = False) -> None:
         dim = int(observation_space.shape[0])
         super().__init__(observation_space, dim)
-        mask = torch.zeros(dim)
-        mask[:local_obs_dim] = 1.0
-        self.register_buffer("mask", mask)
+        self.register_buffer("mask", torch.as_tensor(actor_mask(dim, local_obs_dim, num_robots, team)))
 
     def forward(self, observations: torch.Tensor) -> torch.Tensor:
         return observations.flatten(1) * self.mask
@@ -101,16 +113,44 @@ class CentralCriticPolicy(ActorCriticPolicy):
     """SB3 ``ActorCriticPolicy`` whose actor reads the first ``local_obs_dim`` observation
     entries (:class:`LocalFeatures`) and whose critic reads all of them."""
 
-    def __init__(self, *args: Any, local_obs_dim: int, **kwargs: Any) -> None:
+    def __init__(
+        self, *args: Any, local_obs_dim: int, num_robots: int = 0, actor_team: bool = False, **kwargs: Any
+    ) -> None:
         self.local_obs_dim = int(local_obs_dim)
+        self.num_robots = int(num_robots)
+        #: the actor also reads its teammates' observations (a team that shares them)
+        self.actor_team = bool(actor_team)
+        if self.actor_team and self.num_robots < 1:
+            raise ConfigError("ppo.actor_team: needs num_robots")
         kwargs["share_features_extractor"] = False
         super().__init__(*args, **kwargs)
         # LocalFeatures and the default FlattenExtractor have no parameters: swapping the actor's
         # after the optimizer was built changes nothing it holds
-        self.pi_features_extractor = LocalFeatures(self.observation_space, self.local_obs_dim)
+        self.pi_features_extractor = LocalFeatures(
+            self.observation_space, self.local_obs_dim, self.num_robots, self.actor_team
+        )
         self.features_extractor = self.pi_features_extractor
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
-        data["local_obs_dim"] = self.local_obs_dim
+        data.update(local_obs_dim=self.local_obs_dim, num_robots=self.num_robots, actor_team=self.actor_team)
         return data
+
+
+def actor_input(obs: np.ndarray, local_obs_dim: int, num_robots: int, dim: int) -> np.ndarray:
+    """What a :class:`CentralCriticPolicy` actor with ``actor_team`` reads, built from plain
+    observations (M, d) of whole teams in robot order (M = B·N, as the VecEnv and the evaluation
+    lay them out): own, team, zeros for the global state, index."""
+    m, d = obs.shape
+    n = num_robots
+    if d != local_obs_dim or m % n:
+        raise ConfigError(
+            f"policy: a team-observing model needs whole teams of {n} robots of ({local_obs_dim},) "
+            f"observations, got {obs.shape}"
+        )
+    b = m // n
+    own = obs.reshape(b, n, d)
+    team = np.broadcast_to(own.reshape(b, 1, n * d), (b, n, n * d))
+    state = np.zeros((b, n, dim - d * (1 + n) - n), obs.dtype)
+    idx = np.broadcast_to(np.eye(n, dtype=obs.dtype)[None], (b, n, n))
+    return np.concatenate([own, team, state, idx], axis=-1).reshape(m, dim)

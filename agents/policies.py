@@ -418,7 +418,12 @@ class SB3Policy(Policy):
         return self
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
-        if getattr(self, "_pad", 0):
+        if getattr(self.model.policy, "actor_team", False) and self._pad:
+            from formation_env.agents.critic import actor_input
+
+            pol = self.model.policy
+            obs = actor_input(obs, pol.local_obs_dim, pol.num_robots, obs.shape[1] + self._pad)
+        elif getattr(self, "_pad", 0):
             obs = np.concatenate([obs, np.zeros((obs.shape[0], self._pad), obs.dtype)], axis=1)
         act, _ = self.model.predict(obs, deterministic=self.deterministic)
         return np.asarray(act, np.float32)

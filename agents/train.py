@@ -79,6 +79,8 @@ class PPOConfig(BaseModel):
     # a centralised critic (formation_env.agents.critic): the value function also sees every
     # robot's observation and the env's global state; the actor still acts on its own
     central_critic: bool = False
+    # with central_critic: the actor also reads its teammates' observations and its index
+    actor_team: bool = False
 
 
 class EvalConfig(BaseModel):
@@ -114,6 +116,12 @@ class TrainRecipe(BaseModel):
                 "must be a plain folder name for runs/<name> (not empty, '.' or '..', no '/' or '\\')"
             )
         return v
+
+    @model_validator(mode="after")
+    def _team_needs_central(self) -> TrainRecipe:
+        if self.ppo.actor_team and not self.ppo.central_critic:
+            raise ValueError("ppo.actor_team: needs ppo.central_critic: true")
+        return self
 
     @model_validator(mode="after")
     def _squash_needs_sde(self) -> TrainRecipe:
@@ -309,7 +317,8 @@ def make_model(recipe: TrainRecipe, venv: Any, *, verbose: int = 0) -> Any:
             inner = getattr(inner, "venv", None)
             if inner is None:
                 raise ConfigError("ppo.central_critic: the env must be wrapped in CentralCriticObs")
-        policy, extra = CentralCriticPolicy, {"local_obs_dim": inner.local_dim}
+        extra = {"local_obs_dim": inner.local_dim, "num_robots": inner.n, "actor_team": p.actor_team}
+        policy = CentralCriticPolicy
     model = PPO(
         policy,
         venv,

@@ -10,6 +10,7 @@ from formation_env.agents.policies import SB3Policy
 from formation_env.agents.train import load_recipe, make_model, train
 
 from formation_env import load_config, make_vec_env
+from formation_env.errors import ConfigError
 
 PPO = {"n_steps": 16, "batch_size": 32, "use_sde": True, "squash_output": True, "central_critic": True}
 
@@ -103,3 +104,36 @@ def test_trained_central_model_evaluates_on_plain_observations(tmp_path):
     pad = np.random.default_rng(0).normal(size=(obs.shape[0], policy._pad)).astype(np.float32)
     full = np.concatenate([obs, pad], axis=1)
     np.testing.assert_array_equal(policy(obs), policy.model.predict(full, deterministic=True)[0])
+
+
+def test_team_actor_reads_teammates_but_not_the_global_state(tmp_path):
+    recipe = load_recipe(
+        {"name": "t", "scenario": "u_trap", "num_envs": 2, "ppo": {**PPO, "actor_team": True}}
+    )
+    cfg = load_config("u_trap", recipe.scenario_overrides())
+    venv = CentralCriticObs(make_vec_env(cfg, 2, seed=0))
+    model = make_model(recipe, venv)
+    obs = venv.reset()
+    assert np.all(model.predict(obs, deterministic=True)[0] == 0.0)  # starts as the law
+    model.learn(64)
+    d, n, s = venv.local_dim, venv.n, venv.state_dim
+    rng = np.random.default_rng(2)
+    state_changed = obs.copy()
+    state_changed[:, d + n * d : d + n * d + s] = rng.normal(size=(obs.shape[0], s))
+    mate_changed = obs.copy()
+    mate_changed[:, d : d + n * d] += rng.normal(size=(obs.shape[0], n * d)).astype(np.float32)
+    a = model.predict(obs, deterministic=True)[0]
+    np.testing.assert_array_equal(a, model.predict(state_changed, deterministic=True)[0])
+    assert not np.array_equal(a, model.predict(mate_changed, deterministic=True)[0])
+    # SB3Policy rebuilds the actor's input from a batch of whole teams' plain observations
+    model.save(str(tmp_path / "m.zip"))
+    policy = SB3Policy(tmp_path / "m.zip").bind(venv.venv.core)
+    plain = obs.reshape(-1, n, obs.shape[1])[:, :, :d].reshape(-1, d)
+    np.testing.assert_array_equal(policy(plain), a)
+    with pytest.raises(ConfigError, match="whole teams"):
+        policy(plain[:-1])
+
+
+def test_actor_team_needs_the_central_critic():
+    with pytest.raises(ConfigError, match="actor_team"):
+        load_recipe({"name": "t", "scenario": "u_trap", "ppo": {"actor_team": True}})
