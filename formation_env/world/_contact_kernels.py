@@ -18,7 +18,7 @@ import numpy as np
 
 from formation_env._jit import inline as _jit_inline
 from formation_env._jit import kernel, prange
-from formation_env.world._kernels import INF, _distance, _query, _toi, inline
+from formation_env.world._kernels import INF, _distance, _query, _toi, inline, resolve_start_kernel
 
 APPROACH_TOL = 1e-9  # = contacts.APPROACH_TOL
 SLIDE_MIN = 1e-9  # = contacts.SLIDE_MIN
@@ -633,3 +633,35 @@ def _can_slide(o, e1, s1, slid, free, slide, fallback, count, b, r, t, nx, ny):
 
 
 contact_events_kernel = kernel(_contact_events)
+
+
+# ----------------------------------------------------------------------------- one launch for the common step
+
+
+# the serial builds of the two kernels it fuses (numba compiles calls to them into the fused one)
+_resolve_start_serial = resolve_start_kernel[0]
+_quick_count_serial = quick_count_kernel[0]
+
+
+def _resolve_quick(pint, pflt, geo, pmov, old, new, disp0, disp1, moving, rr, skin, zone, solid, counts):
+    """Rule 1 of ``World.resolve`` (``_kernels.resolve_start_kernel``) and, when nobody stopped or
+    starts inside an obstacle, ``contacts.rows_that_may_meet`` (``quick_count_kernel``, into
+    ``counts``) in one launch, for batches small enough to run serially (a single env: the
+    Python and launch overhead of two kernels is most of its collision step). Returns c0,
+    radius, alpha, part and whether nobody stopped (``counts`` is filled only then, with
+    ``solid``)."""
+    c0, radius, alpha, part, _, _ = _resolve_start_serial(
+        pint, pflt, geo, pmov, old, new, disp0, disp1, moving, rr, skin, zone
+    )
+    nb, n = old.shape[0], old.shape[1]
+    free_run = True
+    for b in range(nb):
+        for i in range(n):
+            if alpha[b, i] < 1.0 or c0[b, i] < 0.0:
+                free_run = False
+    if free_run and solid:
+        _quick_count_serial(old, new, new, rr, skin, counts)
+    return c0, radius, alpha, part, free_run
+
+
+resolve_quick_kernel = kernel(_resolve_quick)

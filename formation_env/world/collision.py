@@ -234,6 +234,9 @@ def sweep(
     return alpha, part
 
 
+_QUICK = True
+
+
 def resolve(
     world: World,
     old_pos: np.ndarray,
@@ -278,17 +281,28 @@ def resolve(
     elif backend == "fast" and _jit.enabled():
         d0, moving = _disp_arg(disp0)
         d1, _ = _disp_arg(disp1)
-        c0, radius, alpha, part, _, _ = _jit.pick(_kernels.resolve_start_kernel, b_)(
+        args = (
             *_kernels.pack(tab), world._part_moves, _contiguous(old), _contiguous(new),
             d0, d1, moving, world.robot_radius, skin, _ZONE,
         )  # fmt: skip
-        if alpha.min() >= 1.0 and c0.min() >= 0.0:
+        if _QUICK and b_ < _jit.PARALLEL_MIN_ROWS:  # serial anyway: rule 1 and the contact broad phase in one launch
+            counts = np.zeros(b_, dtype=np.int64)
+            c0, radius, alpha, part, free_run = _contact_kernels.resolve_quick_kernel[0](*args, solid and n_ > 1, counts)
+            quick_meet = counts > 0 if solid else None
+        else:
+            c0, radius, alpha, part, _, _ = _jit.pick(_kernels.resolve_start_kernel, b_)(*args)
+            free_run = alpha.min() >= 1.0 and c0.min() >= 0.0
+            quick_meet = None
+        if free_run:
             # nobody stopped: paths end at new (rule 2 changes nothing)
-            meet = (
-                contacts.rows_that_may_meet(old, new, new, world.robot_radius, skin)
-                if solid
-                else None
-            )
+            if quick_meet is not None:
+                meet = quick_meet
+            else:
+                meet = (
+                    contacts.rows_that_may_meet(old, new, new, world.robot_radius, skin)
+                    if solid
+                    else None
+                )
             if meet is None or not np.any(meet):
                 # nobody stopped, met or started overlapping: rules 2 to 4 change nothing
                 return Resolution(

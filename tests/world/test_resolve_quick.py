@@ -1,0 +1,35 @@
+"""The fused single-launch collision step for serial batches (``collision._QUICK``: rule 1 and
+the robots' broad phase in one kernel) gives exactly what the two-kernel path gives."""
+
+import numpy as np
+import pytest
+
+import formation_env
+from formation_env.world import collision
+
+
+@pytest.mark.parametrize("scenario", ["paper_circle", "towing_chain", "corridor", "moving_goal", "u_trap"])
+@pytest.mark.parametrize("step", [0.001, 0.05, 0.4])
+def test_quick_path_equals_the_two_kernel_path(scenario, step, monkeypatch):
+    env = formation_env.parallel_env(scenario)
+    env.reset(seed=3)
+    core = env.core
+    law = env.core_state.law
+    rng = np.random.default_rng(7)
+    w = core.world
+    outcomes = set()
+    for _ in range(40):
+        new = law.pos + rng.normal(0.0, step, law.pos.shape)
+        args = (law.pos, new, law.t, law.t + 0.05, core.model.groups, core.model.project)
+        monkeypatch.setattr(collision, "_QUICK", True)
+        a = w.resolve(*args, free=core._free_robots)
+        monkeypatch.setattr(collision, "_QUICK", False)
+        b = w.resolve(*args, free=core._free_robots)
+        for k in a.__dataclass_fields__:
+            x, y = getattr(a, k), getattr(b, k)
+            assert (x is None) == (y is None), k
+            if x is not None:
+                np.testing.assert_array_equal(x, y, err_msg=k)
+        outcomes.add((bool(a.collided.any()), bool(np.any(a.contacts))))
+    if step == 0.4:  # big steps hit obstacles or other robots: the slow branches were taken too
+        assert any(c or r for c, r in outcomes)
