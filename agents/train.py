@@ -63,6 +63,9 @@ class PPOConfig(BaseModel):
     batch_size: Annotated[int, Field(ge=2)] = 1024
     n_epochs: Annotated[int, Field(ge=1)] = 5
     learning_rate: Annotated[float, Field(gt=0)] = 3.0e-4
+    # "linear": the learning rate falls linearly to 0 over the run (SB3's progress_remaining),
+    # which settles the policy instead of leaving it oscillating between evaluations
+    lr_schedule: Literal["constant", "linear"] = "constant"
     gamma: Annotated[float, Field(gt=0, le=1)] = 0.99
     gae_lambda: Annotated[float, Field(gt=0, le=1)] = 0.95
     clip_range: Annotated[float, Field(gt=0)] = 0.2
@@ -296,6 +299,16 @@ def select_checkpoint(
     return best[1]
 
 
+class _Linear:
+    """SB3 schedule: ``rate`` × the fraction of the run still to go (1 at the start, 0 at the end)."""
+
+    def __init__(self, rate: float) -> None:
+        self.rate = rate
+
+    def __call__(self, progress_remaining: float) -> float:
+        return self.rate * progress_remaining
+
+
 def make_model(recipe: TrainRecipe, venv: Any, *, verbose: int = 0) -> Any:
     """The recipe's PPO model on ``venv``, its action head zeroed so that it starts as the law.
 
@@ -325,7 +338,7 @@ def make_model(recipe: TrainRecipe, venv: Any, *, verbose: int = 0) -> Any:
         n_steps=p.n_steps,
         batch_size=p.batch_size,
         n_epochs=p.n_epochs,
-        learning_rate=p.learning_rate,
+        learning_rate=p.learning_rate if p.lr_schedule == "constant" else _Linear(p.learning_rate),
         gamma=p.gamma,
         gae_lambda=p.gae_lambda,
         clip_range=p.clip_range,

@@ -48,3 +48,15 @@ def test_checkpoint_rule_on_a_synthetic_history():
     assert select_checkpoint([(0, 0.2, 0.1), (1, 0.9, 0.4), (2, 0.9, 0.3), (3, 0.5, 0.0)], None) == 2
     with pytest.raises(ValueError):
         select_checkpoint([])
+
+
+def test_linear_learning_rate_falls_to_zero_over_the_run():
+    ppo = {"n_steps": 16, "batch_size": 32, "learning_rate": 1.0e-3, "lr_schedule": "linear"}
+    recipe = load_recipe({"name": "t", "scenario": "u_trap", "num_envs": 2, "ppo": ppo})
+    model = make_model(recipe, make_vec_env(load_config("u_trap", recipe.scenario_overrides()), 2, seed=0))
+    assert model.lr_schedule(1.0) == pytest.approx(1.0e-3)
+    assert model.lr_schedule(0.25) == pytest.approx(2.5e-4)
+    model.learn(96)  # one rollout of 16 steps × 6 robot sub-envs: the last update at progress 0
+    assert model.policy.optimizer.param_groups[0]["lr"] == pytest.approx(0.0, abs=1e-12)
+    with pytest.raises(Exception, match="lr_schedule"):
+        load_recipe({"name": "t", "scenario": "u_trap", "ppo": {"lr_schedule": "cosine"}})
