@@ -67,3 +67,61 @@ def test_span_on_either_side_of_the_crossover_matches_numpy(monkeypatch, n):
     scale = 1 + np.abs(want[0]).max()
     np.testing.assert_allclose(got[0], want[0], rtol=1e-9, atol=1e-9 * scale)
     np.testing.assert_allclose(got[1], want[1], rtol=1e-10, atol=1e-10)
+
+
+def _direction_by_eigh(c, q, floor):
+    w, u = np.linalg.eigh(c)
+    coef = np.einsum("bnm,bn->bm", u, q) / np.maximum(np.abs(w), floor)
+    return w, -np.einsum("bnm,bm->bn", u, coef)
+
+
+@pytest.mark.parametrize("n", [_eig.EIG_CROSSOVER + 2, 100, 200])
+@pytest.mark.parametrize("kind", ["random", "repeated", "singular", "blocks"])
+def test_newton_direction_without_modes_equals_the_eigendecomposition(n, kind):
+    """Tridiagonal reduction + the tridiagonal's eigenpairs + Q on two vectors gives the
+    eigenvalues and −U diag(1/max(|μ|, floor)) Uᵀ q of the full eigendecomposition, also with
+    repeated and zero eigenvalues and for block-diagonal matrices (decoupled robots)."""
+    b = 3
+    if kind == "random":
+        a = RNG.normal(size=(b, n, n))
+        c = a + a.transpose(0, 2, 1)
+    else:
+        q_, _ = np.linalg.qr(RNG.normal(size=(b, n, n)))
+        w = RNG.normal(size=(b, n)) * 3.0
+        if kind == "repeated":
+            w[:, : n // 2] = 1.5
+        elif kind == "singular":
+            w[:, : n // 4] = 0.0
+            w[:, n // 4 : n // 2] = 1e-3  # below the floor
+        if kind == "blocks":  # 2×2 blocks on the diagonal: robots that do not interact
+            q_ = np.zeros((b, n, n))
+            for i in range(0, n, 2):
+                q_[:, i : i + 2, i : i + 2] = np.linalg.qr(RNG.normal(size=(b, 2, 2)))[0]
+        c = np.einsum("bij,bj,bkj->bik", q_, w, q_)
+        c = 0.5 * (c + c.transpose(0, 2, 1))
+    q = RNG.normal(size=(b, n))
+    floor = 0.05
+    mu, h = _eig.newton_direction(c, q, floor)
+    w_ref, h_ref = _direction_by_eigh(c, q, floor)
+    scale = 1 + np.abs(w_ref).max()
+    np.testing.assert_allclose(mu, w_ref, rtol=0, atol=1e-11 * scale)
+    assert np.all(np.diff(mu, axis=1) >= 0)
+    np.testing.assert_allclose(h, h_ref, rtol=0, atol=1e-10 * (1 + np.abs(h_ref).max()))
+
+
+@pytest.mark.skipif(not _jit.enabled(), reason="numba kernels switched off")
+def test_large_free_team_span_uses_no_modes_and_matches_numpy(monkeypatch):
+    n, b = 200, 2
+    a = RNG.normal(size=(b, n, n))
+    h = a + a.transpose(0, 2, 1)
+    g = RNG.normal(size=(b, n))
+    m = RNG.uniform(0.5, 3.0, (b, n // 2))
+    calls = []
+    real = _eig.newton_direction
+    monkeypatch.setattr(_eig, "newton_direction", lambda *x: calls.append(1) or real(*x))
+    got = span_direction(g, h, m, mu_floor=0.05, tau=0.7)
+    assert calls  # the mode-free path ran
+    monkeypatch.setattr(_jit, "_enabled", False)
+    want = span_direction(g, h, m, mu_floor=0.05, tau=0.7)
+    np.testing.assert_allclose(got[0], want[0], rtol=1e-9, atol=1e-9 * (1 + np.abs(want[0]).max()))
+    np.testing.assert_allclose(got[1], want[1], rtol=1e-10, atol=1e-10)
