@@ -44,6 +44,14 @@ def _span_lapack(grad, hess, mc):
     return _weighted(grad / 0.5, modes, np.maximum(np.abs(mu), 0.05))
 
 
+def _span_no_modes(grad, hess, mc):
+    """What the span uses above the crossover when it needs no modes (free teams): dsytrd +
+    dstevd + Q on two vectors (``_eig.newton_direction``)."""
+    from formation_env.law.span import _span_compiled
+
+    return _span_compiled(grad, hess, mc, 0.05, 0.5, None, False)[0]
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--sizes", type=int, nargs="+", default=[6, 12, 20, 30, 40, 60, 80, 100, 140, 200, 400])
@@ -73,13 +81,21 @@ def main(argv: list[str] | None = None) -> int:
         t_lap = median_time(lambda a=a: _eig.lapack_eigh(a), repeats=repeats, min_time=min_time)
         s_own = median_time(lambda g=g, a=a, m=mc: _span_kernel(g, a, m), repeats=repeats, min_time=min_time)
         s_lap = median_time(lambda g=g, a=a, m=mc: _span_lapack(g, a, m), repeats=repeats, min_time=min_time)
+        s_tri = (
+            median_time(lambda g=g, a=a, m=mc: _span_no_modes(g, a, m), repeats=repeats, min_time=min_time)
+            if _eig.use_lapack(n)
+            else None
+        )
         if not lapack_won and s_lap < s_own:
             lapack_won = True
         if not lapack_won:
             crossover = n
         rows.append([n, f"{t_own * 1e6:,.1f}", f"{t_lap * 1e6:,.1f}", f"{t_own / t_lap:.2f}",
-                     f"{s_own * 1e6:,.1f}", f"{s_lap * 1e6:,.1f}", f"{s_own / s_lap:.2f}"])
-    print_table(["n", "tred2/tql2 µs", "LAPACK eigh µs", "ratio", "span (compiled) µs", "span (LAPACK) µs", "ratio"], rows)
+                     f"{s_own * 1e6:,.1f}", f"{s_lap * 1e6:,.1f}", f"{s_own / s_lap:.2f}",
+                     "–" if s_tri is None else f"{s_tri * 1e6:,.1f}",
+                     "–" if s_tri is None else f"{s_tri / s_lap:.2f}"])
+    print_table(["n", "tred2/tql2 µs", "LAPACK eigh µs", "ratio", "span (compiled) µs", "span (LAPACK) µs", "ratio",
+                 "span without modes µs (dsytrd + dstevd)", "vs span (LAPACK)"], rows)
     print(f"\ncrossover (the compiled span is faster up to n = {crossover}; "
           f"formation_env.law._eig.EIG_CROSSOVER = {_eig.EIG_CROSSOVER})")
     return 0

@@ -110,10 +110,13 @@ def _span_compiled(grad, hess, mc, mu_floor, tau, grad_t, want_modes=False):
     if _eig.use_lapack(n) and not want_modes:
         # the direction alone, without the modes (formation_env.law._eig.newton_direction); the
         # lower triangle of the scaled J is what LAPACK reads, so no symmetrisation is needed
-        s = 1.0 / np.sqrt(np.broadcast_to(mc, (b, n)))
-        c = s[:, :, None] * hess * s[:, None, :]
         q = grad / tau if grad_t is None else grad / tau + grad_t
-        mu, h = _eig.newton_direction(c, s * q, mu_floor)
+        mcb = np.broadcast_to(mc, (b, n))
+        if np.all(mcb == 1.0):  # unit masses (the common case): M^(−½) J M^(−½) = J
+            mu, h = _eig.newton_direction(hess, q, mu_floor)
+            return h, mu, None
+        s = 1.0 / np.sqrt(mcb)
+        mu, h = _eig.newton_direction(s[:, :, None] * hess * s[:, None, :], s * q, mu_floor)
         return s * h, mu, None
     if _eig.use_lapack(n):
         mu, modes = _free_modes(hess, np.broadcast_to(mc, (b, n)), _eig.lapack_eigh)

@@ -110,12 +110,13 @@ def test_newton_direction_without_modes_equals_the_eigendecomposition(n, kind):
 
 
 @pytest.mark.skipif(not _jit.enabled(), reason="numba kernels switched off")
-def test_large_free_team_span_uses_no_modes_and_matches_numpy(monkeypatch):
+@pytest.mark.parametrize("unit_mass", [False, True])
+def test_large_free_team_span_uses_no_modes_and_matches_numpy(monkeypatch, unit_mass):
     n, b = 200, 2
     a = RNG.normal(size=(b, n, n))
     h = a + a.transpose(0, 2, 1)
     g = RNG.normal(size=(b, n))
-    m = RNG.uniform(0.5, 3.0, (b, n // 2))
+    m = np.ones((b, n // 2)) if unit_mass else RNG.uniform(0.5, 3.0, (b, n // 2))
     calls = []
     real = _eig.newton_direction
     monkeypatch.setattr(_eig, "newton_direction", lambda *x: calls.append(1) or real(*x))
