@@ -234,6 +234,8 @@ def sweep(
     return alpha, part
 
 
+#: serial batches (a single env) run rule 1 and the robots' broad phase in one launch
+#: (``_contact_kernels.resolve_quick_kernel``); tests switch it off to compare with the two-kernel path
 _QUICK = True
 
 
