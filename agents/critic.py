@@ -30,7 +30,15 @@ from stable_baselines3.common.vec_env import VecEnvWrapper
 
 from formation_env.errors import ConfigError
 
-__all__ = ["CentralCriticObs", "CentralCriticPolicy", "LocalFeatures", "actor_input", "actor_mask", "central_dim"]
+__all__ = [
+    "CentralCriticObs",
+    "CentralCriticPolicy",
+    "LocalFeatures",
+    "actor_input",
+    "actor_mask",
+    "augment",
+    "central_dim",
+]
 
 
 def central_dim(obs_dim: int, state_dim: int, num_robots: int) -> int:
@@ -54,35 +62,38 @@ class CentralCriticObs(VecEnvWrapper):
         dim = central_dim(self.local_dim, self.state_dim, self.n)
         c = np.float32(venv.config.observation.clip)
         super().__init__(venv, observation_space=spaces.Box(-c, c, (dim,), np.float32))
-        self._eye = np.eye(self.n, dtype=np.float32)
-
-    def _augment(self, obs: np.ndarray, state: np.ndarray) -> np.ndarray:
-        """(B·N, d) observations and (B, S) global states -> (B·N, D)."""
-        b, n, d = state.shape[0], self.n, self.local_dim
-        own = obs.reshape(b, n, d)
-        team = np.broadcast_to(own.reshape(b, 1, n * d), (b, n, n * d))
-        st = np.broadcast_to(state[:, None, :], (b, n, state.shape[1]))
-        idx = np.broadcast_to(self._eye[None], (b, n, n))
-        return np.concatenate([own, team, st, idx], axis=-1).reshape(b * n, -1).astype(np.float32)
 
     def _state(self) -> np.ndarray:
-        return self.venv.core.global_state(self.venv._state)
+        return self.venv.core.global_state(self.venv.core_state)
 
     def reset(self) -> np.ndarray:
         obs = self.venv.reset()
-        return self._augment(obs, self._state())
+        return augment(obs, self._state(), self.n)
 
     def step_wait(self):
         obs, rewards, dones, infos = self.venv.step_wait()
-        out = self._augment(obs, self._state())
+        out = augment(obs, self._state(), self.n)
         n = self.n
         for b in np.flatnonzero(dones[::n]):
             rows = infos[b * n : (b + 1) * n]
             term = np.stack([inf["terminal_observation"] for inf in rows])
-            aug = self._augment(term, rows[0]["terminal_state"][None])
+            aug = augment(term, rows[0]["terminal_state"][None], n)
             for i, inf in enumerate(rows):
                 inf["terminal_observation"] = aug[i]
         return out, rewards, dones, infos
+
+
+def augment(obs: np.ndarray, state: np.ndarray, num_robots: int) -> np.ndarray:
+    """(B·N, d) observations of whole teams in robot order and (B, S) global states ->
+    (B·N, D) rows of own observation, the team's, the global state and the robot's index."""
+    n = num_robots
+    m, d = obs.shape
+    b = m // n
+    own = obs.reshape(b, n, d)
+    team = np.broadcast_to(own.reshape(b, 1, n * d), (b, n, n * d))
+    st = np.broadcast_to(state[:, None, :], (b, n, state.shape[1]))
+    idx = np.broadcast_to(np.eye(n, dtype=np.float32)[None], (b, n, n))
+    return np.concatenate([own, team, st, idx], axis=-1).reshape(m, -1).astype(np.float32)
 
 
 def actor_mask(dim: int, local_obs_dim: int, num_robots: int, team: bool) -> np.ndarray:
@@ -148,9 +159,4 @@ def actor_input(obs: np.ndarray, local_obs_dim: int, num_robots: int, dim: int) 
             f"policy: a team-observing model needs whole teams of {n} robots of ({local_obs_dim},) "
             f"observations, got {obs.shape}"
         )
-    b = m // n
-    own = obs.reshape(b, n, d)
-    team = np.broadcast_to(own.reshape(b, 1, n * d), (b, n, n * d))
-    state = np.zeros((b, n, dim - d * (1 + n) - n), obs.dtype)
-    idx = np.broadcast_to(np.eye(n, dtype=obs.dtype)[None], (b, n, n))
-    return np.concatenate([own, team, state, idx], axis=-1).reshape(m, dim)
+    return augment(obs, np.zeros((m // n, dim - d * (1 + n) - n), np.float32), n)

@@ -7,6 +7,7 @@ Every policy is *shared*: the same function for every robot, fed that robot's ob
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -397,17 +398,26 @@ class SB3Policy(Policy):
         self.config_path = saved_config(p)
         self.deterministic = deterministic
         self.name = p.stem
+        self._prepare: Any = None  # set by bind for centralised-critic models
 
     def bind(self, core: FormationCore) -> Policy:
         super().bind(core)
         want = self.model.observation_space.shape
-        #: a centralised-critic model (formation_env.agents.critic) acts on the first
-        #: ``local_obs_dim`` entries: the rest, the critic's, is padded with zeros it never reads
-        local = getattr(self.model.policy, "local_obs_dim", None)
-        self._pad = 0
-        if local is not None and local == core.obs_dim and len(want) == 1:
-            self._pad = int(want[0]) - local
+        # a centralised-critic model (formation_env.agents.critic) acts on the first
+        # ``local_obs_dim`` entries of its input: the rest is the critic's, padded with zeros the
+        # actor never reads, or (``actor_team``) rebuilt from the batch of whole teams
+        pol = self.model.policy
+        local = getattr(pol, "local_obs_dim", None)
+        self._prepare = None
+        if local is not None:
+            full = int(want[0])
             want = (local,)
+            if getattr(pol, "actor_team", False):
+                from formation_env.agents.critic import actor_input
+
+                self._prepare = lambda o: actor_input(o, local, pol.num_robots, full)
+            else:
+                self._prepare = lambda o: np.concatenate([o, np.zeros((o.shape[0], full - local), o.dtype)], axis=1)
         if want != (core.obs_dim,) or self.model.action_space.shape != (core.action_dim,):
             raise ConfigError(
                 f"policy: model {self.name} expects observations {want} and actions {self.model.action_space.shape}, "
@@ -418,13 +428,8 @@ class SB3Policy(Policy):
         return self
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
-        if getattr(self.model.policy, "actor_team", False) and self._pad:
-            from formation_env.agents.critic import actor_input
-
-            pol = self.model.policy
-            obs = actor_input(obs, pol.local_obs_dim, pol.num_robots, obs.shape[1] + self._pad)
-        elif getattr(self, "_pad", 0):
-            obs = np.concatenate([obs, np.zeros((obs.shape[0], self._pad), obs.dtype)], axis=1)
+        if self._prepare is not None:
+            obs = self._prepare(obs)
         act, _ = self.model.predict(obs, deterministic=self.deterministic)
         return np.asarray(act, np.float32)
 

@@ -1031,19 +1031,23 @@ class FormationCore:
         c = cfg.observation.clip
         return np.clip(out, -c, c, out=out).astype(np.float32)
 
-    def global_state(self, state: CoreState) -> np.ndarray:
-        """Global state (B, state_dim) float32 for centralised critics."""
+    def global_state(self, state: CoreState, rows: np.ndarray | None = None) -> np.ndarray:
+        """Global state (B, state_dim) float32 for centralised critics; with ``rows`` (indices)
+        only those rows' (len(rows), state_dim), the same values."""
         law = state.law
-        b = law.pos.shape[0]
-        goal_now = self.scenario.goal_position(state.goal, law.t)
+        sel = slice(None) if rows is None else rows
+        pos, t = law.pos[sel], law.t[sel]
+        b = pos.shape[0]
+        goal_now = self.scenario.goal_position(state.goal[sel], t)
+        targets = goal_now[:, None, :] + self.scenario.slots[None] + state.shift[sel]  # = targets()
         parts = [
-            law.pos.reshape(b, -1),
-            law.vel.reshape(b, -1),
-            np.cos(law.heading),
-            np.sin(law.heading),
-            (law.pos - self.targets(state)).reshape(b, -1),
+            pos.reshape(b, -1),
+            law.vel[sel].reshape(b, -1),
+            np.cos(law.heading[sel]),
+            np.sin(law.heading[sel]),
+            (pos - targets).reshape(b, -1),
             goal_now,
-            (state.steps / self.max_cycles)[:, None],
+            (state.steps[sel] / self.max_cycles)[:, None],
         ]
         c = self.config.observation.clip
         return np.clip(np.concatenate(parts, axis=-1), -c, c).astype(np.float32)

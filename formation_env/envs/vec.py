@@ -211,7 +211,7 @@ class FormationVecEnv(VecEnv):
         infos: list[dict[str, Any]] = list(itertools.starmap(dict, itertools.repeat((), self.num_envs)))
         finished = np.flatnonzero(done_rows)
         # the finished rows' global state (PettingZoo's state()) for centralised critics
-        term_state = self.core.global_state(self._state)[finished] if finished.size else None
+        term_state = self.core.global_state(self._state, finished) if finished.size else None
         for k, b in enumerate(finished):
             trunc = bool(out.truncated[b] and not out.terminated[b])
             for i in range(n):

@@ -15,6 +15,7 @@ constrained blocks) calls ``_sym_eig`` directly and should keep below the crosso
 from __future__ import annotations
 
 import ctypes
+import functools
 import glob
 import os
 
@@ -94,7 +95,6 @@ def sym_eig_auto(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return w, v
 
 
-
 # ----------------------------------------------------------------------------- the span direction without the modes
 
 
@@ -115,7 +115,18 @@ def _reflect(c, tau, x, transpose):  # pragma: no cover - compiled
 
 _reflect_kernel = _jit.kernel(_reflect)[0]  # one vector: the serial build
 
-_scipy_threads: list = []  # [setter or None], looked up on first use
+
+@functools.cache
+def _scipy_one_thread_setter():
+    """SciPy's OpenBLAS thread setter (looked up once), or ``None``."""
+    return _openblas_local_threads("scipy")
+
+
+@functools.cache
+def _dsytrd_lwork(n: int) -> int:
+    from scipy.linalg import lapack
+
+    return int(lapack.dsytrd_lwork(n)[0])
 
 
 def newton_direction(c: np.ndarray, q: np.ndarray, floor: float) -> tuple[np.ndarray, np.ndarray]:
@@ -133,12 +144,10 @@ def newton_direction(c: np.ndarray, q: np.ndarray, floor: float) -> tuple[np.nda
     """
     from scipy.linalg import lapack
 
-    if not _scipy_threads:
-        _scipy_threads.append(_openblas_local_threads("scipy"))
-    setter = _scipy_threads[0]
+    setter = _scipy_one_thread_setter()
     b, n = q.shape
     mu, out = np.empty((b, n)), np.empty((b, n))
-    lwork = int(lapack.dsytrd_lwork(n)[0])
+    lwork = _dsytrd_lwork(n)
     before = setter(1) if setter is not None else None
     try:
         for r in range(b):

@@ -287,24 +287,20 @@ def resolve(
             *_kernels.pack(tab), world._part_moves, _contiguous(old), _contiguous(new),
             d0, d1, moving, world.robot_radius, skin, _ZONE,
         )  # fmt: skip
-        if _QUICK and b_ < _jit.PARALLEL_MIN_ROWS:  # serial anyway: rule 1 and the contact broad phase in one launch
+        if _QUICK and b_ < _jit.PARALLEL_MIN_ROWS:
+            # serial anyway: rule 1 and the robots' broad phase (counts, filled when nobody
+            # stopped) in one launch
             counts = np.zeros(b_, dtype=np.int64)
-            c0, radius, alpha, part, free_run = _contact_kernels.resolve_quick_kernel[0](*args, solid and n_ > 1, counts)
-            quick_meet = counts > 0 if solid else None
+            c0, radius, alpha, part, free_run = _contact_kernels.resolve_quick_kernel[0](*args, solid, counts)
+            if free_run and solid:
+                meet = counts > 0
         else:
             c0, radius, alpha, part, _, _ = _jit.pick(_kernels.resolve_start_kernel, b_)(*args)
             free_run = alpha.min() >= 1.0 and c0.min() >= 0.0
-            quick_meet = None
+            if free_run and solid:
+                meet = contacts.rows_that_may_meet(old, new, new, world.robot_radius, skin)
         if free_run:
             # nobody stopped: paths end at new (rule 2 changes nothing)
-            if quick_meet is not None:
-                meet = quick_meet
-            else:
-                meet = (
-                    contacts.rows_that_may_meet(old, new, new, world.robot_radius, skin)
-                    if solid
-                    else None
-                )
             if meet is None or not np.any(meet):
                 # nobody stopped, met or started overlapping: rules 2 to 4 change nothing
                 return Resolution(

@@ -101,7 +101,8 @@ def test_trained_central_model_evaluates_on_plain_observations(tmp_path):
     venv = make_vec_env(cfg, 1, seed=0)
     obs = venv.reset()
     policy.bind(venv.core)
-    pad = np.random.default_rng(0).normal(size=(obs.shape[0], policy._pad)).astype(np.float32)
+    extra = policy.model.observation_space.shape[0] - obs.shape[1]
+    pad = np.random.default_rng(0).normal(size=(obs.shape[0], extra)).astype(np.float32)
     full = np.concatenate([obs, pad], axis=1)
     np.testing.assert_array_equal(policy(obs), policy.model.predict(full, deterministic=True)[0])
 
@@ -137,3 +138,15 @@ def test_team_actor_reads_teammates_but_not_the_global_state(tmp_path):
 def test_actor_team_needs_the_central_critic():
     with pytest.raises(ConfigError, match="actor_team"):
         load_recipe({"name": "t", "scenario": "u_trap", "ppo": {"actor_team": True}})
+
+
+@pytest.mark.parametrize("scenario", ["towing_chain", "moving_goal"])
+def test_global_state_of_some_rows_is_those_rows_of_the_whole(scenario):
+    venv = make_vec_env(scenario, 5, seed=1)
+    venv.reset()
+    acts = np.random.default_rng(0).uniform(-1, 1, (venv.num_envs, venv.action_space.shape[0]))
+    for _ in range(7):
+        venv.step(acts.astype(np.float32))
+    core, st = venv.core, venv.core_state
+    rows = np.array([4, 1])
+    np.testing.assert_array_equal(core.global_state(st, rows), core.global_state(st)[rows])
