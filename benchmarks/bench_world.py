@@ -170,6 +170,9 @@ def bench_jit(b: int, repeats: int, min_time: float) -> dict[str, tuple[float, f
         "clearance": lambda: world.clearance(pos, 0.0),
         "robot_contacts": lambda: world.robot_contacts(pos),
         "resolve": lambda: world.resolve(pos, new, 0.0, 0.05, groups),
+        # the same call with the serial fast path's two kernels launched separately, as before
+        # the fused resolve_quick_kernel (world.collision._QUICK; equal results, tested)
+        "resolve 2-launch": lambda: _two_launches(world.resolve, pos, new, 0.0, 0.05, groups),
         "lidar16": lambda: world.lidar(pos, heading, 0.0, 16, 3.0),
     }
     out = {}
@@ -186,6 +189,16 @@ def bench_jit(b: int, repeats: int, min_time: float) -> dict[str, tuple[float, f
     return out
 
 
+def _two_launches(fn, *args):
+    from formation_env.world import collision
+
+    collision._QUICK = False
+    try:
+        return fn(*args)
+    finally:
+        collision._QUICK = True
+
+
 def print_jit(batches: list[int], repeats: int, min_time: float) -> None:
     print(
         f"fast backend, numpy reference vs compiled kernels: corridor (N = {N}, 2 segment walls "
@@ -194,12 +207,12 @@ def print_jit(batches: list[int], repeats: int, min_time: float) -> None:
     if not _jit.enabled():
         print("  (numba missing or FORMATION_ENV_JIT=0: compiled kernels unavailable)\n")
         return
-    head = f"{'query':>14} {'B':>5} | {'numpy':>9} {'compiled':>9} | {'speed-up':>8}"
+    head = f"{'query':>16} {'B':>5} | {'numpy':>9} {'compiled':>9} | {'speed-up':>8}"
     print(head)
     print("-" * len(head))
     for b in batches:
         for name, (t_np, t_jit) in bench_jit(b, repeats, min_time).items():
-            print(f"{name:>14} {b:>5} | {t_np:>9.1f} {t_jit:>9.1f} | {t_np / t_jit:>7.1f}x")
+            print(f"{name:>16} {b:>5} | {t_np:>9.1f} {t_jit:>9.1f} | {t_np / t_jit:>7.1f}x")
     print()
 
 
