@@ -137,9 +137,9 @@ def newton_direction(c: np.ndarray, q: np.ndarray, floor: float) -> tuple[np.nda
     The span direction of a large free team needs its modes only through this one vector:
     Householder tridiagonalisation C = Q T Qᵀ (LAPACK dsytrd), the eigenpairs of the
     tridiagonal T by divide and conquer (dstevd), and Q applied to two vectors, O(n²) — against
-    dsyevd's back-transformation of all n eigenvectors through Q. The span at n = 200 took
-    2.9 ms this way against 3.6 ms through ``numpy.linalg.eigh`` (one core;
-    ``benchmarks/bench_eig.py`` prints both). A row where LAPACK reports a failure falls back
+    dsyevd's back-transformation of all n eigenvectors through Q. The span at n = 100–200 takes
+    0.7–0.8× the time of the span through ``numpy.linalg.eigh`` (one core; two runs of
+    ``benchmarks/bench_eig.py``, which prints both: 3.2 against 4.6 ms at n = 200). A row where LAPACK reports a failure falls back
     to :func:`lapack_eigh`.
     """
     from scipy.linalg import lapack
