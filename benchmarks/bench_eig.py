@@ -44,12 +44,18 @@ def _span_lapack(grad, hess, mc):
     return _weighted(grad / 0.5, modes, np.maximum(np.abs(mu), 0.05))
 
 
-def _span_no_modes(grad, hess, mc):
+def _span_no_modes(grad, hess, mc, few=True):
     """What the span uses above the crossover when it needs no modes (free teams): dsytrd +
-    dstevd + Q on two vectors (``_eig.newton_direction``)."""
+    dsterf + only the eigenvectors below the floor (``few``) or dstevd's all, + Q on two
+    vectors (``_eig.newton_direction``)."""
     from formation_env.law.span import _span_compiled
 
-    return _span_compiled(grad, hess, mc, 0.05, 0.5, None, False)[0]
+    before = _eig._FEW_MODES
+    _eig._FEW_MODES = few
+    try:
+        return _span_compiled(grad, hess, mc, 0.05, 0.5, None, False)[0]
+    finally:
+        _eig._FEW_MODES = before
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -86,6 +92,11 @@ def main(argv: list[str] | None = None) -> int:
             if _eig.use_lapack(n)
             else None
         )
+        s_all = (
+            median_time(lambda g=g, a=a, m=mc: _span_no_modes(g, a, m, False), repeats=repeats, min_time=min_time)
+            if _eig.use_lapack(n)
+            else None
+        )
         if not lapack_won and s_lap < s_own:
             lapack_won = True
         if not lapack_won:
@@ -93,9 +104,11 @@ def main(argv: list[str] | None = None) -> int:
         rows.append([n, f"{t_own * 1e6:,.1f}", f"{t_lap * 1e6:,.1f}", f"{t_own / t_lap:.2f}",
                      f"{s_own * 1e6:,.1f}", f"{s_lap * 1e6:,.1f}", f"{s_own / s_lap:.2f}",
                      "–" if s_tri is None else f"{s_tri * 1e6:,.1f}",
-                     "–" if s_tri is None else f"{s_tri / s_lap:.2f}"])
+                     "–" if s_tri is None else f"{s_tri / s_lap:.2f}",
+                     "–" if s_all is None else f"{s_all * 1e6:,.1f}"])
     print_table(["n", "tred2/tql2 µs", "LAPACK eigh µs", "ratio", "span (compiled) µs", "span (LAPACK) µs", "ratio",
-                 "span without modes µs (dsytrd + dstevd)", "vs span (LAPACK)"], rows)
+                 "span without modes µs (dsytrd + dsterf + modes below the floor)", "vs span (LAPACK)",
+                 "same with dstevd's every mode µs"], rows)
     print(f"\ncrossover (the compiled span is faster up to n = {crossover}; "
           f"formation_env.law._eig.EIG_CROSSOVER = {_eig.EIG_CROSSOVER})")
     return 0

@@ -126,3 +126,71 @@ def test_large_free_team_span_uses_no_modes_and_matches_numpy(monkeypatch, unit_
     want = span_direction(g, h, m, mu_floor=0.05, tau=0.7)
     np.testing.assert_allclose(got[0], want[0], rtol=1e-9, atol=1e-9 * (1 + np.abs(want[0]).max()))
     np.testing.assert_allclose(got[1], want[1], rtol=1e-10, atol=1e-10)
+
+
+def _case(kind, n, b=3):
+    """Symmetric (b, n, n) test matrices: random, with a repeated eigenvalue, singular with
+    modes below the floor, block-diagonal (decoupled robots), or stiff (‖C‖ ≈ 3e6 beside a
+    cluster of near-zero modes and modes just either side of the floor, as a swarm in contact)."""
+    if kind == "random":
+        a = RNG.normal(size=(b, n, n))
+        return a + a.transpose(0, 2, 1)
+    q_, _ = np.linalg.qr(RNG.normal(size=(b, n, n)))
+    w = RNG.normal(size=(b, n)) * 3.0
+    if kind == "repeated":
+        w[:, : n // 2] = 1.5
+    elif kind == "singular":
+        w[:, : n // 4] = 0.0
+        w[:, n // 4 : n // 2] = 1e-3  # below the floor
+    elif kind == "stiff":
+        w = np.exp(RNG.uniform(np.log(0.06), np.log(3e6), (b, n)))
+        w[:, :10] = -np.exp(RNG.uniform(0, np.log(1e5), (b, 10)))
+        w[:, 10:16] = RNG.uniform(-1e-8, 1e-8, (b, 6))
+        w[:, 16:20] = 0.05 + RNG.uniform(-1e-6, 1e-6, (b, 4))
+    if kind == "blocks":  # 2×2 blocks on the diagonal: robots that do not interact
+        q_ = np.zeros((b, n, n))
+        for i in range(0, n, 2):
+            q_[:, i : i + 2, i : i + 2] = np.linalg.qr(RNG.normal(size=(b, 2, 2)))[0]
+    c = np.einsum("bij,bj,bkj->bik", q_, w, q_)
+    return 0.5 * (c + c.transpose(0, 2, 1))
+
+
+@pytest.mark.skipif(not _jit.enabled(), reason="numba kernels switched off")
+@pytest.mark.parametrize("n", [_eig.EIG_CROSSOVER + 2, 200])
+@pytest.mark.parametrize("kind", ["random", "repeated", "singular", "blocks", "stiff"])
+def test_few_modes_direction_passes_its_checks_and_equals_every_mode(monkeypatch, n, kind):
+    """The tridiagonal step that computes only the modes below the floor (inverse iteration)
+    and solves the rest takes its own path on these matrices (no residual check fails, so the
+    fallback is not what the tests above saw) and gives what dstevd's full eigenpairs give: to
+    1e-10 of the direction's size, and on the stiff spectrum to the problem's own conditioning,
+    10 ε ‖C‖ / floor (the change of the direction under a perturbation of C of size ε‖C‖)."""
+    from scipy.linalg import lapack
+
+    c = _case(kind, n)
+    q = RNG.normal(size=(3, n))
+    floor = 0.05
+    for r in range(3):
+        _, d, e, _, info = lapack.dsytrd(c[r], lower=1)
+        w, info2 = lapack.dsterf(d, e)
+        assert info == info2 == 0
+        x = np.empty(n)
+        assert _eig._tridiagonal_direction_kernel(d, e, w, floor, q[r].copy(), x)
+    mu, h = _eig.newton_direction(c, q, floor)
+    monkeypatch.setattr(_eig, "_FEW_MODES", False)
+    mu_all, h_all = _eig.newton_direction(c, q, floor)
+    w_ref, h_ref = _direction_by_eigh(c, q, floor)
+    np.testing.assert_allclose(mu, mu_all, rtol=0, atol=1e-11 * (1 + np.abs(w_ref).max()))
+    size = np.abs(h_ref).max()
+    tol = 1e-10 if kind != "stiff" else max(1e-10, 10 * np.finfo(float).eps * np.abs(w_ref).max() / floor)
+    np.testing.assert_allclose(h, h_ref, rtol=0, atol=tol * size)
+    np.testing.assert_allclose(h, h_all, rtol=0, atol=tol * size)
+
+
+def test_newton_direction_falls_back_to_every_mode_when_a_check_fails(monkeypatch):
+    c = _case("random", 60)
+    q = RNG.normal(size=(3, 60))
+    monkeypatch.setattr(_eig, "_tridiagonal_direction_kernel", lambda *a: False)
+    mu, h = _eig.newton_direction(c, q, 0.05)
+    w_ref, h_ref = _direction_by_eigh(c, q, 0.05)
+    np.testing.assert_allclose(mu, w_ref, rtol=0, atol=1e-11 * (1 + np.abs(w_ref).max()))
+    np.testing.assert_allclose(h, h_ref, rtol=0, atol=1e-10 * (1 + np.abs(h_ref).max()))
