@@ -156,6 +156,8 @@ def _evaluate(cfg, policy, episodes, seed, batch, bar, results) -> list[EpisodeR
         n = venv.num_robots
         dt = cfg.law.dt
         obs = venv.reset()
+        if hasattr(pol, "reset"):  # every row starts an episode: a policy with memory forgets
+            pol.reset()
         live = np.ones(rows, bool)
         agg = {
             "collided": np.zeros(rows, bool),

@@ -41,6 +41,10 @@ class Policy:
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         raise NotImplementedError
 
+    def reset(self) -> None:
+        """Forget what earlier calls saw: called when every row starts a new episode (the
+        evaluation calls it after each batch of episodes is reset). Stateless policies ignore it."""
+
 
 def _offsets(layout: list[tuple[str, int]]):
     start = 0
@@ -197,6 +201,9 @@ class HeuristicPolicy(Policy):
         self.jump = 4.0 * core.config.law.v_max * core.config.law.dt  # farther in a step: a reset
         self._goal = None
         return self
+
+    def reset(self) -> None:
+        self._goal = None  # (a jump also forgets a row's sub-goal; a new batch may not jump)
 
     # ------------------------------------------------------------------ geometry
     def _team(self, obs: np.ndarray):
@@ -399,6 +406,7 @@ class SB3Policy(Policy):
         self.deterministic = deterministic
         self.name = p.stem
         self._prepare: Any = None  # set by bind for centralised-critic models
+        self._history: Any = None  # set by bind for models trained on observation histories
 
     def bind(self, core: FormationCore) -> Policy:
         super().bind(core)
@@ -409,6 +417,14 @@ class SB3Policy(Policy):
         pol = self.model.policy
         local = getattr(pol, "local_obs_dim", None)
         self._prepare = None
+        self._history = None
+        hist = getattr(self.model, "frame_history", None)
+        if hist is not None:  # trained on stacked observations (formation_env.agents.history)
+            from formation_env.agents.history import History
+
+            self._history = History(hist["frames"], hist["stride"])
+            if want[0] % self._history.frames == 0:
+                want = (want[0] // self._history.frames,)
         if local is not None:
             full = int(want[0])
             want = (local,)
@@ -428,10 +444,17 @@ class SB3Policy(Policy):
         return self
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
+        if self._history is not None:
+            self._history.push(obs)
+            obs = self._history.stacked()
         if self._prepare is not None:
             obs = self._prepare(obs)
         act, _ = self.model.predict(obs, deterministic=self.deterministic)
         return np.asarray(act, np.float32)
+
+    def reset(self) -> None:
+        if self._history is not None:
+            self._history.clear()
 
 
 def start_from_law(policy: object) -> None:

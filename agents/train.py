@@ -84,6 +84,10 @@ class PPOConfig(BaseModel):
     central_critic: bool = False
     # with central_critic: the actor also reads its teammates' observations and its index
     actor_team: bool = False
+    # memory without a recurrent network (formation_env.agents.history): the policy reads its
+    # last frame_stack observations, frame_stride steps apart (1: the current one only)
+    frame_stack: Annotated[int, Field(ge=1, le=32)] = 1
+    frame_stride: Annotated[int, Field(ge=1, le=1000)] = 1
 
 
 class EvalConfig(BaseModel):
@@ -124,6 +128,12 @@ class TrainRecipe(BaseModel):
     def _team_needs_central(self) -> TrainRecipe:
         if self.ppo.actor_team and not self.ppo.central_critic:
             raise ValueError("ppo.actor_team: needs ppo.central_critic: true")
+        return self
+
+    @model_validator(mode="after")
+    def _history_alone(self) -> TrainRecipe:
+        if self.ppo.frame_stack > 1 and self.ppo.central_critic:
+            raise ValueError("ppo.frame_stack: not with ppo.central_critic (the critic's input is one frame)")
         return self
 
     @model_validator(mode="after")
@@ -358,6 +368,8 @@ def make_model(recipe: TrainRecipe, venv: Any, *, verbose: int = 0) -> Any:
         verbose=verbose,
     )
     start_from_law(model.policy)
+    if p.frame_stack > 1:  # saved with the model (SB3 keeps its attributes): SB3Policy stacks alike
+        model.frame_history = {"frames": p.frame_stack, "stride": p.frame_stride}
     return model
 
 
@@ -398,6 +410,10 @@ def train(
         from formation_env.agents.critic import CentralCriticObs
 
         venv = CentralCriticObs(venv)
+    if recipe.ppo.frame_stack > 1:
+        from formation_env.agents.history import ObservationHistory
+
+        venv = ObservationHistory(venv, recipe.ppo.frame_stack, recipe.ppo.frame_stride)
     venv = VecMonitor(venv)
     model = make_model(recipe, venv, verbose=verbose)
     model.set_logger(configure(str(out), ["csv"]))
