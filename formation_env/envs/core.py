@@ -276,9 +276,12 @@ class FormationCore:
         # the batch and for one row (partial re-diagnosis at resets)
         self._geo_fn = self._row_geo_fn = None
         if self._needs_geometry:
-            self._geo_fn = functools.partial(self.world.geometry, influence=self._obstacle_reach)
+            # the core's poses and times are float64 (B, N, 2) and (B,) by construction
+            self._geo_fn = functools.partial(
+                self.world.geometry, influence=self._obstacle_reach, check=False
+            )
             self._row_geo_fn = functools.partial(
-                self._spawn_world.geometry, influence=self._obstacle_reach
+                self._spawn_world.geometry, influence=self._obstacle_reach, check=False
             )
             self._geo_fn.trusted_output = self._row_geo_fn.trusted_output = True
         # constants of the per-step bookkeeping
@@ -654,7 +657,7 @@ class FormationCore:
         )
         res = self.world.resolve(
             old.pos, new.pos, old.t, new.t, self.model.groups, self.model.project,
-            free=self._free_robots,
+            free=self._free_robots, check=False,
         )  # fmt: skip
         pos = res.pos
         hit = res.collided
@@ -685,7 +688,7 @@ class FormationCore:
         robot_contacts = contacts
         contacts = contacts + res.crushed  # a crushed robot counts one collision more
         goal_now = sc.goal_position(state.goal, law.t)
-        clearance = self.world.clearance(pos, law.t)
+        clearance = self.world.clearance(pos, law.t, check=False)
         before = state.reached if state.reached is not None else np.zeros(self.num_envs, bool)
         obs_cache = None
         if jit:  # team errors, rewards, curvature, episode ends and the new observation in one pass

@@ -127,12 +127,12 @@ class RowWorlds:
         return float(arr) if arr.ndim == 0 else arr[b : b + 1]
 
     def geometry(
-        self, pos: np.ndarray, t: Any, influence: float, *, backend: str | None = None
+        self, pos: np.ndarray, t: Any, influence: float, *, backend: str | None = None, check: bool = True
     ) -> ObstacleGeometry:
         """:meth:`World.geometry` row by row; K is the largest of the rows' (padded with
         ``mask`` False, ``distance`` and ``rho`` inf)."""
         parts = [
-            self._rows[b].geometry(pos[b : b + 1], self._t(t, b), influence, backend=backend)
+            self._rows[b].geometry(pos[b : b + 1], self._t(t, b), influence, backend=backend, check=check)
             for b in range(self.num_envs)
         ]
         k = max(g.distance.shape[2] for g in parts)
@@ -152,16 +152,18 @@ class RowWorlds:
             vel,
         )
 
-    def geometry_fn(self, influence: float, *, backend: str | None = None) -> Callable:
+    def geometry_fn(self, influence: float, *, backend: str | None = None, check: bool = True) -> Callable:
         def fn(pos: np.ndarray, t: Any) -> ObstacleGeometry:
-            return self.geometry(pos, t, influence, backend=backend)
+            return self.geometry(pos, t, influence, backend=backend, check=check)
 
         return fn
 
-    def clearance(self, pos: np.ndarray, t: Any, *, backend: str | None = None) -> np.ndarray:
+    def clearance(
+        self, pos: np.ndarray, t: Any, *, backend: str | None = None, check: bool = True
+    ) -> np.ndarray:
         return np.concatenate(
             [
-                self._rows[b].clearance(pos[b : b + 1], self._t(t, b), backend=backend)
+                self._rows[b].clearance(pos[b : b + 1], self._t(t, b), backend=backend, check=check)
                 for b in range(self.num_envs)
             ]
         )
@@ -213,6 +215,7 @@ class RowWorlds:
         backend: str | None = None,
         free: np.ndarray | Sequence[bool] | None = None,
         robot_contact: str | None = None,
+        check: bool = True,
     ) -> Resolution:
         """:meth:`World.resolve` row by row (``project_fn`` is batched, so it takes one row);
         robot–robot contacts are resolved within each row, as in one batched world."""
@@ -227,6 +230,7 @@ class RowWorlds:
                 backend=backend,
                 free=free,
                 robot_contact=robot_contact,
+                check=check,
             )
             for b in range(self.num_envs)
         ]

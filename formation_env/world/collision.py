@@ -251,11 +251,15 @@ def resolve(
     backend: str | None = None,
     free: np.ndarray | Sequence[bool] | None = None,
     robot_contact: str | None = None,
+    check: bool = True,
 ) -> Resolution:
     """:meth:`World.resolve` (documented there)."""
-    old = world._pos("old_pos", old_pos)
-    new = world._pos("new_pos", new_pos)
-    t0, t1 = world._time("t_old", t_old), world._time("t_new", t_new)
+    if check:
+        old = world._pos("old_pos", old_pos)
+        new = world._pos("new_pos", new_pos)
+        t0, t1 = world._time("t_old", t_old), world._time("t_new", t_new)
+    else:
+        old, new, t0, t1 = old_pos, new_pos, t_old, t_new
     gl = _group_labels(groups, world.num_robots)
     backend = world._backend(backend or world.backend)
     mode = world._contact_mode(robot_contact)

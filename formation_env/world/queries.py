@@ -169,16 +169,18 @@ def geometry(
     influence: float,
     *,
     backend: str | None = None,
+    check: bool = True,
 ) -> ObstacleGeometry:
     """:meth:`World.geometry` (documented there)."""
-    if not (
-        isinstance(influence, int | float | np.floating)
-        and np.isfinite(influence)
-        and influence > 0
-    ):
-        raise ShapeError(f"influence: must be a positive length, got {influence!r}")
-    pos = world._pos("pos", pos)
-    t = world._time("t", t)
+    if check:
+        if not (
+            isinstance(influence, int | float | np.floating)
+            and np.isfinite(influence)
+            and influence > 0
+        ):
+            raise ShapeError(f"influence: must be a positive length, got {influence!r}")
+        pos = world._pos("pos", pos)
+        t = world._time("t", t)
     backend = world._backend(backend or world.backend)
     if backend == "fast" and _jit.enabled():
         d, moving = _disp_arg(world.part_displacement(t))
@@ -241,14 +243,20 @@ def _entry_velocity(
 
 
 def clearance(
-    world: World, pos: np.ndarray, t: np.ndarray | float, *, backend: str | None = None
+    world: World,
+    pos: np.ndarray,
+    t: np.ndarray | float,
+    *,
+    backend: str | None = None,
+    check: bool = True,
 ) -> np.ndarray:
     """:meth:`World.clearance` (documented there)."""
     if world._backend(backend or world.backend) == "pymunk":
         dist = world.element_distances(pos, t, backend="pymunk")[0]
     elif _jit.enabled():
-        pos = world._pos("pos", pos)
-        d, moving = _disp_arg(world.part_displacement(world._time("t", t)))
+        if check:
+            pos, t = world._pos("pos", pos), world._time("t", t)
+        d, moving = _disp_arg(world.part_displacement(t))
         out = np.empty(pos.shape[:2])
         _jit.pick(_kernels.clearance_kernel, pos.shape[0])(
             *_kernels.pack(world.table), _contiguous(pos), d, moving, world.robot_radius, out

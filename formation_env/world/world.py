@@ -265,6 +265,7 @@ class World:
         influence: float,
         *,
         backend: str | None = None,
+        check: bool = True,
     ) -> ObstacleGeometry:
         """Every obstacle element whose clearance is below ``influence``, per robot (DESIGN §3).
 
@@ -273,6 +274,9 @@ class World:
             influence: the FIRAS influence distance d0 [length]: an element is listed when
                 its clearance (surface distance − robot radius) is below it.
             backend: ``"fast"`` or ``"pymunk"`` (default: the world's).
+            check: ``False`` skips validating ``pos``, ``t`` and ``influence``, for callers whose
+                arrays are well formed by construction (the env core: float64 (B, N, 2) and
+                (B,), finite); bad input then fails deep inside numpy.
 
         Returns:
             :class:`ObstacleGeometry` with K = the largest number of listed elements of any
@@ -285,19 +289,20 @@ class World:
             ``t`` (:meth:`element_velocity`: analytic from the motion model, 0 for static
             elements and on padding), or ``None`` when no obstacle of the world moves.
         """
-        return queries.geometry(self, pos, t, influence, backend=backend)
+        return queries.geometry(self, pos, t, influence, backend=backend, check=check)
 
     def geometry_fn(
-        self, influence: float, *, backend: str | None = None
+        self, influence: float, *, backend: str | None = None, check: bool = True
     ) -> Callable[[np.ndarray, np.ndarray], ObstacleGeometry]:
         """``(pos, t) -> ObstacleGeometry`` for :func:`formation_env.law.law_step` (``geometry_fn``)."""
-        return functools.partial(self.geometry, influence=influence, backend=backend)
+        return functools.partial(self.geometry, influence=influence, backend=backend, check=check)
 
     def clearance(
-        self, pos: np.ndarray, t: np.ndarray | float, *, backend: str | None = None
+        self, pos: np.ndarray, t: np.ndarray | float, *, backend: str | None = None, check: bool = True
     ) -> np.ndarray:
-        """(B, N) smallest clearance (surface distance − robot radius) of each robot; inf without obstacles."""
-        return queries.clearance(self, pos, t, backend=backend)
+        """(B, N) smallest clearance (surface distance − robot radius) of each robot; inf without
+        obstacles. ``check=False``: as :meth:`geometry`'s."""
+        return queries.clearance(self, pos, t, backend=backend, check=check)
 
     def check_spawn(self, pos: np.ndarray, t: np.ndarray | float = 0.0) -> None:
         """Raise :class:`GeometryError` if a robot starts inside or overlapping an obstacle, or outside an arena.
@@ -354,6 +359,7 @@ class World:
         backend: str | None = None,
         free: np.ndarray | Sequence[bool] | None = None,
         robot_contact: str | None = None,
+        check: bool = True,
     ) -> Resolution:
         """Continuous collision of one step (DESIGN §4 step 9): no robot ends inside an obstacle
         or inside another robot, at any speed.
@@ -372,6 +378,7 @@ class World:
                 holonomic vehicles); default: the robots alone in their group when
                 ``project_fn`` is ``None``, else none.
             robot_contact: ``"slide"``, ``"stop"`` or ``"off"`` (default: the world's).
+            check: ``False`` skips validating the poses and times (as :meth:`geometry`'s).
 
         Rules:
             1. Each robot's circle, grown by ``skin``, is swept from its old to its new centre
@@ -405,7 +412,7 @@ class World:
         """
         return collision.resolve(
             self, old_pos, new_pos, t_old, t_new, groups, project_fn,
-            backend=backend, free=free, robot_contact=robot_contact,
+            backend=backend, free=free, robot_contact=robot_contact, check=check,
         )  # fmt: skip
 
     def _sweep(self, *args: Any, **kwargs: Any) -> tuple[np.ndarray, np.ndarray]:
