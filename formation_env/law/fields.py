@@ -144,16 +144,29 @@ class _Accumulator:
     def result(self) -> FieldEval:
         return FieldEval(self.val, self.grad, self.hess, self._grad_t)
 
+    def launch(self, dense, blocks, b: int, head: tuple, tail: tuple = (), block_extra: tuple = ()) -> None:
+        """Run a term's compiled kernel into these sums: ``dense(*head, val, grad, hess, *tail)``
+        (the (serial, parallel) pair picked for ``b`` rows); :class:`_BlockAccumulator` runs its
+        block twin ``blocks`` with the layout's arguments (and ``block_extra``) before ``tail``.
+        One ``accumulate`` per term then serves both schemes."""
+        _jit.pick(dense, b)(*head, self.val, self.grad, self.hess, *tail)
+
 
 class _BlockAccumulator(_Accumulator):
     """:class:`_Accumulator` whose ``hess`` holds the group blocks (B, H) of a
     :class:`~formation_env.law.blocks.GroupLayout` instead of the dense Hessian."""
 
-    def __init__(self, b: int, n: int, total: int) -> None:
+    def __init__(self, b: int, n: int, layout: GroupLayout) -> None:
         self.val = np.zeros(b)
         self.grad = np.zeros((b, n))
-        self.hess = np.zeros((b, total))
+        self.hess = np.zeros((b, layout.total))
         self._grad_t = None
+        self.layout = layout
+
+    def launch(self, dense, blocks, b: int, head: tuple, tail: tuple = (), block_extra: tuple = ()) -> None:
+        _jit.pick(blocks, b)(
+            *head, self.val, self.grad, self.hess, *self.layout.kernel_args(), *block_extra, *tail
+        )
 
 
 class FieldTerm:
@@ -181,10 +194,17 @@ class FieldTerm:
         fe = self.evaluate(pos, ctx)
         return FieldEval(fe.value, fe.grad, layout.from_dense(fe.hess), fe.grad_t)
 
+    #: whether :meth:`accumulate` launches its kernel through ``acc.launch`` with a block twin
+    #: (then it serves :meth:`accumulate_blocks` too)
+    _compiled_blocks = False
+
     def accumulate_blocks(
         self, pos: np.ndarray, ctx: FieldContext, acc: _Accumulator, layout: GroupLayout
     ) -> None:
-        acc.add(self.evaluate_blocks(pos, ctx, layout))
+        if self._compiled_blocks:
+            self.accumulate(pos, ctx, acc)
+        else:
+            acc.add(self.evaluate_blocks(pos, ctx, layout))
 
 
 def evaluate_fields(terms: Sequence[FieldTerm], pos: np.ndarray, ctx: FieldContext) -> FieldEval:
@@ -222,7 +242,7 @@ def evaluate_field_blocks(
         )
     n = 2 * n_rob
     if _jit.enabled():
-        acc = _BlockAccumulator(b, n, layout.total)
+        acc = _BlockAccumulator(b, n, layout)
         for term in terms:
             term.accumulate_blocks(pos, ctx, acc, layout)
         return acc.result()
@@ -581,6 +601,8 @@ class GoalAttraction(FieldTerm):
     weights: np.ndarray | None = None
     huber_radius: float | None = None
 
+    _compiled_blocks = True  # accumulate serves the local scheme's blocks too
+
     def __post_init__(self) -> None:
         if not np.isfinite(self.stiffness) or self.stiffness <= 0:
             raise ShapeError(f"GoalAttraction.stiffness: must be positive, got {self.stiffness}")
@@ -638,9 +660,7 @@ class GoalAttraction(FieldTerm):
         r = -1.0 if self.huber_radius is None else float(self.huber_radius)
         vel = self.target.velocity(t) if moving else slots[:, 0]
         gt = acc.grad_t if moving else acc.grad
-        _jit.pick(_kernels.goal_kernel, b)(
-            pos, slots, w, r, vel, moving, acc.val, acc.grad, acc.hess, gt
-        )
+        acc.launch(_kernels.goal_kernel, _lk.goal_blocks_kernel, b, (pos, slots, w, r, vel, moving), (gt,))
 
     def evaluate_blocks(self, pos: np.ndarray, ctx: FieldContext, layout: GroupLayout) -> FieldEval:
         n_rob = self.offsets.shape[-2]
@@ -657,26 +677,6 @@ class GoalAttraction(FieldTerm):
         layout.add_robot_blocks(blocks, hess)
         return FieldEval(np.sum(w * val, axis=-1), (w[:, None] * grad).reshape(b, -1), blocks, grad_t)
 
-    def accumulate_blocks(
-        self, pos: np.ndarray, ctx: FieldContext, acc: _Accumulator, layout: GroupLayout
-    ) -> None:
-        n_rob = self.offsets.shape[-2]
-        pos = _check_pos(pos, n_rob, "GoalAttraction")
-        b = pos.shape[0]
-        t = _check_t(ctx, b, "GoalAttraction")
-        moving = self.target.moving
-        slots = self.slot_targets(t) if moving else _cached(self, ("slots", b), self.slot_targets, t)
-        w = _cached(
-            self,
-            "w",
-            lambda: self.stiffness * (np.ones(n_rob) if self.weights is None else self.weights),
-        )
-        r = -1.0 if self.huber_radius is None else float(self.huber_radius)
-        vel = self.target.velocity(t) if moving else slots[:, 0]
-        gt = acc.grad_t if moving else acc.grad
-        _jit.pick(_lk.goal_blocks_kernel, b)(
-            pos, slots, w, r, vel, moving, acc.val, acc.grad, acc.hess, *layout.kernel_args(), gt
-        )
 
 
 @dataclass(frozen=True)
@@ -687,6 +687,8 @@ class CentroidGoal(FieldTerm):
     target: Trajectory
     mass: np.ndarray
     huber_radius: float | None = None
+
+    _compiled_blocks = True  # accumulate serves the local scheme's blocks too
 
     def __post_init__(self) -> None:
         if not np.isfinite(self.stiffness) or self.stiffness <= 0:
@@ -731,19 +733,9 @@ class CentroidGoal(FieldTerm):
         vel = self.target.velocity(t) if moving else target
         r = -1.0 if self.huber_radius is None else float(self.huber_radius)
         gt = acc.grad_t if moving else acc.grad
-        _jit.pick(_kernels.centroid_kernel, b)(
-            pos,
-            self.mass / self.mass.sum(),
-            target,
-            float(self.stiffness),
-            r,
-            vel,
-            moving,
-            acc.val,
-            acc.grad,
-            acc.hess,
-            gt,
-        )
+        head = (pos, self.mass / self.mass.sum(), target, float(self.stiffness), r, vel, moving)
+        extra = (acc.layout.start, acc.layout.members) if isinstance(acc, _BlockAccumulator) else ()
+        acc.launch(_kernels.centroid_kernel, _lk.centroid_blocks_kernel, b, head, (gt,), extra)
 
     def evaluate_blocks(self, pos: np.ndarray, ctx: FieldContext, layout: GroupLayout) -> FieldEval:
         n_rob = self.mass.shape[0]
@@ -765,22 +757,6 @@ class CentroidGoal(FieldTerm):
             grad_t = (wgt[None, :, None] * gt[:, None, :]).reshape(b, -1)
         return FieldEval(k * val, grad.reshape(b, -1), blocks, grad_t)
 
-    def accumulate_blocks(
-        self, pos: np.ndarray, ctx: FieldContext, acc: _Accumulator, layout: GroupLayout
-    ) -> None:
-        n_rob = self.mass.shape[0]
-        pos = _check_pos(pos, n_rob, "CentroidGoal")
-        b = pos.shape[0]
-        t = _check_t(ctx, b, "CentroidGoal")
-        target = np.ascontiguousarray(self.target.position(t))
-        moving = self.target.moving
-        vel = self.target.velocity(t) if moving else target
-        r = -1.0 if self.huber_radius is None else float(self.huber_radius)
-        gt = acc.grad_t if moving else acc.grad
-        _jit.pick(_lk.centroid_blocks_kernel, b)(
-            pos, self.mass / self.mass.sum(), target, float(self.stiffness), r, vel, moving,
-            acc.val, acc.grad, acc.hess, *layout.kernel_args(), layout.start, layout.members, gt,
-        )  # fmt: skip
 
 
 def _same_group_pairs(layout: GroupLayout) -> tuple[np.ndarray, np.ndarray]:
@@ -844,6 +820,8 @@ class ObstacleRepulsion(FieldTerm):
     radius: np.ndarray
     min_clearance: float = 1e-3
 
+    _compiled_blocks = True  # accumulate serves the local scheme's blocks too
+
     def __post_init__(self) -> None:
         if not (np.isfinite(self.eta) and self.eta > 0) or not 0 < self.min_clearance < self.d0:
             raise ShapeError(
@@ -895,22 +873,9 @@ class ObstacleRepulsion(FieldTerm):
             return
         moving = geo.velocity is not None
         vel = np.ascontiguousarray(geo.velocity, dtype=np.float64) if moving else u
-        _jit.pick(_kernels.obstacle_kernel, b)(
-            dist,
-            u,
-            rho,
-            np.asarray(m, dtype=bool),
-            self.radius,
-            float(self.eta),
-            float(self.d0),
-            float(self.min_clearance),
-            vel,
-            moving,
-            acc.val,
-            acc.grad,
-            acc.hess,
-            acc.grad_t if moving else acc.grad,
-        )
+        head = (dist, u, rho, np.asarray(m, dtype=bool), self.radius, float(self.eta), float(self.d0),
+                float(self.min_clearance), vel, moving)  # fmt: skip
+        acc.launch(_kernels.obstacle_kernel, _lk.obstacle_blocks_kernel, b, head, (acc.grad_t if moving else acc.grad,))
 
     def evaluate_blocks(self, pos: np.ndarray, ctx: FieldContext, layout: GroupLayout) -> FieldEval:
         n_rob = self.radius.shape[0]
@@ -938,25 +903,6 @@ class ObstacleRepulsion(FieldTerm):
         grad = np.sum(p1[..., None] * u, axis=2)
         return FieldEval(p0.sum(axis=(1, 2)), grad.reshape(b, -1), blocks, grad_t)
 
-    def accumulate_blocks(
-        self, pos: np.ndarray, ctx: FieldContext, acc: _Accumulator, layout: GroupLayout
-    ) -> None:
-        n_rob = self.radius.shape[0]
-        pos = _check_pos(pos, n_rob, "ObstacleRepulsion")
-        b = pos.shape[0]
-        geo = ctx.obstacles
-        if geo is None:
-            return
-        dist, u, rho, m = _check_geometry(geo, b, n_rob)
-        if dist.shape[-1] == 0:
-            return
-        moving = geo.velocity is not None
-        vel = np.ascontiguousarray(geo.velocity, dtype=np.float64) if moving else u
-        _jit.pick(_lk.obstacle_blocks_kernel, b)(
-            dist, u, rho, np.asarray(m, dtype=bool), self.radius, float(self.eta), float(self.d0),
-            float(self.min_clearance), vel, moving, acc.val, acc.grad, acc.hess, *layout.kernel_args(),
-            acc.grad_t if moving else acc.grad,
-        )  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -1015,6 +961,8 @@ class DisplacementFormation(FieldTerm):
     scale: np.ndarray | float = 1.0
     rotation: np.ndarray | float = 0.0
 
+    _compiled_blocks = True  # accumulate serves the local scheme's blocks too
+
     def __post_init__(self) -> None:
         e = _edges("DisplacementFormation.edges", self.edges, self.num_robots)
         object.__setattr__(self, "edges", e)
@@ -1060,9 +1008,7 @@ class DisplacementFormation(FieldTerm):
                 _bcast("DisplacementFormation.rotation", self.rotation, (b,)),
             ),
         )
-        _jit.pick(_kernels.displacement_kernel, b)(
-            pos, self.edges, *params, acc.val, acc.grad, acc.hess
-        )
+        acc.launch(_kernels.displacement_kernel, _lk.displacement_blocks_kernel, b, (pos, self.edges, *params))
 
     def evaluate_blocks(self, pos: np.ndarray, ctx: FieldContext, layout: GroupLayout) -> FieldEval:
         pos = _check_pos(pos, self.num_robots, "DisplacementFormation")
@@ -1079,24 +1025,6 @@ class DisplacementFormation(FieldTerm):
         layout.add_pair_blocks(blocks, i, j, w[..., None, None] * _I2)
         return FieldEval(val, _pair_grad_sparse(i, j, w[..., None] * r, n_rob), blocks)
 
-    def accumulate_blocks(
-        self, pos: np.ndarray, ctx: FieldContext, acc: _Accumulator, layout: GroupLayout
-    ) -> None:
-        pos = _check_pos(pos, self.num_robots, "DisplacementFormation")
-        b, ne = pos.shape[0], self.edges.shape[0]
-        params = _cached(
-            self,
-            ("bcast", b),
-            lambda: (
-                _bcast("DisplacementFormation.offsets", self.offsets, (b, ne, 2)),
-                _bcast("DisplacementFormation.weights", self.weights, (b, ne)),
-                _bcast("DisplacementFormation.scale", self.scale, (b,)),
-                _bcast("DisplacementFormation.rotation", self.rotation, (b,)),
-            ),
-        )
-        _jit.pick(_lk.displacement_blocks_kernel, b)(
-            pos, self.edges, *params, acc.val, acc.grad, acc.hess, *layout.kernel_args()
-        )
 
 
 @dataclass(frozen=True)
@@ -1107,6 +1035,8 @@ class DistanceFormation(FieldTerm):
     edges: np.ndarray
     distances: np.ndarray
     weights: np.ndarray | float = 1.0
+
+    _compiled_blocks = True  # accumulate serves the local scheme's blocks too
 
     def __post_init__(self) -> None:
         e = _edges("DistanceFormation.edges", self.edges, self.num_robots)
@@ -1144,9 +1074,7 @@ class DistanceFormation(FieldTerm):
                 _bcast("DistanceFormation.weights", self.weights, (b, ne)),
             ),
         )
-        _jit.pick(_kernels.distance_kernel, b)(
-            pos, self.edges, *params, acc.val, acc.grad, acc.hess
-        )
+        acc.launch(_kernels.distance_kernel, _lk.distance_blocks_kernel, b, (pos, self.edges, *params))
 
     def evaluate_blocks(self, pos: np.ndarray, ctx: FieldContext, layout: GroupLayout) -> FieldEval:
         pos = _check_pos(pos, self.num_robots, "DistanceFormation")
@@ -1162,22 +1090,6 @@ class DistanceFormation(FieldTerm):
         val = 0.25 * np.sum(w * q * q, axis=-1)
         return FieldEval(val, _pair_grad_sparse(i, j, (w * q)[..., None] * e, n_rob), blocks)
 
-    def accumulate_blocks(
-        self, pos: np.ndarray, ctx: FieldContext, acc: _Accumulator, layout: GroupLayout
-    ) -> None:
-        pos = _check_pos(pos, self.num_robots, "DistanceFormation")
-        b, ne = pos.shape[0], self.edges.shape[0]
-        params = _cached(
-            self,
-            ("bcast", b),
-            lambda: (
-                _bcast("DistanceFormation.distances", self.distances, (b, ne)),
-                _bcast("DistanceFormation.weights", self.weights, (b, ne)),
-            ),
-        )
-        _jit.pick(_lk.distance_blocks_kernel, b)(
-            pos, self.edges, *params, acc.val, acc.grad, acc.hess, *layout.kernel_args()
-        )
 
 
 @dataclass(frozen=True)
