@@ -15,6 +15,7 @@ from formation_env.envs.core import FormationCore
 from formation_env.errors import ConfigError
 
 __all__ = [
+    "EnsemblePolicy",
     "GainSchedulePolicy",
     "HeuristicPolicy",
     "Policy",
@@ -443,18 +444,92 @@ class SB3Policy(Policy):
             )
         return self
 
-    def __call__(self, obs: np.ndarray) -> np.ndarray:
+    def model_input(self, obs: np.ndarray) -> np.ndarray:
+        """The model's input for this step's observations (M, obs_dim): the observation history
+        pushed and stacked, the critic's part padded or the team's rebuilt. Call once per step."""
         if self._history is not None:
             self._history.push(obs)
             obs = self._history.stacked()
         if self._prepare is not None:
             obs = self._prepare(obs)
-        act, _ = self.model.predict(obs, deterministic=self.deterministic)
+        return obs
+
+    def act(self, inp: np.ndarray) -> np.ndarray:
+        """Actions (M, action_dim) float32 for a :meth:`model_input`."""
+        act, _ = self.model.predict(inp, deterministic=self.deterministic)
         return np.asarray(act, np.float32)
+
+    def values(self, inp: np.ndarray) -> np.ndarray:
+        """The critic's value (M,) of a :meth:`model_input`: the return it expects from here."""
+        import torch
+
+        with torch.no_grad():
+            v = self.model.policy.predict_values(torch.as_tensor(np.asarray(inp, np.float32)))
+        return v.numpy().reshape(-1).astype(np.float64)
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        return self.act(self.model_input(obs))
 
     def reset(self) -> None:
         if self._history is not None:
             self._history.clear()
+
+
+class EnsemblePolicy(Policy):
+    """Several SB3 models of one scenario and control mode, one acting at a time per team: the
+    one whose critic expects the most of the team's situation (the mean of its value over the
+    team's robots), each step (``commit="step"``) or chosen at the episode's first step and kept
+    (``commit="episode"``).
+
+    The acting model is the best of the members by their own value estimates — generalised
+    policy improvement (Barreto et al., 2017) with state values. Models trained alike fail on
+    different layouts, so a team that picks by what each model expects of the layout in front of
+    it can do better than any one. Nothing looks ahead: each choice uses only the team's current
+    observations (and each model's own history, if it stacks observations), as the members do.
+
+    The observation batch must hold whole teams in robot order (rows b·N … b·N + N − 1), as the
+    batched evaluation and the PettingZoo env give them.
+    """
+
+    name = "ensemble"
+
+    def __init__(self, paths: list[str | Path], *, commit: str = "step") -> None:
+        if len(paths) < 2:
+            raise ConfigError(f"policy: an ensemble needs at least two models, got {len(paths)}")
+        if commit not in ("step", "episode"):
+            raise ConfigError(f"policy: ensemble commit must be 'step' or 'episode', got {commit!r}")
+        self.members = [SB3Policy(p) for p in paths]
+        self.commit = commit
+        self.config_path = self.members[0].config_path
+        self.name = "ensemble(" + ", ".join(m.name for m in self.members) + ")"
+        self._choice: np.ndarray | None = None
+
+    def bind(self, core: FormationCore) -> Policy:
+        super().bind(core)
+        for m in self.members:
+            m.bind(core)
+        self.num_robots = core.num_robots
+        self._choice = None
+        return self
+
+    def reset(self) -> None:
+        for m in self.members:
+            m.reset()
+        self._choice = None
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        n = self.num_robots
+        if obs.shape[0] % n:
+            raise ConfigError(
+                f"policy: {self.name} needs whole teams of {n} robots per batch, got {obs.shape[0]} rows"
+            )
+        inputs = [m.model_input(obs) for m in self.members]  # every member's history moves on
+        acts = np.stack([m.act(x) for m, x in zip(self.members, inputs)])  # (K, M, A)
+        if self._choice is None or self.commit == "step" or self._choice.shape[0] != obs.shape[0] // n:
+            v = np.stack([m.values(x) for m, x in zip(self.members, inputs)])  # (K, M)
+            self._choice = np.argmax(v.reshape(len(self.members), -1, n).mean(axis=2), axis=0)
+        rows = np.repeat(self._choice, n)
+        return acts[rows, np.arange(obs.shape[0])]
 
 
 def start_from_law(policy: object) -> None:
@@ -487,7 +562,8 @@ def saved_config(model: str | Path) -> Path | None:
 def make_policy(spec: str | Policy, *, seed: int = 0) -> Policy:
     """``"pure"``, ``"random"``, ``"heuristic"`` (:class:`HeuristicPolicy`), ``"gain_schedule"``
     (the earlier heuristic), a path to an SB3 zip or an RLlib checkpoint directory
-    (:class:`~formation_env.agents.rllib.RLlibPolicy`), or a Policy instance."""
+    (:class:`~formation_env.agents.rllib.RLlibPolicy`), ``"ensemble:[step:|episode:]A.zip,B.zip,…"``
+    (:class:`EnsemblePolicy`), or a Policy instance."""
     if isinstance(spec, Policy):
         return spec
     if spec == "pure":
@@ -498,6 +574,12 @@ def make_policy(spec: str | Policy, *, seed: int = 0) -> Policy:
         return HeuristicPolicy()
     if spec == "gain_schedule":
         return GainSchedulePolicy()
+    if isinstance(spec, str) and spec.startswith("ensemble:"):
+        body = spec[len("ensemble:") :]
+        commit = "step"
+        if body.startswith("episode:") or body.startswith("step:"):
+            commit, body = body.split(":", 1)
+        return EnsemblePolicy([p for p in body.split(",") if p], commit=commit)
     if isinstance(spec, str | Path) and (str(spec).endswith(".zip") or Path(spec).is_file()):
         return SB3Policy(spec)
     if isinstance(spec, str | Path) and Path(spec).is_dir():

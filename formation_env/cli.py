@@ -387,6 +387,8 @@ def _eval_scenario(scenario: str | None, policy: str):
 
     from formation_env.agents.policies import saved_config
 
+    if policy.startswith("ensemble:"):  # the first member's saved config (members share one)
+        policy = policy.split(":")[-1].split(",")[0]
     saved = saved_config(policy) if policy.endswith(".zip") or Path(policy).is_dir() else None
     if saved is not None:
         return str(saved)
@@ -421,7 +423,9 @@ def run_eval(args: argparse.Namespace) -> int:
         cfg, policy, episodes=args.episodes, seed=args.seed, progress=_progress(args.progress)
     )
     label = Path(args.policy).stem if args.policy.endswith(".zip") else args.policy
-    if Path(args.policy).is_dir():  # an RLlib checkpoint: runs/<name>/checkpoint
+    if args.policy.startswith("ensemble:"):
+        label = policy.name
+    elif Path(args.policy).is_dir():  # an RLlib checkpoint: runs/<name>/checkpoint
         label = Path(args.policy).resolve().parent.name
     table = summary_table([summarize(results, cfg.name, label)])
     print(table)
