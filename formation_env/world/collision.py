@@ -264,7 +264,6 @@ def resolve(
     backend = world._backend(backend or world.backend)
     mode = world._contact_mode(robot_contact)
     b_, n_ = old.shape[:2]
-    ng = int(gl.max()) + 1
     skin = world.skin
     solid = mode != "off" and n_ > 1
     free_mask = _free_mask(free, gl, n_, project_fn)
@@ -321,6 +320,7 @@ def resolve(
     hit = alpha < 1.0
 
     # rule 2: groups stop together and are re-projected
+    ng = int(gl.max()) + 1
     fg = np.minimum(_group_min(alpha, gl, ng), 1.0)
     pos = new.copy()
     if np.any(fg < 1.0):
