@@ -551,19 +551,50 @@ def start_from_law(policy: object) -> None:
 
 
 def saved_config(model: str | Path) -> Path | None:
-    """The config a model was trained on: ``<stem>.config.yaml`` beside it, or its run's ``config.yaml``."""
+    """The config a model was trained on: ``<stem>.config.yaml`` beside it, or its run's
+    ``config.yaml``; for an ensemble manifest, its first member's."""
     p = Path(model)
+    if p.name.endswith(ENSEMBLE_SUFFIX) and p.is_file():
+        return saved_config(ensemble_members(p)[0][0])
     for cand in (p.with_name(f"{p.stem}.config.yaml"), p.parent / "config.yaml"):
         if cand.is_file():
             return cand
     return None
 
 
+#: an ensemble manifest: ``members`` (model paths relative to the manifest) and ``commit``
+ENSEMBLE_SUFFIX = ".ensemble.yaml"
+
+
+def ensemble_members(manifest: str | Path) -> tuple[list[Path], str]:
+    """The member paths and the ``commit`` rule of an ensemble manifest (a YAML mapping
+    ``{members: [a.zip, ...], commit: step | episode}``), with a :class:`ConfigError` naming the
+    file and the field when it is malformed."""
+    import yaml
+
+    p = Path(manifest)
+    try:
+        data = yaml.safe_load(p.read_text())
+    except (OSError, yaml.YAMLError) as exc:
+        raise ConfigError(f"policy: cannot read the ensemble manifest {p}: {exc}") from exc
+    if not isinstance(data, dict) or not isinstance(data.get("members"), list):
+        raise ConfigError(f"{p}: members: expected a list of model paths")
+    unknown = set(data) - {"members", "commit", "description"}
+    if unknown:
+        raise ConfigError(f"{p}: unknown field(s) {sorted(unknown)}; expected members, commit, description")
+    members = []
+    for k, m in enumerate(data["members"]):
+        if not isinstance(m, str):
+            raise ConfigError(f"{p}: members[{k}]: expected a path, got {m!r}")
+        members.append(p.parent / m)
+    return members, data.get("commit", "step")
+
+
 def make_policy(spec: str | Policy, *, seed: int = 0) -> Policy:
     """``"pure"``, ``"random"``, ``"heuristic"`` (:class:`HeuristicPolicy`), ``"gain_schedule"``
     (the earlier heuristic), a path to an SB3 zip or an RLlib checkpoint directory
-    (:class:`~formation_env.agents.rllib.RLlibPolicy`), ``"ensemble:[step:|episode:]A.zip,B.zip,…"``
-    (:class:`EnsemblePolicy`), or a Policy instance."""
+    (:class:`~formation_env.agents.rllib.RLlibPolicy`), ``"ensemble:[step:|episode:]A.zip,B.zip,…"`` or
+    an ensemble manifest ``NAME.ensemble.yaml`` (:class:`EnsemblePolicy`), or a Policy instance."""
     if isinstance(spec, Policy):
         return spec
     if spec == "pure":
@@ -580,6 +611,11 @@ def make_policy(spec: str | Policy, *, seed: int = 0) -> Policy:
         if body.startswith("episode:") or body.startswith("step:"):
             commit, body = body.split(":", 1)
         return EnsemblePolicy([p for p in body.split(",") if p], commit=commit)
+    if isinstance(spec, str | Path) and str(spec).endswith(ENSEMBLE_SUFFIX):
+        members, commit = ensemble_members(spec)
+        pol = EnsemblePolicy(members, commit=commit)
+        pol.name = Path(spec).name[: -len(ENSEMBLE_SUFFIX)]
+        return pol
     if isinstance(spec, str | Path) and (str(spec).endswith(".zip") or Path(spec).is_file()):
         return SB3Policy(spec)
     if isinstance(spec, str | Path) and Path(spec).is_dir():

@@ -389,7 +389,11 @@ def _eval_scenario(scenario: str | None, policy: str):
 
     if policy.startswith("ensemble:"):  # the first member's saved config (members share one)
         policy = policy.split(":")[-1].split(",")[0]
-    saved = saved_config(policy) if policy.endswith(".zip") or Path(policy).is_dir() else None
+    saved = (
+        saved_config(policy)
+        if policy.endswith((".zip", ".ensemble.yaml")) or Path(policy).is_dir()
+        else None
+    )
     if saved is not None:
         return str(saved)
     raise ConfigError("--scenario: required (no config saved next to the policy to take it from)")
@@ -423,7 +427,7 @@ def run_eval(args: argparse.Namespace) -> int:
         cfg, policy, episodes=args.episodes, seed=args.seed, progress=_progress(args.progress)
     )
     label = Path(args.policy).stem if args.policy.endswith(".zip") else args.policy
-    if args.policy.startswith("ensemble:"):
+    if args.policy.startswith("ensemble:") or args.policy.endswith(".ensemble.yaml"):
         label = policy.name
     elif Path(args.policy).is_dir():  # an RLlib checkpoint: runs/<name>/checkpoint
         label = Path(args.policy).resolve().parent.name

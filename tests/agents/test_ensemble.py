@@ -1,6 +1,8 @@
 """EnsemblePolicy: each team acts with the member whose critic expects the most of the team's
 observations (team mean of the value), per step or chosen at the episode's start."""
 
+import os
+
 import numpy as np
 import pytest
 from formation_env.agents.evaluate import evaluate
@@ -103,3 +105,21 @@ def test_bad_ensembles_are_refused(members):
     obs = venv.reset()
     with pytest.raises(ConfigError, match="whole teams"):
         ens(obs[:-1])
+
+
+def test_ensemble_manifest(members, tmp_path):
+    from formation_env.agents.policies import saved_config
+
+    man = tmp_path / "team.ensemble.yaml"
+    rel = [os.path.relpath(m, tmp_path) for m in members]  # relative to the manifest
+    man.write_text("members:\n" + "".join(f"  - {r}\n" for r in rel) + "commit: episode\n")
+    pol = make_policy(str(man))
+    assert isinstance(pol, EnsemblePolicy) and pol.commit == "episode" and pol.name == "team"
+    assert saved_config(man).resolve() == saved_config(members[0]).resolve()
+    bad = tmp_path / "bad.ensemble.yaml"
+    bad.write_text("members: a.zip\n")
+    with pytest.raises(ConfigError, match=r"bad\.ensemble\.yaml: members"):
+        make_policy(str(bad))
+    bad.write_text("members: [a.zip]\nvote: yes\n")
+    with pytest.raises(ConfigError, match="unknown field"):
+        make_policy(str(bad))
