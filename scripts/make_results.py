@@ -1,6 +1,6 @@
 """Evaluate every baseline on every scenario and the shipped PPO models; write docs/results.md.
 
-    python scripts/make_results.py [--episodes 100] [--seed 1000] [--out docs] [--scenarios a,b]
+    python scripts/make_results.py [--episodes 100] [--seed 1000] [--out docs] [--scenarios a,b [--update]]
 
 Episodes are seeded ``seed + k`` (held out from training, whose envs start at seeds 0..15 and
 whose periodic evaluation uses 100000+). For the trained scenarios every policy runs on the
@@ -35,6 +35,9 @@ TRAINED = ("u_trap", "corridor", "unicycle_line", "procedural_traps")
 MODES = ("lambda", "shaping")
 #: extra baseline rows: (scenario, label, policy, config overrides on top of the table's)
 EXTRA = [("u_trap", "heuristic, 5 m lidar", "heuristic", {"observation.lidar.range": 5.0})]
+#: shipped ensembles (``models/<recipe>.ensemble.yaml``), evaluated on the table's config:
+#: (scenario, label, manifest)
+ENSEMBLES = [("procedural_traps", "PPO lambda ensemble", ROOT / "models" / "procedural_traps_lambda.ensemble.yaml")]
 
 
 def model_path(scenario: str, mode: str) -> Path:
@@ -152,7 +155,14 @@ def main() -> None:
     ap.add_argument("--out", default=str(ROOT / "docs"), help="directory of results.md (default docs/)")
     ap.add_argument("--scenarios", default=None, help="comma-separated subset (default: all)")
     ap.add_argument("--no-stills", action="store_true", help="skip the PPO stills (no rendering)")
+    ap.add_argument(
+        "--update",
+        action="store_true",
+        help="with --scenarios: rewrite only those scenarios' sections of the existing results.md",
+    )
     args = ap.parse_args()
+    if args.update and args.scenarios is None:
+        ap.error("--update needs --scenarios")
     docs = Path(args.out)
     out = docs / "results"
     out.mkdir(parents=True, exist_ok=True)
@@ -168,6 +178,7 @@ def main() -> None:
                 p = model_path(scenario, mode)
                 if p.is_file():
                     policies.append((f"PPO {mode}", str(p), recipe_config(scenario, mode)))
+        policies += [(label, str(m), cfg) for s, label, m in ENSEMBLES if s == scenario and m.is_file()]
         rows = []
         for label, spec, c in policies:
             res = evaluate(c, spec, episodes=args.episodes, seed=args.seed)
@@ -203,18 +214,45 @@ def main() -> None:
         "mouth, so `u_trap` also shows it with a 5 m lidar.",
         "",
     ]
+    rendered = {}
     for scenario, table, curve in sections:
-        lines += [f"## {scenario}", "", table, ""]
+        sec = [f"## {scenario}", "", table, ""]
         still = None if args.no_stills else policy_still(scenario, out, args.seed)
         pics = [f"![{scenario}, pure law](stills/{scenario}.png)"]
         if still is not None:
             pics.append(f"![{scenario}, PPO λ]({still.relative_to(docs).as_posix()})")
         if curve is not None:
             pics.append(f"![learning curves]({curve.relative_to(docs).as_posix()})")
-        lines += [" ".join(pics), ""]
-    lines += demo_section(args.episodes, args.seed, out)
-    (docs / "results.md").write_text("\n".join(lines))
+        rendered[scenario] = sec + [" ".join(pics), ""]
+    if args.update:
+        text = _replace_sections((docs / "results.md").read_text(), rendered)
+    else:
+        for scenario in rendered:
+            lines += rendered[scenario]
+        lines += demo_section(args.episodes, args.seed, out)
+        text = "\n".join(lines)
+    (docs / "results.md").write_text(text)
     print(f"wrote {docs / 'results.md'}")
+
+
+def _replace_sections(text: str, sections: dict[str, list[str]]) -> str:
+    """``text`` (a results.md) with the ``## <scenario>`` sections named in ``sections`` replaced
+    (each up to the next ``## `` heading); a scenario without a section is added before the demo."""
+    chunks: list[list[str]] = [[]]
+    for line in text.split("\n"):
+        if line.startswith("## "):
+            chunks.append([])
+        chunks[-1].append(line)
+    done = set()
+    for k, chunk in enumerate(chunks):
+        name = chunk[0][3:].strip() if chunk and chunk[0].startswith("## ") else None
+        if name in sections:
+            chunks[k] = sections[name]
+            done.add(name)
+    missing = [sections[n] for n in sections if n not in done]
+    at = next((k for k, c in enumerate(chunks) if c and c[0] == "## demo"), len(chunks))
+    chunks[at:at] = missing
+    return "\n".join(line for chunk in chunks for line in chunk)
 
 
 if __name__ == "__main__":

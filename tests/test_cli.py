@@ -274,6 +274,13 @@ def test_eval_of_a_model_says_it_loads_it(capsys):
     assert "loading the model" in capsys.readouterr().err
 
 
+def test_eval_of_the_shipped_ensemble_reads_its_members_config(capsys):
+    man = str(ROOT / "models/procedural_traps_lambda.ensemble.yaml")
+    assert main(["eval", "--policy", man, "--episodes", "1", "--set", "episode.max_cycles=5"]) == 0
+    out = capsys.readouterr().out
+    assert "| procedural_traps | procedural_traps_lambda |" in out  # the manifest's name labels it
+
+
 def test_bad_seeds_for_eval_name_seed(capsys):
     assert main([*EVAL, "--seed", "-1"]) == 2
     assert "seed: expected None or a non-negative integer" in capsys.readouterr().err

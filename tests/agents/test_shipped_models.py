@@ -20,7 +20,18 @@ from formation_env.law import _constrained
 
 ROOT = Path(__file__).resolve().parents[2]
 MODELS = sorted((ROOT / "models").glob("*.zip"))
+#: shipped ensembles ``models/<scenario>_<mode>.ensemble.yaml`` (results label ``PPO <mode> ensemble``)
+ENSEMBLES = sorted((ROOT / "models").glob("*.ensemble.yaml"))
 FIRST = 6  # episodes re-run per model (the committed CSVs hold all of them)
+
+
+def _shipped(path: Path) -> tuple[str, str, str]:
+    """(scenario, mode, results label) of a shipped model or ensemble."""
+    if path.name.endswith(".ensemble.yaml"):
+        scenario, mode = path.name[: -len(".ensemble.yaml")].rsplit("_", 1)
+        return scenario, mode, f"PPO_{mode}_ensemble"
+    scenario, mode = path.stem.rsplit("_", 1)
+    return scenario, mode, f"PPO_{mode}"
 
 
 def test_models_are_shipped():
@@ -28,10 +39,13 @@ def test_models_are_shipped():
     assert {"u_trap_lambda"} <= names, "the u_trap λ model is part of the results"
 
 
-@pytest.mark.parametrize("model", MODELS, ids=[p.stem for p in MODELS])
+def test_procedural_ensemble_is_shipped():
+    assert ROOT / "models" / "procedural_traps_lambda.ensemble.yaml" in ENSEMBLES
+
+
+@pytest.mark.parametrize("model", MODELS + ENSEMBLES, ids=[p.name for p in MODELS + ENSEMBLES])
 def test_eval_reproduces_committed_rows(model):
-    scenario, mode = model.stem.rsplit("_", 1)
-    label = f"PPO_{mode}"
+    scenario, mode, label = _shipped(model)
     table = ROOT / "docs" / "results" / f"{scenario}__{label}.csv"
     rows = list(csv.DictReader(table.open()))
     seed = int(rows[0]["seed"])
@@ -56,13 +70,13 @@ def _rates(path: Path) -> tuple[float, float]:
     )
 
 
-@pytest.mark.parametrize("model", MODELS, ids=[p.stem for p in MODELS])
+@pytest.mark.parametrize("model", MODELS + ENSEMBLES, ids=[p.name for p in MODELS + ENSEMBLES])
 def test_shipped_models_do_no_worse_than_the_pure_law(model):
     """On the committed 100 held-out episodes: success at least the pure law's, collisions at most
     the pure law's + 0.05 (issue 14's bar for every shipped model)."""
-    scenario, mode = model.stem.rsplit("_", 1)
+    scenario, _, label = _shipped(model)
     results = ROOT / "docs" / "results"
-    ok, hit = _rates(results / f"{scenario}__PPO_{mode}.csv")
+    ok, hit = _rates(results / f"{scenario}__{label}.csv")
     ok_law, hit_law = _rates(results / f"{scenario}__pure.csv")
-    assert ok >= ok_law, f"{model.stem}: success {ok:.2f} below the pure law's {ok_law:.2f}"
-    assert hit <= hit_law + 0.05, f"{model.stem}: collisions {hit:.2f} above the pure law's {hit_law:.2f} + 0.05"
+    assert ok >= ok_law, f"{model.name}: success {ok:.2f} below the pure law's {ok_law:.2f}"
+    assert hit <= hit_law + 0.05, f"{model.name}: collisions {hit:.2f} above the pure law's {hit_law:.2f} + 0.05"
