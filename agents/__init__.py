@@ -7,6 +7,7 @@
 """
 
 from formation_env.agents.policies import (
+    EnsemblePolicy,
     HeuristicPolicy,
     Policy,
     PurePolicy,
@@ -15,4 +16,4 @@ from formation_env.agents.policies import (
     make_policy,
 )
 
-__all__ = ["HeuristicPolicy", "Policy", "PurePolicy", "RandomPolicy", "SB3Policy", "make_policy"]
+__all__ = ["EnsemblePolicy", "HeuristicPolicy", "Policy", "PurePolicy", "RandomPolicy", "SB3Policy", "make_policy"]

@@ -93,6 +93,43 @@ def curves(scenario: str, out: Path) -> Path | None:
     return path
 
 
+def ensemble_curves(scenario: str, manifest: Path, out: Path) -> Path | None:
+    """Success (solid) and collision rate (dashed) of every periodic evaluation of each member of
+    a shipped ensemble (``<member>.eval.csv`` beside each member), one colour per member."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from formation_env.agents.policies import ensemble_members
+
+    fig, ax = plt.subplots(figsize=(6, 3.2), dpi=110)
+    members, _ = ensemble_members(manifest)
+    drawn = False
+    for k, m in enumerate(members):
+        f = m.with_name(f"{m.stem}.eval.csv")
+        if not f.is_file():
+            continue
+        rows = list(csv.DictReader(f.open()))
+        steps = [int(r["timesteps"]) for r in rows]
+        ax.plot(steps, [float(r["success_rate"]) for r in rows], lw=1, color=f"C{k}", label=m.stem)
+        ax.plot(steps, [float(r["collision_rate"]) for r in rows], ls="--", lw=0.7, color=f"C{k}")
+        drawn = True
+    if not drawn:
+        plt.close(fig)
+        return None
+    ax.set_xlabel("training transitions (robot steps); dashed: collision rate")
+    ax.set_ylabel("success rate (64 validation layouts)")
+    ax.set_ylim(-0.03, 1.03)
+    ax.set_title(f"{scenario}: the ensemble's members")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=6, ncol=2)
+    fig.tight_layout()
+    path = out / f"curves_{scenario}_ensemble.png"
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
 def policy_still(scenario: str, out: Path, seed: int) -> Path | None:
     """The last frame of a PPO λ episode (trails show its path), if a model is shipped."""
     model = model_path(scenario, "lambda")
@@ -187,7 +224,8 @@ def main() -> None:
             print(f"{scenario:16s} {label:22s} success {rows[-1].success_rate[0]:.2f} "
                   f"collision {rows[-1].collision_rate[0]:.2f}", flush=True)
         curve = curves(scenario, out) if trained else None
-        sections.append((scenario, summary_table(rows), curve))
+        extra = [ensemble_curves(scenario, m, out) for s_, _, m in ENSEMBLES if s_ == scenario and m.is_file()]
+        sections.append((scenario, summary_table(rows), curve, [e for e in extra if e is not None]))
     lines = [
         "# Results",
         "",
@@ -215,7 +253,7 @@ def main() -> None:
         "",
     ]
     rendered = {}
-    for scenario, table, curve in sections:
+    for scenario, table, curve, extra in sections:
         sec = [f"## {scenario}", "", table, ""]
         still = None if args.no_stills else policy_still(scenario, out, args.seed)
         pics = [f"![{scenario}, pure law](stills/{scenario}.png)"]
@@ -223,6 +261,7 @@ def main() -> None:
             pics.append(f"![{scenario}, PPO λ]({still.relative_to(docs).as_posix()})")
         if curve is not None:
             pics.append(f"![learning curves]({curve.relative_to(docs).as_posix()})")
+        pics += [f"![the ensemble's members]({e.relative_to(docs).as_posix()})" for e in extra]
         rendered[scenario] = sec + [" ".join(pics), ""]
     if args.update:
         text = _replace_sections((docs / "results.md").read_text(), rendered)
