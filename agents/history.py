@@ -67,15 +67,12 @@ class History:
         self._head = (self._head + 1) % self.span
         self._buf[self._head] = obs
 
-    def stacked(self, newest: np.ndarray | None = None) -> np.ndarray:
-        """(M, frames · d): oldest first. ``newest`` (M, d) replaces the newest frame (a
-        terminal observation the buffer does not hold)."""
-        assert self._buf is not None, "History.stacked before start"
+    def stacked(self) -> np.ndarray:
+        """(M, frames · d): the rows' histories, oldest frame first."""
+        if self._buf is None:
+            raise RuntimeError("History.stacked: no observation yet (call start or push first)")
         idx = [(self._head - (self.frames - 1 - j) * self.stride) % self.span for j in range(self.frames)]
-        parts = [self._buf[i] for i in idx]
-        if newest is not None:
-            parts[-1] = newest
-        return np.concatenate(parts, axis=-1)
+        return np.concatenate([self._buf[i] for i in idx], axis=-1)
 
 
 class ObservationHistory(VecEnvWrapper):

@@ -56,8 +56,10 @@ def eval_history(scenario: str, mode: str) -> Path | None:
     return None
 
 
-def curves(scenario: str, out: Path) -> Path | None:
-    """Success (solid) and collision rate (dashed) of every periodic evaluation of each mode."""
+def _plot_histories(lines: list[tuple[Path, str, str]], title: str, xlabel: str, ylabel: str, path: Path,
+                    ncol: int = 1) -> Path | None:
+    """Success (solid) and collision rate (dashed) of every periodic evaluation in each
+    ``eval.csv`` of ``lines`` (path, colour, label); ``None`` if there is none."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -65,69 +67,50 @@ def curves(scenario: str, out: Path) -> Path | None:
 
     fig, ax = plt.subplots(figsize=(6, 3.2), dpi=110)
     drawn = False
-    for k, mode in enumerate(MODES):
-        f = eval_history(scenario, mode)
-        if f is None:
-            continue
-        rows = list(csv.DictReader(f.open()))
-        steps = [int(r["timesteps"]) for r in rows]
-        colour = f"C{k}"
-        ax.plot(steps, [float(r["success_rate"]) for r in rows], marker="o", ms=3, color=colour,
-                label=f"PPO ({mode}) success")
-        ax.plot(steps, [float(r["collision_rate"]) for r in rows], ls="--", lw=1, color=colour,
-                label=f"PPO ({mode}) collisions")
-        drawn = True
-    if not drawn:
-        plt.close(fig)
-        return None
-    ax.set_xlabel("training transitions (robot steps); the first point is the initial policy, the pure law")
-    ax.set_ylabel("rate (32 held-out episodes)")
-    ax.set_ylim(-0.03, 1.03)
-    ax.set_title(scenario)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=7)
-    fig.tight_layout()
-    path = out / f"curves_{scenario}.png"
-    fig.savefig(path)
-    plt.close(fig)
-    return path
-
-
-def ensemble_curves(scenario: str, manifest: Path, out: Path) -> Path | None:
-    """Success (solid) and collision rate (dashed) of every periodic evaluation of each member of
-    a shipped ensemble (``<member>.eval.csv`` beside each member), one colour per member."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from formation_env.agents.policies import ensemble_members
-
-    fig, ax = plt.subplots(figsize=(6, 3.2), dpi=110)
-    members, _ = ensemble_members(manifest)
-    drawn = False
-    for k, m in enumerate(members):
-        f = m.with_name(f"{m.stem}.eval.csv")
+    for f, colour, label in lines:
         if not f.is_file():
             continue
         rows = list(csv.DictReader(f.open()))
         steps = [int(r["timesteps"]) for r in rows]
-        ax.plot(steps, [float(r["success_rate"]) for r in rows], lw=1, color=f"C{k}", label=m.stem)
-        ax.plot(steps, [float(r["collision_rate"]) for r in rows], ls="--", lw=0.7, color=f"C{k}")
+        ax.plot(steps, [float(r["success_rate"]) for r in rows], marker="o", ms=2, lw=1, color=colour,
+                label=f"{label} success")
+        ax.plot(steps, [float(r["collision_rate"]) for r in rows], ls="--", lw=0.8, color=colour,
+                label=f"{label} collisions")
         drawn = True
     if not drawn:
         plt.close(fig)
         return None
-    ax.set_xlabel("training transitions (robot steps); dashed: collision rate")
-    ax.set_ylabel("success rate (64 validation layouts)")
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
     ax.set_ylim(-0.03, 1.03)
-    ax.set_title(f"{scenario}: the ensemble's members")
+    ax.set_title(title)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=6, ncol=2)
+    ax.legend(fontsize=6, ncol=ncol)
     fig.tight_layout()
-    path = out / f"curves_{scenario}_ensemble.png"
     fig.savefig(path)
     plt.close(fig)
     return path
+
+
+def curves(scenario: str, out: Path) -> Path | None:
+    """Success (solid) and collision rate (dashed) of every periodic evaluation of each mode."""
+    lines = [(f, f"C{k}", f"PPO ({mode})") for k, mode in enumerate(MODES) if (f := eval_history(scenario, mode))]
+    return _plot_histories(
+        lines, scenario, "robot steps of training (the first point: the initial policy, the pure law)",
+        "rate (held-out validation episodes)", out / f"curves_{scenario}.png",
+    )  # fmt: skip
+
+
+def ensemble_curves(scenario: str, manifest: Path, out: Path) -> Path | None:
+    """The learning curves of every member of a shipped ensemble (``<member>.eval.csv`` beside it)."""
+    from formation_env.agents.policies import ensemble_members
+
+    members, _ = ensemble_members(manifest)
+    lines = [(m.with_name(f"{m.stem}.eval.csv"), f"C{k}", m.stem) for k, m in enumerate(members)]
+    return _plot_histories(
+        lines, f"{scenario}: the ensemble's members", "training transitions (robot steps)",
+        "rate (64 validation layouts)", out / f"curves_{scenario}_ensemble.png", ncol=2,
+    )  # fmt: skip
 
 
 def policy_still(scenario: str, out: Path, seed: int) -> Path | None:
