@@ -65,27 +65,25 @@ def _plot_histories(lines: list[tuple[Path, str, str]], title: str, xlabel: str,
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(6, 3.2), dpi=110)
+    fig, ax = plt.subplots(figsize=(6, 3.6), dpi=110)
     drawn = False
     for f, colour, label in lines:
         if not f.is_file():
             continue
         rows = list(csv.DictReader(f.open()))
-        steps = [int(r["timesteps"]) for r in rows]
-        ax.plot(steps, [float(r["success_rate"]) for r in rows], marker="o", ms=2, lw=1, color=colour,
-                label=f"{label} success")
-        ax.plot(steps, [float(r["collision_rate"]) for r in rows], ls="--", lw=0.8, color=colour,
-                label=f"{label} collisions")
+        steps = [int(r["timesteps"]) / 1e6 for r in rows]
+        ax.plot(steps, [float(r["success_rate"]) for r in rows], marker="o", ms=2, lw=1, color=colour, label=label)
+        ax.plot(steps, [float(r["collision_rate"]) for r in rows], ls="--", lw=0.8, color=colour)
         drawn = True
     if not drawn:
         plt.close(fig)
         return None
     ax.set_xlabel(xlabel)
-    ax.set_ylabel(ylabel)
+    ax.set_ylabel(ylabel + "\nsolid: success, dashed: collisions", fontsize=8)
     ax.set_ylim(-0.03, 1.03)
     ax.set_title(title)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=6, ncol=ncol)
+    ax.legend(fontsize=7, ncol=max(ncol, 1), loc="upper center", bbox_to_anchor=(0.5, -0.2), frameon=False)
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
@@ -96,8 +94,8 @@ def curves(scenario: str, out: Path) -> Path | None:
     """Success (solid) and collision rate (dashed) of every periodic evaluation of each mode."""
     lines = [(f, f"C{k}", f"PPO ({mode})") for k, mode in enumerate(MODES) if (f := eval_history(scenario, mode))]
     return _plot_histories(
-        lines, scenario, "robot steps of training (the first point: the initial policy, the pure law)",
-        "rate (held-out validation episodes)", out / f"curves_{scenario}.png",
+        lines, scenario, "million robot steps of training (the first point: the initial policy, the pure law)",
+        "rate (held-out validation episodes)", out / f"curves_{scenario}.png", ncol=2,
     )  # fmt: skip
 
 
@@ -108,8 +106,8 @@ def ensemble_curves(scenario: str, manifest: Path, out: Path) -> Path | None:
     members, _ = ensemble_members(manifest)
     lines = [(m.with_name(f"{m.stem}.eval.csv"), f"C{k}", m.stem) for k, m in enumerate(members)]
     return _plot_histories(
-        lines, f"{scenario}: the ensemble's members", "training transitions (robot steps)",
-        "rate (64 validation layouts)", out / f"curves_{scenario}_ensemble.png", ncol=2,
+        lines, f"{scenario}: the ensemble's members", "million robot steps of training",
+        "rate (64 validation layouts)", out / f"curves_{scenario}_ensemble.png", ncol=3,
     )  # fmt: skip
 
 
