@@ -524,11 +524,13 @@ class EnsemblePolicy(Policy):
                 f"policy: {self.name} needs whole teams of {n} robots per batch, got {obs.shape[0]} rows"
             )
         inputs = [m.model_input(obs) for m in self.members]  # every member's history moves on
-        acts = np.stack([m.act(x) for m, x in zip(self.members, inputs)])  # (K, M, A)
         if self._choice is None or self.commit == "step" or self._choice.shape[0] != obs.shape[0] // n:
             v = np.stack([m.values(x) for m, x in zip(self.members, inputs)])  # (K, M)
             self._choice = np.argmax(v.reshape(len(self.members), -1, n).mean(axis=2), axis=0)
         rows = np.repeat(self._choice, n)
+        # every member acts on the whole batch, as alone: a sub-batch would round differently in
+        # float32 (measured 6e-8), and results would then depend on which teams chose whom
+        acts = np.stack([m.act(x) for m, x in zip(self.members, inputs)])  # (K, M, A)
         return acts[rows, np.arange(obs.shape[0])]
 
 

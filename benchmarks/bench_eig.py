@@ -1,7 +1,7 @@
 """The symmetric eigensolver's crossover: the package's compiled tred2/tql2 against LAPACK.
 
     python benchmarks/bench_eig.py [--sizes 6 12 20 40 60 80 100 140 200 400] [--batch 1]
-        [--repeats 5] [--quick]
+        [--repeats 5] [--quick] [--swarm]
 
 For each size n it times, on the same random symmetric matrices (B of them), the compiled
 per-row solver (``formation_env.law._kernels._sym_eig`` through ``_eig._eig_kernel``) and
@@ -12,6 +12,12 @@ at which the compiled solver is still the faster one, below the first size where
 Medians of ``--repeats`` runs of at least 0.2 s each. LAPACK runs as the law runs it
 (``_eig.lapack_eigh``: numpy's OpenBLAS on one thread for the call, where numpy's BLAS is
 OpenBLAS; the header says).
+
+``--swarm`` adds the global scheme where it matters: ``parallel_env("swarm")`` at 100 robots with
+``law.scheme: global``, random actions, with the tridiagonal step that takes only the modes below
+the floor (``law._eig._FEW_MODES``, the default) and with dstevd's every eigenpair, alternated over
+100-step stretches in one process (medians of ``--repeats``), and the span alone on the matrices
+those steps produced.
 """
 
 from __future__ import annotations
@@ -58,12 +64,67 @@ def _span_no_modes(grad, hess, mc, few=True):
         _eig._FEW_MODES = before
 
 
+def swarm_section(repeats: int) -> None:
+    """The global scheme at 100 robots with either tridiagonal step (see the module docstring)."""
+    import time
+
+    import formation_env
+
+    env = formation_env.parallel_env("swarm", overrides={"robots.count": 100, "law.scheme": "global"})
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    acts = [{a: rng.uniform(-1, 1, env.action_space(a).shape).astype(np.float32) for a in env.possible_agents}
+            for _ in range(16)]  # fmt: skip
+    recorded = []
+    real = _eig.newton_direction
+
+    def record(c, q, floor):
+        if len(recorded) < 40:
+            recorded.append((c.copy(), q.copy(), floor))
+        return real(c, q, floor)
+
+    def run(n):
+        for k in range(n):
+            if not env.agents:
+                env.reset()
+            env.step(acts[k % 16])
+
+    before = _eig._FEW_MODES
+    _eig.newton_direction = record
+    try:
+        run(40)
+    finally:
+        _eig.newton_direction = real
+    rates = {True: [], False: []}
+    spans = {True: [], False: []}
+    try:
+        for _ in range(repeats):
+            for few in (True, False):
+                _eig._FEW_MODES = few
+                t = time.perf_counter()
+                run(100)
+                rates[few].append(100 / (time.perf_counter() - t))
+                t = time.perf_counter()
+                for c, q, floor in recorded:
+                    real(c, q, floor)
+                spans[few].append((time.perf_counter() - t) / len(recorded))
+    finally:
+        _eig._FEW_MODES = before
+    print("\n## The global scheme at 100 robots (`swarm`, `law.scheme: global`), either tridiagonal step\n")
+    rows = [[name, f"{np.median(rates[few]):,.0f}", f"{np.median(spans[few]) * 1e3:,.2f}"]
+            for name, few in (("modes below the floor + one solve (default)", True), ("dstevd, every mode", False))]  # fmt: skip
+    print_table(["tridiagonal step", "env-steps/s", "span (newton_direction) ms, recorded matrices"], rows)
+    print(f"\nratio {np.median(rates[True]) / np.median(rates[False]):.2f} (medians of {repeats} "
+          "alternating 100-step stretches)")
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--sizes", type=int, nargs="+", default=[6, 12, 20, 30, 40, 60, 80, 100, 140, 200, 400])
     ap.add_argument("--batch", type=int, default=1)
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--quick", action="store_true", help="smoke run: tiny sizes, one short repeat")
+    ap.add_argument("--swarm", action="store_true", help="also the global scheme at 100 robots, both tridiagonal steps")
     args = ap.parse_args(argv)
     if not _jit.enabled():
         print("the compiled kernels are off (FORMATION_ENV_JIT=0): nothing to compare")
@@ -111,6 +172,8 @@ def main(argv: list[str] | None = None) -> int:
                  "same with dstevd's every mode µs"], rows)
     print(f"\ncrossover (the compiled span is faster up to n = {crossover}; "
           f"formation_env.law._eig.EIG_CROSSOVER = {_eig.EIG_CROSSOVER})")
+    if args.swarm:
+        swarm_section(1 if args.quick else args.repeats)
     return 0
 
 

@@ -226,3 +226,9 @@ def test_swarm_table_once_law_scheme_exists(monkeypatch, capsys):
     assert row100.rstrip().endswith("**yes**; **yes** |")  # ≥ navground and global ≥ 300/s
     row1000 = next(line for line in lines if line.startswith("| 1000 "))
     assert row1000.rstrip().endswith("**yes** |")  # 150 ≥ 100/s
+
+
+def test_bench_eig_quick_with_the_swarm_section(no_peers):
+    out = _run([str(BENCH / "bench_eig.py"), "--quick", "--swarm"], no_peers)
+    assert "crossover" in out
+    assert "modes below the floor + one solve (default)" in out and "dstevd, every mode" in out

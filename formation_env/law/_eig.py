@@ -333,12 +333,14 @@ def newton_direction(c: np.ndarray, q: np.ndarray, floor: float) -> tuple[np.nda
     forming U.
 
     The span direction of a large free team needs its modes only through this one vector:
-    Householder tridiagonalisation C = Q T Qᵀ (LAPACK dsytrd), the eigenpairs of the
-    tridiagonal T by divide and conquer (dstevd), and Q applied to two vectors, O(n²) — against
-    dsyevd's back-transformation of all n eigenvectors through Q. The span at n = 100–200 takes
-    0.7–0.8× the time of the span through ``numpy.linalg.eigh`` (one core; two runs of
-    ``benchmarks/bench_eig.py``, which prints both: 3.2 against 4.6 ms at n = 200). A row where LAPACK reports a failure falls back
-    to :func:`lapack_eigh`.
+    Householder tridiagonalisation C = Q T Qᵀ (LAPACK dsytrd), T's eigenvalues (dsterf), the
+    eigenvectors of only the modes below ``floor`` and one solve for the rest
+    (:func:`_tridiagonal_direction`), and Q applied to two vectors — against dsyevd's n
+    eigenvectors and their back-transformation through Q. Where a residual check of that step
+    fails (or :data:`_FEW_MODES` is off), T's every eigenpair by divide and conquer (dstevd); a
+    row where LAPACK reports a failure falls back to :func:`lapack_eigh`. ``python
+    benchmarks/bench_eig.py`` prints the span both ways beside ``eigh``'s, and ``--swarm`` the
+    global scheme at 100 robots with either tridiagonal step.
     """
     from scipy.linalg import lapack
 

@@ -75,6 +75,33 @@ def _direction_by_eigh(c, q, floor):
     return w, -np.einsum("bnm,bm->bn", u, coef)
 
 
+def _case(kind, n, b=3):
+    """Symmetric (b, n, n) test matrices: random, with a repeated eigenvalue, singular with
+    modes below the floor, block-diagonal (decoupled robots), or stiff (‖C‖ ≈ 3e6 beside a
+    cluster of near-zero modes and modes just either side of the floor, as a swarm in contact)."""
+    if kind == "random":
+        a = RNG.normal(size=(b, n, n))
+        return a + a.transpose(0, 2, 1)
+    q_, _ = np.linalg.qr(RNG.normal(size=(b, n, n)))
+    w = RNG.normal(size=(b, n)) * 3.0
+    if kind == "repeated":
+        w[:, : n // 2] = 1.5
+    elif kind == "singular":
+        w[:, : n // 4] = 0.0
+        w[:, n // 4 : n // 2] = 1e-3  # below the floor
+    elif kind == "stiff":
+        w = np.exp(RNG.uniform(np.log(0.06), np.log(3e6), (b, n)))
+        w[:, :10] = -np.exp(RNG.uniform(0, np.log(1e5), (b, 10)))
+        w[:, 10:16] = RNG.uniform(-1e-8, 1e-8, (b, 6))
+        w[:, 16:20] = 0.05 + RNG.uniform(-1e-6, 1e-6, (b, 4))
+    if kind == "blocks":  # 2×2 blocks on the diagonal: robots that do not interact
+        q_ = np.zeros((b, n, n))
+        for i in range(0, n, 2):
+            q_[:, i : i + 2, i : i + 2] = np.linalg.qr(RNG.normal(size=(b, 2, 2)))[0]
+    c = np.einsum("bij,bj,bkj->bik", q_, w, q_)
+    return 0.5 * (c + c.transpose(0, 2, 1))
+
+
 @pytest.mark.parametrize("n", [_eig.EIG_CROSSOVER + 2, 100, 200])
 @pytest.mark.parametrize("kind", ["random", "repeated", "singular", "blocks"])
 def test_newton_direction_without_modes_equals_the_eigendecomposition(n, kind):
@@ -82,23 +109,7 @@ def test_newton_direction_without_modes_equals_the_eigendecomposition(n, kind):
     eigenvalues and −U diag(1/max(|μ|, floor)) Uᵀ q of the full eigendecomposition, also with
     repeated and zero eigenvalues and for block-diagonal matrices (decoupled robots)."""
     b = 3
-    if kind == "random":
-        a = RNG.normal(size=(b, n, n))
-        c = a + a.transpose(0, 2, 1)
-    else:
-        q_, _ = np.linalg.qr(RNG.normal(size=(b, n, n)))
-        w = RNG.normal(size=(b, n)) * 3.0
-        if kind == "repeated":
-            w[:, : n // 2] = 1.5
-        elif kind == "singular":
-            w[:, : n // 4] = 0.0
-            w[:, n // 4 : n // 2] = 1e-3  # below the floor
-        if kind == "blocks":  # 2×2 blocks on the diagonal: robots that do not interact
-            q_ = np.zeros((b, n, n))
-            for i in range(0, n, 2):
-                q_[:, i : i + 2, i : i + 2] = np.linalg.qr(RNG.normal(size=(b, 2, 2)))[0]
-        c = np.einsum("bij,bj,bkj->bik", q_, w, q_)
-        c = 0.5 * (c + c.transpose(0, 2, 1))
+    c = _case(kind, n, b)
     q = RNG.normal(size=(b, n))
     floor = 0.05
     mu, h = _eig.newton_direction(c, q, floor)
@@ -126,33 +137,6 @@ def test_large_free_team_span_uses_no_modes_and_matches_numpy(monkeypatch, unit_
     want = span_direction(g, h, m, mu_floor=0.05, tau=0.7)
     np.testing.assert_allclose(got[0], want[0], rtol=1e-9, atol=1e-9 * (1 + np.abs(want[0]).max()))
     np.testing.assert_allclose(got[1], want[1], rtol=1e-10, atol=1e-10)
-
-
-def _case(kind, n, b=3):
-    """Symmetric (b, n, n) test matrices: random, with a repeated eigenvalue, singular with
-    modes below the floor, block-diagonal (decoupled robots), or stiff (‖C‖ ≈ 3e6 beside a
-    cluster of near-zero modes and modes just either side of the floor, as a swarm in contact)."""
-    if kind == "random":
-        a = RNG.normal(size=(b, n, n))
-        return a + a.transpose(0, 2, 1)
-    q_, _ = np.linalg.qr(RNG.normal(size=(b, n, n)))
-    w = RNG.normal(size=(b, n)) * 3.0
-    if kind == "repeated":
-        w[:, : n // 2] = 1.5
-    elif kind == "singular":
-        w[:, : n // 4] = 0.0
-        w[:, n // 4 : n // 2] = 1e-3  # below the floor
-    elif kind == "stiff":
-        w = np.exp(RNG.uniform(np.log(0.06), np.log(3e6), (b, n)))
-        w[:, :10] = -np.exp(RNG.uniform(0, np.log(1e5), (b, 10)))
-        w[:, 10:16] = RNG.uniform(-1e-8, 1e-8, (b, 6))
-        w[:, 16:20] = 0.05 + RNG.uniform(-1e-6, 1e-6, (b, 4))
-    if kind == "blocks":  # 2×2 blocks on the diagonal: robots that do not interact
-        q_ = np.zeros((b, n, n))
-        for i in range(0, n, 2):
-            q_[:, i : i + 2, i : i + 2] = np.linalg.qr(RNG.normal(size=(b, 2, 2)))[0]
-    c = np.einsum("bij,bj,bkj->bik", q_, w, q_)
-    return 0.5 * (c + c.transpose(0, 2, 1))
 
 
 @pytest.mark.skipif(not _jit.enabled(), reason="numba kernels switched off")
