@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import math
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -97,10 +98,18 @@ def reward_terms(info: Mapping[str, Any]) -> dict[str, float]:
     return {k[len("reward_") :]: v for k, v in info.items() if k.startswith("reward_")}
 
 
+#: the infos' keys after the reward terms, in order (:meth:`FormationParallelEnv._infos`)
+_INFO_KEYS = (
+    "holonomic_residual", "velocity_residual", "clearance", "collisions", "crushed", "saturation",
+    "formation_error", "success",
+)  # fmt: skip
+
+
 @functools.lru_cache(maxsize=8)
-def _reward_keys(terms: tuple[str, ...]) -> tuple[str, ...]:
-    """The infos' keys of the reward terms (``reward_<term>``), made once per term list."""
-    return tuple(f"reward_{k}" for k in terms)
+def _info_keys(terms: tuple[str, ...]) -> tuple[str, ...]:
+    """Every key of a robot's infos: ``reward_<term>`` per reward term, then :data:`_INFO_KEYS`
+    (made once per term list)."""
+    return tuple(f"reward_{k}" for k in terms) + _INFO_KEYS
 
 
 def _neutral(value: Any) -> Any:
@@ -241,18 +250,19 @@ class FormationParallelEnv(ParallelEnv):
             raise EpisodeFinishedError(
                 "step: the episode has ended (all agents are done); call reset() first"
             )
-        if not isinstance(actions, Mapping):
+        if type(actions) is not dict and not isinstance(actions, Mapping):
             raise ActionError(
                 f"step: expected a dict of agent name -> action, got {type(actions).__name__}"
             )
-        unknown = [a for a in actions if a not in self._index]
-        if unknown:
-            raise ActionError(
-                f"step: unknown agent(s) {unknown}; agents are {self.possible_agents}"
-            )
-        missing = [a for a in self.agents if a not in actions]
-        if missing:
-            raise ActionError(f"step: no action for live agent(s) {missing}")
+        if actions.keys() != self._live_keys():  # not one action per live agent: say which
+            unknown = [a for a in actions if a not in self._index]
+            if unknown:
+                raise ActionError(
+                    f"step: unknown agent(s) {unknown}; agents are {self.possible_agents}"
+                )
+            missing = [a for a in self.agents if a not in actions]
+            if missing:
+                raise ActionError(f"step: no action for live agent(s) {missing}")
         shape = (self.core.action_dim,)
         arr = np.zeros((1, self.core.num_robots, self.core.action_dim))
         for a in self.agents:
@@ -261,10 +271,14 @@ class FormationParallelEnv(ParallelEnv):
                 arr[0, self._index[a]] = v  # the common case; finiteness is checked below at once
             else:
                 arr[0, self._index[a]] = check_action_array(a, v, shape)
-        if not np.isfinite(arr).all():
+        if not math.isfinite(arr.sum()):  # NaN and ±inf reach the sum (so may a huge finite overflow)
             for a in self.agents:  # raises, naming the first agent with a bad action
                 check_action_array(a, actions[a], shape)
         return arr
+
+    def _live_keys(self):
+        """The agents that must act this step, as a set-like view (compared with the actions' keys)."""
+        return self._index.keys() if len(self.agents) == len(self._index) else set(self.agents)
 
     def step(self, actions: Mapping[str, Any]):
         arr = self._actions_array(actions)  # validate everything before the state changes
@@ -310,29 +324,23 @@ class FormationParallelEnv(ParallelEnv):
         Flat: every value a number or a bool (TorchRL makes one tensor per key and cannot take
         a nested dict); the reward terms are ``reward_<term>`` (:func:`reward_terms` collects them).
         """
-        keys = _reward_keys(tuple(out.terms))
-        terms = [v[0].tolist() for v in out.terms.values()]
-        clear = out.clearance[0].tolist()
-        coll = out.collisions[0].tolist()
-        crush = [False] * len(coll) if out.crushed is None else out.crushed[0].tolist()
-        sat = out.saturation[0].tolist()
-        ferr = out.formation_error[0].tolist()
-        hres = float(out.holonomic_residual[0])
-        vres = float(out.velocity_residual[0])
-        success = bool(self._state.success[0])
-        infos = {}
-        for a, i in zip(agents, index):
-            info = dict(zip(keys, [v[i] for v in terms]))
-            info["holonomic_residual"] = hres
-            info["velocity_residual"] = vres
-            info["clearance"] = clear[i]
-            info["collisions"] = int(coll[i])
-            info["crushed"] = bool(crush[i])
-            info["saturation"] = sat[i]
-            info["formation_error"] = ferr[i]
-            info["success"] = success
-            infos[a] = info
-        return infos
+        keys = _info_keys(tuple(out.terms))
+        n = out.collisions.shape[1]
+        crush = [False] * n if out.crushed is None else out.crushed[0].tolist()
+        # one list per key (one conversion per array), then one tuple per robot by zip(*columns)
+        columns = [v[0].tolist() for v in out.terms.values()]
+        columns += (
+            [float(out.holonomic_residual[0])] * n,
+            [float(out.velocity_residual[0])] * n,
+            out.clearance[0].tolist(),
+            out.collisions[0].tolist(),  # Python ints
+            crush,
+            out.saturation[0].tolist(),
+            out.formation_error[0].tolist(),
+            [bool(self._state.success[0])] * n,
+        )
+        rows = list(zip(*columns))
+        return {a: dict(zip(keys, rows[i])) for a, i in zip(agents, index)}
 
     # ------------------------------------------------------------------ extras
     def state(self) -> np.ndarray:
