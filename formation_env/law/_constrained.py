@@ -467,11 +467,98 @@ def _col_norms(w, m, k, sig):
     return top
 
 
+#: the QR route of ``_min_norm`` is taken only while ‖R‖_F ‖R⁻¹‖_F (≥ cond₂ C) stays below this:
+#: far below 1/rcond (no singular value would be dropped) and where its rounding matches the SVD's
+_QR_COND_MAX = 1e6
+
+
+@inline
+def _min_norm_qr(a, k, m, rhs, winv, want_dx, dx, nu, ws):
+    """``_min_norm`` by a Householder QR of Cᵀ = Q R (C = a diag(winv), k ≤ m): y = Q R⁻ᵀ rhs is
+    the least-norm solution of C y = rhs and ν = −R⁻¹R⁻ᵀ rhs = −(C Cᵀ)⁻¹ rhs, the SVD's results
+    when C has full rank (both backward stable). Returns False, touching neither ``dx`` nor
+    ``nu``, when C may be rank deficient or ill conditioned (‖R‖_F‖R⁻¹‖_F ≥ ``_QR_COND_MAX``):
+    the caller then takes the SVD, which drops small singular values."""
+    w, off = _mat(ws, 0, m, k)
+    tau, off = _vec(ws, off, k)
+    rd, off = _vec(ws, off, k)
+    ri, off = _mat(ws, off, k, k)
+    sv, off = _vec(ws, off, k)
+    y, off = _vec(ws, off, m)
+    for i in range(m):
+        for j in range(k):
+            w[i, j] = a[j, i] * winv[i]
+    fro_r = 0.0
+    for j in range(k):
+        nrm = 0.0
+        for i in range(j, m):
+            nrm += w[i, j] * w[i, j]
+        nrm = np.sqrt(nrm)
+        if not nrm > 0.0:
+            return False
+        alpha = -nrm if w[j, j] >= 0 else nrm
+        w[j, j] -= alpha
+        vv = 0.0
+        for i in range(j, m):
+            vv += w[i, j] * w[i, j]
+        tau[j] = 2.0 / vv
+        rd[j] = alpha
+        fro_r += alpha * alpha
+        for c in range(j + 1, k):
+            dot = 0.0
+            for i in range(j, m):
+                dot += w[i, j] * w[i, c]
+            dot *= tau[j]
+            for i in range(j, m):
+                w[i, c] -= dot * w[i, j]
+            fro_r += w[j, c] * w[j, c]  # R[j, c]
+    # R⁻¹ (upper triangular), column by column, and its Frobenius norm
+    fro_i = 0.0
+    for c in range(k):
+        for r in range(k - 1, -1, -1):
+            acc = 1.0 if r == c else 0.0
+            for l in range(r + 1, c + 1):
+                acc -= w[r, l] * ri[l, c]
+            ri[r, c] = acc / rd[r] if r <= c else 0.0
+            fro_i += ri[r, c] * ri[r, c]
+    if not np.sqrt(fro_r * fro_i) < _QR_COND_MAX:
+        return False
+    # s = R⁻ᵀ rhs, ν = −R⁻¹ s
+    for i in range(k):
+        acc = rhs[i]
+        for l in range(i):
+            acc -= w[l, i] * sv[l]
+        sv[i] = acc / rd[i]
+    for i in range(k):
+        acc = 0.0
+        for l in range(i, k):
+            acc += ri[i, l] * sv[l]
+        nu[i] = -acc
+    if want_dx:  # y = Q [s; 0] = H₀ ⋯ H_{k−1} [s; 0]
+        for i in range(m):
+            y[i] = sv[i] if i < k else 0.0
+        for j in range(k - 1, -1, -1):
+            vj = w[j, j]  # the reflector's head (the rest of column j below it)
+            dot = vj * y[j]
+            for i in range(j + 1, m):
+                dot += w[i, j] * y[i]
+            dot *= tau[j]
+            y[j] -= dot * vj
+            for i in range(j + 1, m):
+                y[i] -= dot * w[i, j]
+        for i in range(m):
+            dx[i] = y[i] * winv[i]
+    return True
+
+
 @inline
 def _min_norm(a, k, m, rhs, winv, rcond, want_dx, dx, nu, ws):
     """Least W⁻²-norm dx (m,) with a·dx = rhs (least squares where inconsistent) and
     ν = −(C Cᵀ)⁺ rhs (k,), C = a diag(winv): ``projection._min_norm_correction`` for one row
-    (singular values under ``rcond`` times the largest dropped)."""
+    (singular values under ``rcond`` times the largest dropped). Well-conditioned C (every
+    step of the shipped scenarios) by a QR (``_min_norm_qr``), the rest by a Jacobi SVD."""
+    if k <= m and _min_norm_qr(a, k, m, rhs, winv, want_dx, dx, nu, ws):
+        return
     w, off = _mat(ws, 0, m, k)
     v, off = _mat(ws, off, k, k)
     sig, off = _vec(ws, off, k)
@@ -566,13 +653,22 @@ def _span_row(p, g, hs, gt, has_gt, mrow, hk, hi, hp, curved_term, mu_floor, tau
     for a in range(n):
         inv[a] = 1.0 / np.sqrt(mrow[a])
     _hol_eval(p, hk, hi, hp, inv, jac, False, True)
-    # one SVD of C = Δ M^(−1/2): Cᵀ V = W
     w, off = _mat(ws, off, n, kk)
-    v, off = _mat(ws, off, kk, kk)
-    sig, off = _vec(ws, off, kk)
     for a in range(n):
         for j in range(kk):
             w[a, j] = jac[j, a] * inv[a]
+    # a well-conditioned C = Δ M^(−1/2) (full row rank): the tangent basis and ν by one QR of Cᵀ
+    if kk <= n:
+        z, off_z = _mat(ws, off, n, n - kk)
+        if _qr_tangent(w, n, kk, g, inv, rank_tol, nu, z, ws[off_z:]):
+            return _span_rest(p, g, hs, gt, has_gt, hk, hi, hp, curved_term, mu_floor, tau, inv, nu, z,
+                              n - kk, h, mu, modes, ws[off_z:])  # fmt: skip
+    # else one SVD of C: Cᵀ V = W (rank decided by the singular values, as the reference)
+    for a in range(n):
+        for j in range(kk):
+            w[a, j] = jac[j, a] * inv[a]
+    v, off = _mat(ws, off, kk, kk)
+    sig, off = _vec(ws, off, kk)
     _jacobi_svd(w, v, n, kk)
     top = _col_norms(w, n, kk, sig)
     thr = rank_tol * (top if top > 0 else 1.0)
@@ -600,6 +696,97 @@ def _span_row(p, g, hs, gt, has_gt, mrow, hk, hi, hp, curved_term, mu_floor, tau
         c += 1
     z, off = _mat(ws, off, n, d)
     _complement(vr, n, r, z, ws[off:])
+    return _span_rest(p, g, hs, gt, has_gt, hk, hi, hp, curved_term, mu_floor, tau, inv, nu, z, d, h, mu,
+                      modes, ws[off:])  # fmt: skip
+
+
+@inline
+def _qr_tangent(w, n, kk, g, inv, rank_tol, nu, z, ws):
+    """The tangent basis and ν of ``_span_row`` by a Householder QR of Cᵀ = W = Q R (n × kk,
+    overwritten): Q's last n − kk columns into ``z`` (an orthonormal basis of ker C, as
+    ``_complement`` gives it from the SVD's row space) and ν = R⁻¹ Q₁ᵀ M^(−1/2) g, the least-squares
+    multipliers. Returns False, with ``nu`` and ``z`` left to the caller, where C may have lower
+    rank or be ill conditioned (‖R‖_F ‖R⁻¹‖_F, a bound of cond₂ C, ≥ ``_QR_COND_MAX`` or
+    ≥ 0.1/rank_tol): there the SVD decides the rank as the reference does."""
+    tau, off = _vec(ws, 0, kk)
+    rd, off = _vec(ws, off, kk)
+    ri, off = _mat(ws, off, kk, kk)
+    x, off = _vec(ws, off, n)
+    fro_r = 0.0
+    for j in range(kk):
+        nrm = 0.0
+        for i in range(j, n):
+            nrm += w[i, j] * w[i, j]
+        nrm = np.sqrt(nrm)
+        if not nrm > 0.0:
+            return False
+        alpha = -nrm if w[j, j] >= 0 else nrm
+        w[j, j] -= alpha
+        vv = 0.0
+        for i in range(j, n):
+            vv += w[i, j] * w[i, j]
+        tau[j] = 2.0 / vv
+        rd[j] = alpha
+        fro_r += alpha * alpha
+        for c in range(j + 1, kk):
+            dot = 0.0
+            for i in range(j, n):
+                dot += w[i, j] * w[i, c]
+            dot *= tau[j]
+            for i in range(j, n):
+                w[i, c] -= dot * w[i, j]
+            fro_r += w[j, c] * w[j, c]
+    fro_i = 0.0
+    for c in range(kk):
+        for r in range(c, -1, -1):
+            acc = 1.0 if r == c else 0.0
+            for l in range(r + 1, c + 1):
+                acc -= w[r, l] * ri[l, c]
+            ri[r, c] = acc / rd[r]
+            fro_i += ri[r, c] * ri[r, c]
+        for r in range(c + 1, kk):
+            ri[r, c] = 0.0
+    bound = np.sqrt(fro_r * fro_i)
+    if not (bound < _QR_COND_MAX and bound * rank_tol < 0.1):
+        return False
+    # Qᵀ M^(−1/2) g (H₀ first), then ν = R⁻¹ of its first kk entries
+    for i in range(n):
+        x[i] = g[i] * inv[i]
+    for j in range(kk):
+        dot = 0.0
+        for i in range(j, n):
+            dot += w[i, j] * x[i]
+        dot *= tau[j]
+        for i in range(j, n):
+            x[i] -= dot * w[i, j]
+    for i in range(kk):
+        acc = 0.0
+        for l in range(i, kk):
+            acc += ri[i, l] * x[l]
+        nu[i] = acc
+    # ker C: Q e_{kk+c} = H₀ ⋯ H_{kk−1} e_{kk+c}
+    for c in range(n - kk):
+        for i in range(n):
+            x[i] = 0.0
+        x[kk + c] = 1.0
+        for j in range(kk - 1, -1, -1):
+            dot = 0.0
+            for i in range(j, n):
+                dot += w[i, j] * x[i]
+            dot *= tau[j]
+            for i in range(j, n):
+                x[i] -= dot * w[i, j]
+        for i in range(n):
+            z[i, c] = x[i]
+    return True
+
+
+@inline
+def _span_rest(p, g, hs, gt, has_gt, hk, hi, hp, curved_term, mu_floor, tau, inv, nu, z, d, h, mu, modes, ws):
+    """``_span_row`` from an orthonormal basis ``z`` (n × d) of ker Δ M^(−1/2) and ν on: Z = M^(−1/2) z,
+    the reduced pencil, its eigenpairs, the modes and h; returns d."""
+    n = g.shape[0]
+    off = 0
     for a in range(n):
         for j in range(d):
             z[a, j] *= inv[a]

@@ -371,3 +371,93 @@ def test_batch_rows_equal_single_rows_bit_for_bit(compiled):
         ident.test_scenario_batch_rows_match_single_runs_bitwise(name)
     for case in range(3):
         ident.test_synthetic_batch_rows_match_single_runs_bitwise(case)
+
+
+# ----------------------------------------------------------------------------- the min-norm solve
+
+
+def _min_norm_case(k, m, cond, rng):
+    """a (k, m) with singular values spread over [1, cond] (after scaling by winv), rhs, winv."""
+    u = np.linalg.qr(rng.normal(size=(k, k)))[0]
+    v = np.linalg.qr(rng.normal(size=(m, k)))[0]
+    c = (u * np.geomspace(1.0, 1.0 / cond, k)) @ v.T
+    winv = rng.uniform(0.5, 2.0, m)
+    return c / winv, rng.normal(size=k), winv
+
+
+def _svd_min_norm(a, rhs, winv, rcond=1e-10):
+    from formation_env.law.projection import _min_norm_correction
+
+    dx, nu = _min_norm_correction(a[None], rhs[None], winv[None], rcond)
+    return dx[0], nu[0]
+
+
+@pytest.mark.parametrize("k,m", [(1, 1), (1, 4), (2, 2), (3, 8), (4, 5), (5, 12)])
+def test_min_norm_qr_equals_the_svd_on_well_conditioned_rows(k, m):
+    """The QR route gives the SVD's least-norm correction and multipliers (to rounding) wherever
+    it is taken, and is taken for every condition number up to 10⁴."""
+    rng = np.random.default_rng(100 * k + m)
+    for cond in (1.0, 10.0, 1e2, 1e4):
+        a, rhs, winv = _min_norm_case(k, m, cond, rng)
+        dx, nu = np.full(m, np.nan), np.full(k, np.nan)
+        ws = np.empty(4 * (m * k + k * k + 3 * k + m))
+        assert _constrained._min_norm_qr(a, k, m, rhs, winv, True, dx, nu, ws)
+        ref_dx, ref_nu = _svd_min_norm(a, rhs, winv)
+        scale = np.abs(ref_dx).max()
+        np.testing.assert_allclose(dx, ref_dx, rtol=0, atol=1e-13 * cond * scale)
+        np.testing.assert_allclose(nu, ref_nu, rtol=0, atol=1e-13 * cond**2 * np.abs(ref_nu).max())
+        np.testing.assert_allclose(a @ dx, rhs, rtol=0, atol=1e-12 * cond * np.abs(rhs).max())
+        # the multipliers alone (want_dx False) are the same numbers
+        nu2 = np.full(k, np.nan)
+        assert _constrained._min_norm_qr(a, k, m, rhs, winv, False, dx, nu2, ws)
+        np.testing.assert_array_equal(nu2, nu)
+
+
+@pytest.mark.parametrize("case", ["ill_conditioned", "rank_deficient", "zero_row", "more_rows"])
+def test_min_norm_falls_back_to_the_svd_where_qr_could_differ(case):
+    """Near-singular, singular, zero and over-determined rows leave the QR route (it returns False
+    and writes nothing) and ``_min_norm`` still gives the reference's truncated least squares."""
+    rng = np.random.default_rng(7)
+    k, m = (5, 3) if case == "more_rows" else (3, 6)
+    a, rhs, winv = _min_norm_case(min(k, m), m, 1e8 if case == "ill_conditioned" else 2.0, rng)
+    if case == "rank_deficient":
+        a[2] = a[0] + 0.5 * a[1]
+    elif case == "zero_row":
+        a[1] = 0.0
+    elif case == "more_rows":
+        a = np.vstack([a, a[:2] + a[1:]])
+        rhs = rng.normal(size=k)
+    dx, nu = np.full(m, np.nan), np.full(k, np.nan)
+    ws = np.empty(8 * (m * k + k * k + 3 * k + m))
+    if k <= m:
+        assert not _constrained._min_norm_qr(a, k, m, rhs, winv, True, dx, nu, ws)
+        assert np.isnan(dx).all() and np.isnan(nu).all()
+    _constrained._min_norm(a, k, m, rhs, winv, 1e-10, True, dx, nu, ws)
+    ref_dx, ref_nu = _svd_min_norm(a, rhs, winv)
+    np.testing.assert_allclose(dx, ref_dx, rtol=0, atol=1e-9 * np.abs(ref_dx).max())
+    np.testing.assert_allclose(nu, ref_nu, rtol=0, atol=1e-9 * np.abs(ref_nu).max())
+
+
+@pytest.mark.parametrize("k,n", [(1, 2), (2, 6), (3, 8), (4, 8), (6, 12)])
+def test_qr_tangent_basis_and_multipliers(k, n):
+    """The span's QR route: an orthonormal basis of ker C and ν = argmin |M^(−1/2) g − Cᵀν|, taken
+    for condition numbers up to 10⁴; rank-deficient and ill-conditioned C leave it (the SVD,
+    which decides ranks as the reference does, takes over)."""
+    rng = np.random.default_rng(10 * k + n)
+    for case, take in ((1.0, True), (1e4, True), (1e9, False), ("rank", False)):
+        u = np.linalg.qr(rng.normal(size=(k, k)))[0]
+        v = np.linalg.qr(rng.normal(size=(n, k)))[0]
+        c = (u * np.geomspace(1.0, 1.0 / (2.0 if case == "rank" else case), k)) @ v.T
+        if case == "rank":
+            c[-1] = 2.0 * c[0] if k > 1 else 0.0
+        g, inv = rng.normal(size=n), rng.uniform(0.5, 2.0, n)
+        take = take or (k == 1 and case != "rank")  # one row has condition number 1
+        nu, z = np.full(k, np.nan), np.full((n, n - k), np.nan)
+        ws = np.empty(4 * (n * n + 4 * k + k * k + n))
+        assert _constrained._qr_tangent(c.T.copy(), n, k, g, inv, 1e-9, nu, z, ws) == take
+        if not take:
+            continue
+        np.testing.assert_allclose(z.T @ z, np.eye(n - k), rtol=0, atol=1e-13)
+        np.testing.assert_allclose(c @ z, 0.0, rtol=0, atol=1e-13)
+        want = np.linalg.lstsq(c.T, g * inv, rcond=None)[0]
+        np.testing.assert_allclose(nu, want, rtol=0, atol=1e-13 * min(case, 1e4) ** 2 * np.abs(want).max())
