@@ -141,6 +141,84 @@ def _announce(stream=None) -> None:
         pass
 
 
+# ----------------------------------------------------------------------------- stale disk caches
+
+#: where the digest of the kernels' sources is kept, beside numba's own cache files
+_DIGEST_FILE = "kernel_sources.sha256"
+
+
+#: what marks a source that defines compiled code (``_jit.kernel`` / ``inline`` or numba itself)
+_COMPILED_MARKS = (b"@inline", b"kernel(", b"njit", b"numba")
+
+
+def _package_sources(root: str) -> list[tuple[str, bytes]]:
+    """(path, text) of every ``.py`` file under ``root`` that defines compiled code, sorted:
+    kernels inline helpers from other modules, and only these files can change machine code."""
+    out = []
+    for base, dirs, files in os.walk(root):
+        dirs[:] = sorted(d for d in dirs if d != "__pycache__")
+        for f in sorted(files):
+            if f.endswith(".py"):
+                path = os.path.join(base, f)
+                with open(path, "rb") as fh:
+                    text = fh.read()
+                if any(mark in text for mark in _COMPILED_MARKS):
+                    out.append((path, text))
+    return out
+
+
+def _drop_stale_caches(root: str | None = None) -> int:
+    """Delete this package's (or ``root``'s) numba cache files when any of its sources that define
+    compiled code changed since they were written; returns how many were deleted.
+
+    numba checks a cached kernel against its own source file only, not against the helpers it
+    inlined from other modules: after an edit to, say, ``law/_kernels.py`` (or an upgrade that
+    changes only that file), kernels of ``law/_constrained.py`` would load the old helper's
+    machine code. So the digest of every source of the package is kept beside the caches and a
+    different digest clears them all. Caches numba keeps outside the package (a read-only
+    install) are not seen; there ``NUMBA_CACHE_DIR`` per version, or its removal, does it.
+    """
+    import hashlib
+
+    root = root or os.path.dirname(os.path.abspath(__file__))
+    digest = hashlib.sha256()
+    for path, text in _package_sources(root):
+        digest.update(os.path.relpath(path, root).encode())
+        digest.update(text)
+    want = digest.hexdigest()
+    stamp = os.path.join(root, "__pycache__", _DIGEST_FILE)
+    try:
+        with open(stamp) as fh:
+            if fh.read().strip() == want:
+                return 0
+    except OSError:
+        pass
+    dropped = 0
+    for base, _dirs, files in os.walk(root):
+        if os.path.basename(base) != "__pycache__":
+            continue
+        for f in files:
+            if f.endswith((".nbi", ".nbc")):
+                try:
+                    os.remove(os.path.join(base, f))
+                    dropped += 1
+                except OSError:
+                    pass
+    try:
+        os.makedirs(os.path.dirname(stamp), exist_ok=True)
+        tmp = f"{stamp}.{os.getpid()}"
+        with open(tmp, "w") as fh:
+            fh.write(want + "\n")
+        os.replace(tmp, stamp)
+    except OSError:  # a read-only install: numba caches elsewhere (or not at all)
+        pass
+    return dropped
+
+
+if _nb is not None:
+    #: numba cache files of this package deleted at import because a source had changed
+    stale_caches_dropped = _drop_stale_caches()
+
 if _nb is not None:
     from numba.core import event as _event
 

@@ -70,3 +70,26 @@ def test_warmup_compiles_both_builds_in_two_processes(tmp_path):
     again = subprocess.run([sys.executable, "-c", code % 1], env=env, capture_output=True, text=True, timeout=900)
     assert again.returncode == 0, again.stderr
     assert int(again.stdout.split()[-1]) == 0, "the second run compiled kernels: the child's builds were not cached"
+
+
+def test_an_edited_source_drops_every_cached_kernel(tmp_path):
+    """numba checks a cached kernel against its own file only, not the helpers it inlined from
+    other modules: the package keeps a digest of its compiled sources and clears its caches when
+    it changes (here on a stand-in package tree); files with no compiled code do not count."""
+    (tmp_path / "sub" / "__pycache__").mkdir(parents=True)
+    (tmp_path / "helpers.py").write_text("@inline\ndef f(x):\n    return x\n")
+    (tmp_path / "sub" / "kernels.py").write_text("from helpers import f\nk = kernel(f)\n")
+    (tmp_path / "plain.py").write_text("X = 1\n")
+    cache = tmp_path / "sub" / "__pycache__"
+    for name in ("kernels.k-1.py311.nbi", "kernels.k-1.py311.1.nbc", "kernels.cpython-311.pyc"):
+        (cache / name).write_text("x")
+    assert _jit._drop_stale_caches(str(tmp_path)) == 2  # no digest yet: numba's files go
+    assert sorted(p.name for p in cache.iterdir()) == ["kernels.cpython-311.pyc"]
+    (cache / "kernels.k-1.py311.nbi").write_text("x")
+    assert _jit._drop_stale_caches(str(tmp_path)) == 0  # nothing changed: the cache stays
+    (tmp_path / "plain.py").write_text("X = 2\n")
+    assert _jit._drop_stale_caches(str(tmp_path)) == 0  # no compiled code there
+    (tmp_path / "helpers.py").write_text("@inline\ndef f(x):\n    return 2 * x\n")  # only the helper
+    assert _jit._drop_stale_caches(str(tmp_path)) == 1
+    assert not (cache / "kernels.k-1.py311.nbi").exists()
+    assert isinstance(_jit.stale_caches_dropped, int)
