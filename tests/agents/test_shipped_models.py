@@ -1,8 +1,8 @@
 """The shipped PPO models reproduce the committed results table on their first seeds.
 
 A learned policy acts through torch's float32 kernels, which torch and MKL pick by the CPU's
-instruction set: on another kind of CPU (measured: AVX2 against the AVX-512 machine the table
-was made on) its actions differ in the last bits and a closed loop of hundreds of steps turns
+instruction set: on another kind of CPU (measured: an AMD EPYC with AVX2 against the machine the
+table was made on, whose CPU the table does not record) its actions differ in the last bits and a closed loop of hundreds of steps turns
 that into returns a few tenths of a percent apart and, now and then, another episode length.
 (The pure law is compiled without fast-math and reproduces the table bit for bit everywhere:
 tested below.) So a model's first episodes must reproduce, to 1e-6, either the table or a
