@@ -789,17 +789,16 @@ class FormationCore:
             if lid.rays > 0
             else pos
         )
+        # the outputs, a few blocks split into views (each C-contiguous): a step's allocations
+        # are a good part of its time at one env
         coll_i = np.empty((b, n), dtype=np.int64)
-        dist, ferr, ferr_norm, pdist = np.empty((b, n)), np.empty((b, n, 2)), np.empty((b, n)), np.empty((b, n))
-        coll, hol_vel = np.empty((b, n)), np.empty(b)
+        dist, ferr_norm, pdist, coll, reward = np.empty((5, b, n))
+        ferr, curv = np.empty((2, b, n, 2))
+        hol_vel, ret = np.empty((2, b))
         terms = np.empty((len(REWARD_TERMS), b, n))
-        reward = np.empty((b, n))
-        success, first, hit_any = np.empty(b, dtype=bool), np.empty(b, dtype=bool), np.empty(b, dtype=bool)
-        ret = np.empty(b)
+        success, first, hit_any, terminated, truncated, reached = np.empty((6, b), dtype=bool)
         obs = np.empty((b, n, self.obs_dim), dtype=np.float32)
-        curv = np.empty((b, n, 2))
         steps = np.empty(b, dtype=np.int64)
-        terminated, truncated, reached = (np.empty(b, dtype=bool) for _ in range(3))
         ep = cfg.episode
         _jit.pick(_env_kernels.bookkeeping_kernel, b)(
             pos, goal_now, self.scenario.slots, shift, cfg.goal.target == "centroid", self._centroid_weights,

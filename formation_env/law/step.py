@@ -810,7 +810,7 @@ def _diagnose_compiled(model: FormationModel, fe: FieldEval, geo, pos: np.ndarra
         _c(pos), fe.grad, fe.hess, fe.grad if gt is None else gt, gt is not None, *tab.span_args,
         _constrained.nchunk(b), tab.wsize, h, mu, modes, dim, nu, jac,
     )  # fmt: skip
-    m = int(dim.max()) if b else 0
+    m = int(dim[0]) if b == 1 else int(dim.max()) if b else 0
     if m < n:  # padded to the largest tangent dimension of the batch, as the reference
         mu, modes = np.ascontiguousarray(mu[:, :m]), np.ascontiguousarray(modes[:, :, :m])
     return _build(Diagnosis, fe, geo, jac, _build(Span, h, mu, modes, dim, nu))
@@ -834,8 +834,8 @@ def _compiled_stage(model, d: Diagnosis, pos, heading, lam, vel_override, dt, in
     modes, mu = sp.modes, sp.mu
     if modes is None:  # no velocity rows and no holonomic ones: the kernel never reads them
         modes, mu = np.zeros((b, 2 * n_rob, 1)), np.ones((b, 1))
-    vel_des, vel, force, fforce = (np.empty((b, n_rob, 2)) for _ in range(4))
-    omega, sat, used = np.empty((b, n_rob)), np.empty((b, n_rob)), np.empty((b, n_rob))
+    vel_des, vel, force, fforce = np.empty((4, b, n_rob, 2))  # views of one block, each C-contiguous
+    omega, sat, used = np.empty((3, b, n_rob))
     mult, vres = np.empty((b, d.jac.shape[1] + tab.num_velocity)), np.empty(b)
     if integrate:
         new_pos, new_heading = np.empty((b, n_rob, 2)), np.empty((b, n_rob))

@@ -268,7 +268,8 @@ def resolve(
     solid = mode != "off" and n_ > 1
     free_mask = _free_mask(free, gl, n_, project_fn)
     collided = np.zeros((b_, n_), dtype=bool)
-    obstacle = np.full((b_, n_), -1, dtype=np.intp)
+    obstacle = np.empty((b_, n_), dtype=np.intp)
+    obstacle.fill(-1)  # (np.full costs twice as much on the step's small arrays)
     pushed = np.zeros((b_, n_), dtype=bool)
     crushed = np.zeros((b_, n_), dtype=bool)
     contacts_n = np.zeros((b_, n_), dtype=np.int64)
@@ -304,7 +305,7 @@ def resolve(
                 meet = contacts.rows_that_may_meet(old, new, new, world.robot_radius, skin)
         if free_run:
             # nobody stopped: paths end at new (rule 2 changes nothing)
-            if meet is None or not np.any(meet):
+            if meet is None or not meet.any():
                 # nobody stopped, met or started overlapping: rules 2 to 4 change nothing
                 return Resolution(
                     new.copy(), collided, alpha, obstacle, pushed, crushed, contacts_n
