@@ -657,7 +657,7 @@ class FormationCore:
         )
         res = self.world.resolve(
             old.pos, new.pos, old.t, new.t, self.model.groups, self.model.project,
-            free=self._free_robots, check=False,
+            free=self._free_robots, check=False, clearance=True,
         )  # fmt: skip
         pos = res.pos
         hit = res.collided
@@ -688,7 +688,7 @@ class FormationCore:
         robot_contacts = contacts
         contacts = contacts + res.crushed  # a crushed robot counts one collision more
         goal_now = sc.goal_position(state.goal, law.t)
-        clearance = self.world.clearance(pos, law.t, check=False)
+        clearance = res.clearance if res.clearance is not None else self.world.clearance(pos, law.t, check=False)
         before = state.reached if state.reached is not None else np.zeros(self.num_envs, bool)
         obs_cache = None
         if jit:  # team errors, rewards, curvature, episode ends and the new observation in one pass

@@ -216,9 +216,11 @@ class RowWorlds:
         free: np.ndarray | Sequence[bool] | None = None,
         robot_contact: str | None = None,
         check: bool = True,
+        clearance: bool = False,
     ) -> Resolution:
         """:meth:`World.resolve` row by row (``project_fn`` is batched, so it takes one row);
-        robot–robot contacts are resolved within each row, as in one batched world."""
+        robot–robot contacts are resolved within each row, as in one batched world. The
+        ``clearance`` it returns is ``None`` (the caller asks the rows' worlds for it)."""
         res = [
             self._rows[b].resolve(
                 old_pos[b : b + 1],

@@ -18,7 +18,15 @@ import numpy as np
 
 from formation_env._jit import inline as _jit_inline
 from formation_env._jit import kernel, prange
-from formation_env.world._kernels import INF, _distance, _query, _toi, inline, resolve_start_kernel
+from formation_env.world._kernels import (
+    INF,
+    _distance,
+    _query,
+    _toi,
+    clearance_kernel,
+    inline,
+    resolve_start_kernel,
+)
 
 APPROACH_TOL = 1e-9  # = contacts.APPROACH_TOL
 SLIDE_MIN = 1e-9  # = contacts.SLIDE_MIN
@@ -641,15 +649,18 @@ contact_events_kernel = kernel(_contact_events)
 # the serial builds of the two kernels it fuses (numba compiles calls to them into the fused one)
 _resolve_start_serial = resolve_start_kernel[0]
 _quick_count_serial = quick_count_kernel[0]
+_clearance_serial = clearance_kernel[0]
 
 
-def _resolve_quick(pint, pflt, geo, pmov, old, new, disp0, disp1, moving, rr, skin, zone, solid, counts):
+def _resolve_quick(pint, pflt, geo, pmov, old, new, disp0, disp1, moving, rr, skin, zone, solid, counts, clear):
     """Rule 1 of ``World.resolve`` (``_kernels.resolve_start_kernel``) and, when nobody stopped or
     starts inside an obstacle, ``contacts.rows_that_may_meet`` (``quick_count_kernel``, into
     ``counts``) in one launch, for batches small enough to run serially (a single env: the
     Python and launch overhead of two kernels is most of its collision step). Returns c0,
     radius, alpha, part and whether nobody stopped (``counts`` is filled only then, with
-    ``solid``)."""
+    ``solid``). When nobody stopped and ``clear`` has the batch's rows, it also receives
+    ``World.clearance`` at ``new`` (``_kernels.clearance_kernel``, the obstacles at ``disp1``):
+    the step's end when no robot meets another."""
     c0, radius, alpha, part, _, _ = _resolve_start_serial(
         pint, pflt, geo, pmov, old, new, disp0, disp1, moving, rr, skin, zone
     )
@@ -661,6 +672,8 @@ def _resolve_quick(pint, pflt, geo, pmov, old, new, disp0, disp1, moving, rr, sk
                 free_run = False
     if free_run and solid:
         _quick_count_serial(old, new, new, rr, skin, counts)
+    if free_run and clear.shape[0] == nb:
+        _clearance_serial(pint, pflt, geo, new, disp1, moving, rr, clear)
     return c0, radius, alpha, part, free_run
 
 

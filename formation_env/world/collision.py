@@ -62,6 +62,9 @@ class Resolution:
     pushed: np.ndarray
     crushed: np.ndarray
     contacts: np.ndarray | None = None
+    #: (B, N) ``World.clearance`` of ``pos`` at ``t_new`` when asked for (``clearance=True``) and
+    #: computed on the way (the single-env fast path where nobody stopped or met); else ``None``
+    clearance: np.ndarray | None = None
 
     @property
     def any_collision(self) -> np.ndarray:
@@ -237,6 +240,7 @@ def sweep(
 #: serial batches (a single env) run rule 1 and the robots' broad phase in one launch
 #: (``_contact_kernels.resolve_quick_kernel``); tests switch it off to compare with the two-kernel path
 _QUICK = True
+_NO_CLEARANCE = np.empty((0, 1))  # the quick kernel's clearance argument when none is asked for
 
 
 def resolve(
@@ -252,6 +256,7 @@ def resolve(
     free: np.ndarray | Sequence[bool] | None = None,
     robot_contact: str | None = None,
     check: bool = True,
+    clearance: bool = False,
 ) -> Resolution:
     """:meth:`World.resolve` (documented there)."""
     if check:
@@ -295,7 +300,8 @@ def resolve(
             # serial anyway: rule 1 and the robots' broad phase (counts, filled when nobody
             # stopped) in one launch
             counts = np.zeros(b_, dtype=np.int64)
-            c0, radius, alpha, part, free_run = _contact_kernels.resolve_quick_kernel[0](*args, solid, counts)
+            clear = np.empty((b_, n_)) if clearance else _NO_CLEARANCE
+            c0, radius, alpha, part, free_run = _contact_kernels.resolve_quick_kernel[0](*args, solid, counts, clear)
             if free_run and solid:
                 meet = counts > 0
         else:
@@ -308,8 +314,9 @@ def resolve(
             if meet is None or not meet.any():
                 # nobody stopped, met or started overlapping: rules 2 to 4 change nothing
                 return Resolution(
-                    new.copy(), collided, alpha, obstacle, pushed, crushed, contacts_n
-                )
+                    new.copy(), collided, alpha, obstacle, pushed, crushed, contacts_n,
+                    clear if clearance and _QUICK and b_ < _jit.PARALLEL_MIN_ROWS else None,
+                )  # fmt: skip
             if disp0 is None:
                 # only robots meet (nothing moves to push them): rule 3 on the rows concerned
                 return _robots_only(

@@ -360,6 +360,7 @@ class World:
         free: np.ndarray | Sequence[bool] | None = None,
         robot_contact: str | None = None,
         check: bool = True,
+        clearance: bool = False,
     ) -> Resolution:
         """Continuous collision of one step (DESIGN §4 step 9): no robot ends inside an obstacle
         or inside another robot, at any speed.
@@ -379,6 +380,9 @@ class World:
                 ``project_fn`` is ``None``, else none.
             robot_contact: ``"slide"``, ``"stop"`` or ``"off"`` (default: the world's).
             check: ``False`` skips validating the poses and times (as :meth:`geometry`'s).
+            clearance: ask for :meth:`clearance` of the result at ``t_new`` on the way: the
+                result's ``clearance`` holds it where the step computed it at no extra launch
+                (a small batch, compiled kernels, nobody stopped or met), else ``None``.
 
         Rules:
             1. Each robot's circle, grown by ``skin``, is swept from its old to its new centre
@@ -412,7 +416,7 @@ class World:
         """
         return collision.resolve(
             self, old_pos, new_pos, t_old, t_new, groups, project_fn,
-            backend=backend, free=free, robot_contact=robot_contact, check=check,
+            backend=backend, free=free, robot_contact=robot_contact, check=check, clearance=clearance,
         )  # fmt: skip
 
     def _sweep(self, *args: Any, **kwargs: Any) -> tuple[np.ndarray, np.ndarray]:

@@ -33,3 +33,30 @@ def test_quick_path_equals_the_two_kernel_path(scenario, step, monkeypatch):
         outcomes.add((bool(a.collided.any()), bool(np.any(a.contacts))))
     if step == 0.4:  # big steps hit obstacles or other robots: the slow branches were taken too
         assert any(c or r for c, r in outcomes)
+
+
+@pytest.mark.parametrize("scenario", ["paper_circle", "towing_chain", "corridor", "moving_goal", "u_trap"])
+def test_clearance_on_the_way_equals_world_clearance(scenario):
+    """``resolve(..., clearance=True)``: where the quick step computed the end clearance it is
+    ``World.clearance`` of the result at t_new, bit for bit; where robots stopped or met it is
+    left to the caller (``None``), and a free run of small steps does compute it."""
+    env = formation_env.parallel_env(scenario)
+    env.reset(seed=4)
+    core = env.core
+    law = env.core_state.law
+    rng = np.random.default_rng(8)
+    w = core.world
+    seen = {True: 0, False: 0}
+    for step in [0.001] * 10 + [0.4] * 30:
+        new = law.pos + rng.normal(0.0, step, law.pos.shape)
+        res = w.resolve(law.pos, new, law.t, law.t + 0.05, core.model.groups, core.model.project,
+                        free=core._free_robots, clearance=True)  # fmt: skip
+        plain = w.resolve(law.pos, new, law.t, law.t + 0.05, core.model.groups, core.model.project,
+                          free=core._free_robots)  # fmt: skip
+        assert plain.clearance is None
+        np.testing.assert_array_equal(res.pos, plain.pos)
+        seen[res.clearance is not None] += 1
+        if res.clearance is not None:
+            assert not res.collided.any() and not np.any(res.contacts)
+            np.testing.assert_array_equal(res.clearance, w.clearance(res.pos, law.t + 0.05))
+    assert seen[True] >= 10
