@@ -467,8 +467,66 @@ def _col_norms(w, m, k, sig):
     return top
 
 
-#: the QR route of ``_min_norm`` is taken only while ‖R‖_F ‖R⁻¹‖_F (≥ cond₂ C) stays below this:
-#: far below 1/rcond (no singular value would be dropped) and where its rounding matches the SVD's
+@inline
+def _householder_r(w, m, k, tau, rd, ri):
+    """Householder QR of ``w`` (m × k, k ≤ m) in place: the reflectors v_j in column j from the
+    diagonal down (H_j = I − tau_j v_j v_jᵀ), R's diagonal in ``rd`` and its strict upper part in
+    ``w``; R⁻¹ into ``ri`` (k × k). Returns ‖R‖_F ‖R⁻¹‖_F, an upper bound of the condition number
+    cond₂ of ``w`` (inf where a column is zero)."""
+    fro_r = 0.0
+    for j in range(k):
+        nrm = 0.0
+        for i in range(j, m):
+            nrm += w[i, j] * w[i, j]
+        nrm = np.sqrt(nrm)
+        if not nrm > 0.0:
+            return np.inf
+        alpha = -nrm if w[j, j] >= 0 else nrm
+        w[j, j] -= alpha
+        vv = 0.0
+        for i in range(j, m):
+            vv += w[i, j] * w[i, j]
+        tau[j] = 2.0 / vv
+        rd[j] = alpha
+        fro_r += alpha * alpha
+        for c in range(j + 1, k):
+            dot = 0.0
+            for i in range(j, m):
+                dot += w[i, j] * w[i, c]
+            dot *= tau[j]
+            for i in range(j, m):
+                w[i, c] -= dot * w[i, j]
+            fro_r += w[j, c] * w[j, c]  # R[j, c]
+    fro_i = 0.0
+    for c in range(k):
+        for r in range(c, -1, -1):
+            acc = 1.0 if r == c else 0.0
+            for l in range(r + 1, c + 1):
+                acc -= w[r, l] * ri[l, c]
+            ri[r, c] = acc / rd[r]
+            fro_i += ri[r, c] * ri[r, c]
+        for r in range(c + 1, k):
+            ri[r, c] = 0.0
+    return np.sqrt(fro_r * fro_i)
+
+
+@inline
+def _reflect(w, tau, m, k, x, transpose):
+    """x (m,) ← Qᵀ x (``transpose``: H₀ first) or Q x (H_{k−1} first), Q = H₀ ⋯ H_{k−1} the
+    reflectors :func:`_householder_r` left in ``w``."""
+    for jj in range(k):
+        j = jj if transpose else k - 1 - jj
+        dot = 0.0
+        for i in range(j, m):
+            dot += w[i, j] * x[i]
+        dot *= tau[j]
+        for i in range(j, m):
+            x[i] -= dot * w[i, j]
+
+
+#: the QR routes (``_min_norm_qr``, ``_qr_tangent``) are taken only while ‖R‖_F ‖R⁻¹‖_F (≥ cond₂ C)
+#: stays below this: far below 1/rcond (no singular value would be dropped) and where their
+#: rounding matches the SVD's
 _QR_COND_MAX = 1e6
 
 
@@ -488,40 +546,7 @@ def _min_norm_qr(a, k, m, rhs, winv, want_dx, dx, nu, ws):
     for i in range(m):
         for j in range(k):
             w[i, j] = a[j, i] * winv[i]
-    fro_r = 0.0
-    for j in range(k):
-        nrm = 0.0
-        for i in range(j, m):
-            nrm += w[i, j] * w[i, j]
-        nrm = np.sqrt(nrm)
-        if not nrm > 0.0:
-            return False
-        alpha = -nrm if w[j, j] >= 0 else nrm
-        w[j, j] -= alpha
-        vv = 0.0
-        for i in range(j, m):
-            vv += w[i, j] * w[i, j]
-        tau[j] = 2.0 / vv
-        rd[j] = alpha
-        fro_r += alpha * alpha
-        for c in range(j + 1, k):
-            dot = 0.0
-            for i in range(j, m):
-                dot += w[i, j] * w[i, c]
-            dot *= tau[j]
-            for i in range(j, m):
-                w[i, c] -= dot * w[i, j]
-            fro_r += w[j, c] * w[j, c]  # R[j, c]
-    # R⁻¹ (upper triangular), column by column, and its Frobenius norm
-    fro_i = 0.0
-    for c in range(k):
-        for r in range(k - 1, -1, -1):
-            acc = 1.0 if r == c else 0.0
-            for l in range(r + 1, c + 1):
-                acc -= w[r, l] * ri[l, c]
-            ri[r, c] = acc / rd[r] if r <= c else 0.0
-            fro_i += ri[r, c] * ri[r, c]
-    if not np.sqrt(fro_r * fro_i) < _QR_COND_MAX:
+    if not _householder_r(w, m, k, tau, rd, ri) < _QR_COND_MAX:
         return False
     # s = R⁻ᵀ rhs, ν = −R⁻¹ s
     for i in range(k):
@@ -534,18 +559,10 @@ def _min_norm_qr(a, k, m, rhs, winv, want_dx, dx, nu, ws):
         for l in range(i, k):
             acc += ri[i, l] * sv[l]
         nu[i] = -acc
-    if want_dx:  # y = Q [s; 0] = H₀ ⋯ H_{k−1} [s; 0]
+    if want_dx:  # y = Q [s; 0]
         for i in range(m):
             y[i] = sv[i] if i < k else 0.0
-        for j in range(k - 1, -1, -1):
-            vj = w[j, j]  # the reflector's head (the rest of column j below it)
-            dot = vj * y[j]
-            for i in range(j + 1, m):
-                dot += w[i, j] * y[i]
-            dot *= tau[j]
-            y[j] -= dot * vj
-            for i in range(j + 1, m):
-                y[i] -= dot * w[i, j]
+        _reflect(w, tau, m, k, y, False)
         for i in range(m):
             dx[i] = y[i] * winv[i]
     return True
@@ -712,70 +729,24 @@ def _qr_tangent(w, n, kk, g, inv, rank_tol, nu, z, ws):
     rd, off = _vec(ws, off, kk)
     ri, off = _mat(ws, off, kk, kk)
     x, off = _vec(ws, off, n)
-    fro_r = 0.0
-    for j in range(kk):
-        nrm = 0.0
-        for i in range(j, n):
-            nrm += w[i, j] * w[i, j]
-        nrm = np.sqrt(nrm)
-        if not nrm > 0.0:
-            return False
-        alpha = -nrm if w[j, j] >= 0 else nrm
-        w[j, j] -= alpha
-        vv = 0.0
-        for i in range(j, n):
-            vv += w[i, j] * w[i, j]
-        tau[j] = 2.0 / vv
-        rd[j] = alpha
-        fro_r += alpha * alpha
-        for c in range(j + 1, kk):
-            dot = 0.0
-            for i in range(j, n):
-                dot += w[i, j] * w[i, c]
-            dot *= tau[j]
-            for i in range(j, n):
-                w[i, c] -= dot * w[i, j]
-            fro_r += w[j, c] * w[j, c]
-    fro_i = 0.0
-    for c in range(kk):
-        for r in range(c, -1, -1):
-            acc = 1.0 if r == c else 0.0
-            for l in range(r + 1, c + 1):
-                acc -= w[r, l] * ri[l, c]
-            ri[r, c] = acc / rd[r]
-            fro_i += ri[r, c] * ri[r, c]
-        for r in range(c + 1, kk):
-            ri[r, c] = 0.0
-    bound = np.sqrt(fro_r * fro_i)
+    bound = _householder_r(w, n, kk, tau, rd, ri)
     if not (bound < _QR_COND_MAX and bound * rank_tol < 0.1):
         return False
-    # Qᵀ M^(−1/2) g (H₀ first), then ν = R⁻¹ of its first kk entries
+    # ν = R⁻¹ (the first kk entries of Qᵀ M^(−1/2) g)
     for i in range(n):
         x[i] = g[i] * inv[i]
-    for j in range(kk):
-        dot = 0.0
-        for i in range(j, n):
-            dot += w[i, j] * x[i]
-        dot *= tau[j]
-        for i in range(j, n):
-            x[i] -= dot * w[i, j]
+    _reflect(w, tau, n, kk, x, True)
     for i in range(kk):
         acc = 0.0
         for l in range(i, kk):
             acc += ri[i, l] * x[l]
         nu[i] = acc
-    # ker C: Q e_{kk+c} = H₀ ⋯ H_{kk−1} e_{kk+c}
+    # ker C: the columns Q e_{kk+c}
     for c in range(n - kk):
         for i in range(n):
             x[i] = 0.0
         x[kk + c] = 1.0
-        for j in range(kk - 1, -1, -1):
-            dot = 0.0
-            for i in range(j, n):
-                dot += w[i, j] * x[i]
-            dot *= tau[j]
-            for i in range(j, n):
-                x[i] -= dot * w[i, j]
+        _reflect(w, tau, n, kk, x, False)
         for i in range(n):
             z[i, c] = x[i]
     return True

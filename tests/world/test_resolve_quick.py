@@ -7,16 +7,21 @@ import pytest
 import formation_env
 from formation_env.world import collision
 
+SCENARIOS = ["paper_circle", "towing_chain", "corridor", "moving_goal", "u_trap"]
 
-@pytest.mark.parametrize("scenario", ["paper_circle", "towing_chain", "corridor", "moving_goal", "u_trap"])
+
+def _start(scenario: str, seed: int):
+    """(env core, its law state after reset, its world)."""
+    env = formation_env.parallel_env(scenario)
+    env.reset(seed=seed)
+    return env.core, env.core_state.law, env.core.world
+
+
+@pytest.mark.parametrize("scenario", SCENARIOS)
 @pytest.mark.parametrize("step", [0.001, 0.05, 0.4])
 def test_quick_path_equals_the_two_kernel_path(scenario, step, monkeypatch):
-    env = formation_env.parallel_env(scenario)
-    env.reset(seed=3)
-    core = env.core
-    law = env.core_state.law
+    core, law, w = _start(scenario, 3)
     rng = np.random.default_rng(7)
-    w = core.world
     outcomes = set()
     for _ in range(40):
         new = law.pos + rng.normal(0.0, step, law.pos.shape)
@@ -35,17 +40,13 @@ def test_quick_path_equals_the_two_kernel_path(scenario, step, monkeypatch):
         assert any(c or r for c, r in outcomes)
 
 
-@pytest.mark.parametrize("scenario", ["paper_circle", "towing_chain", "corridor", "moving_goal", "u_trap"])
+@pytest.mark.parametrize("scenario", SCENARIOS)
 def test_clearance_on_the_way_equals_world_clearance(scenario):
     """``resolve(..., clearance=True)``: where the quick step computed the end clearance it is
     ``World.clearance`` of the result at t_new, bit for bit; where robots stopped or met it is
     left to the caller (``None``), and a free run of small steps does compute it."""
-    env = formation_env.parallel_env(scenario)
-    env.reset(seed=4)
-    core = env.core
-    law = env.core_state.law
+    core, law, w = _start(scenario, 4)
     rng = np.random.default_rng(8)
-    w = core.world
     seen = {True: 0, False: 0}
     for step in [0.001] * 10 + [0.4] * 30:
         new = law.pos + rng.normal(0.0, step, law.pos.shape)
