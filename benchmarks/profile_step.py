@@ -59,6 +59,7 @@ TOP = (
     ("formation_env.envs.core:FormationCore", "_holonomic_residual", "holonomic residuals"),
     ("formation_env.envs.core:FormationCore", "_diagnose", "diagnosis for observation"),
     ("formation_env.envs.core", "diagnose", "diagnosis for observation"),
+    ("formation_env.envs._fused:FusedDiagnose", "__call__", "diagnosis for observation"),
     ("formation_env.world:World", "robot_contacts", "contacts and clearance"),
     ("formation_env.world:World", "clearance", "contacts and clearance"),
     ("formation_env.envs.core:FormationCore", "_team_errors", "team errors"),
@@ -86,6 +87,7 @@ INNER = (
     ("formation_env.law.step", "_law_step_free", "free-team stage kernel"),
     ("formation_env.law.step", "_compiled_stage", "constrained stage kernel (steps 4–8)"),
     ("formation_env.law.step", "_diagnose_compiled", "constrained span kernel (steps 2–3)"),
+    ("formation_env.envs._fused:FusedDiagnose", "_launch", "fused kernel: geometry, fields, span (steps 1–3)"),
 )
 TOP_NAMES = tuple(dict.fromkeys(name for *_, name in TOP))
 API = "API wrapper (outside the phases)"

@@ -116,12 +116,13 @@ def test_profile_step_quick_has_every_phase(no_peers):
     from formation_env.law import _constrained
 
     if _constrained.enabled():  # the compiled constrained law: its two kernels are the phases
-        law_phases = ("› constrained stage kernel (steps 4–8)", "› constrained span kernel (steps 2–3)")
+        # (at one env the new state's diagnosis is the fused launch of envs._fused)
+        law_phases = ("› constrained stage kernel (steps 4–8)", "› fused kernel: geometry, fields, span (steps 1–3)")
     else:
         law_phases = ("› position projection", "› velocity projection", "› saturation", "› tangent basis",
-                      "› span / eigensolve")
+                      "› span / eigensolve", "› fields")
     for phase in ("**law step**", *law_phases, "**collision resolve**", "**diagnosis for observation**",
-                  "› fields", "**observation**", "API wrapper", "compiled kernels"):
+                  "**observation**", "API wrapper", "compiled kernels"):
         assert phase in out, phase
     # the compiled env step fuses team errors, rewards and the observation into one kernel
     assert "**rewards**" in out or "**team errors, rewards, curvature, observation (one kernel)**" in out

@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from formation_env import _jit
+from formation_env._records import build as _build
 from formation_env.config import ScenarioConfig
 from formation_env.envs import _kernels as _env_kernels
 from formation_env.envs import _swarm_kernels
@@ -39,7 +40,6 @@ from formation_env.law.fields import FieldEval
 from formation_env.law.local import robot_curvature
 from formation_env.law.neighbours import close_pairs, nearest
 from formation_env.law.span import Span
-from formation_env.law.step import _build
 from formation_env.scenario import Scenario, obstacle_specs
 
 __all__ = ["CoreState", "FormationCore", "StepOutput", "observation_layout"]
@@ -301,6 +301,18 @@ class FormationCore:
         self.state_dim = 8 * n + 3
         self.max_cycles = config.episode.max_cycles
         self._field_cache: tuple[bytes, tuple] | None = None
+        # the fused bookkeeping pass (one kernel) covers the global scheme's dense Hessian and the
+        # observation's all-pairs neighbours; the local scheme and large teams' grid neighbours
+        # take the separate steps (with the kernels on: ``_jit.enabled()`` is checked per step)
+        self._fused_book = self.model.params.scheme == "global" and (
+            n <= _LARGE_TEAM or config.observation.neighbours == "all"
+        )
+        # ... and it takes the holonomic residual along when the compiled law has the tables
+        self._book_residual = bool(self.model.holonomic) and self.model._tables is not None
+        # the new state's diagnosis in one launch where the configuration allows (envs._fused)
+        from formation_env.envs._fused import FusedDiagnose
+
+        self._fused_diagnose = FusedDiagnose.build(self) if self._fused_book else None
         self._geodesic = None
         if config.reward.progress_metric == "geodesic" and self.procedural is not None:
             from formation_env.envs.geodesic import RowGeodesicFields
@@ -663,19 +675,14 @@ class FormationCore:
         hit = res.collided
         vel = (pos - old.pos) / self.model.params.dt
         law = _build(LawState, pos, new.heading, new.t, vel)
-        model = self.model
-        # the fused bookkeeping pass (one kernel) covers the global scheme's dense Hessian and the
-        # observation's all-pairs neighbours; the local scheme and large teams' grid neighbours
-        # take the separate steps
-        jit = (
-            _jit.enabled()
-            and model.params.scheme == "global"
-            and (self.num_robots <= _LARGE_TEAM or cfg.observation.neighbours == "all")
-        )
-        hol_in_kernel = jit and bool(model.holonomic) and _law_constrained.enabled() and model._tables is not None
+        jit = self._fused_book and _jit.enabled()
+        hol_in_kernel = jit and self._book_residual and _law_constrained.enabled()
         hol_res = None if hol_in_kernel else self._holonomic_residual(pos)
         if jit:  # the robots' own curvature comes with the bookkeeping below
-            geo = diagnose(self.model, law, fields=fields, geometry_fn=self._geo_fn, check=False)
+            fused = self._fused_diagnose
+            geo = fused(pos, law.t, fields) if fused is not None else None
+            if geo is None:  # not of the fused kind (or the compiled law switched off)
+                geo = diagnose(self.model, law, fields=fields, geometry_fn=self._geo_fn, check=False)
             h, mu = geo.h, geo.span.mu
         else:
             h, mu, curv, geo = self._diagnose(law, state.goal, shift, stiff, fields)
@@ -686,7 +693,9 @@ class FormationCore:
         else:
             contacts = res.contacts
         robot_contacts = contacts
-        contacts = contacts + res.crushed  # a crushed robot counts one collision more
+        quick = res.clearance is not None  # the world's free-run answer: nobody stopped, met or was crushed
+        if not quick:
+            contacts = contacts + res.crushed  # a crushed robot counts one collision more
         goal_now = sc.goal_position(state.goal, law.t)
         clearance = res.clearance if res.clearance is not None else self.world.clearance(pos, law.t, check=False)
         before = state.reached if state.reached is not None else np.zeros(self.num_envs, bool)
@@ -721,7 +730,7 @@ class FormationCore:
             )
             truncated = (steps >= self.max_cycles) & ~terminated
             reached = before | success
-        if cfg.episode.terminate_on_crush:
+        if cfg.episode.terminate_on_crush and not quick:
             crush_end = np.any(res.crushed, axis=1)
             terminated = terminated | crush_end
             truncated = truncated & ~crush_end

@@ -264,14 +264,17 @@ class FormationParallelEnv(ParallelEnv):
             if missing:
                 raise ActionError(f"step: no action for live agent(s) {missing}")
         shape = (self.core.action_dim,)
-        arr = np.zeros((1, self.core.num_robots, self.core.action_dim))
-        for a in self.agents:
-            v = actions[a]
-            if type(v) is np.ndarray and v.dtype.kind == "f" and v.shape == shape:
-                arr[0, self._index[a]] = v  # the common case; finiteness is checked below at once
-            else:
+        vals = [actions[a] for a in self.agents]
+        if len(vals) == len(self._index) and all(
+            type(v) is np.ndarray and v.dtype.kind == "f" and v.shape == shape for v in vals
+        ):  # the common case: every agent (in index order), float arrays of the right shape
+            arr = np.array(vals, dtype=np.float64)[None]
+        else:
+            arr = np.zeros((1, self.core.num_robots, self.core.action_dim))
+            for a, v in zip(self.agents, vals):
                 arr[0, self._index[a]] = check_action_array(a, v, shape)
-        if not math.isfinite(arr.sum()):  # NaN and ±inf reach the sum (so may a huge finite overflow)
+        # finiteness at once: NaN and ±inf reach the sum (so may a huge finite overflow)
+        if not math.isfinite(sum(arr.ravel().tolist())):
             for a in self.agents:  # raises, naming the first agent with a bad action
                 check_action_array(a, actions[a], shape)
         return arr

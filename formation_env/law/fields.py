@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from formation_env import _jit
+from formation_env._records import build
 from formation_env.errors import NonFiniteError, ShapeError
 from formation_env.law import _kernels
 from formation_env.law import _local_kernels as _lk
@@ -142,7 +143,7 @@ class _Accumulator:
             self.grad_t[...] += fe.grad_t
 
     def result(self) -> FieldEval:
-        return FieldEval(self.val, self.grad, self.hess, self._grad_t)
+        return build(FieldEval, self.val, self.grad, self.hess, self._grad_t)
 
     def launch(self, dense, blocks, b: int, head: tuple, tail: tuple = (), block_extra: tuple = ()) -> None:
         """Run a term's compiled kernel into these sums: ``dense(*head, val, grad, hess, *tail)``
@@ -644,20 +645,26 @@ class GoalAttraction(FieldTerm):
             grad_t = -np.einsum("bnij,bj->bni", hess, vel).reshape(b, -1)
         return FieldEval(val, grad.reshape(b, -1), _block_diag(hess), grad_t)
 
-    def accumulate(self, pos: np.ndarray, ctx: FieldContext, acc: _Accumulator) -> None:
+    def kernel_args(self, b: int, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+        """(slots, weights, Huber radius) as ``goal_kernel`` takes them, for ``b`` rows at ``t``."""
         n_rob = self.offsets.shape[-2]
-        pos = _check_pos(pos, n_rob, "GoalAttraction")
-        b = pos.shape[0]
-        t = _check_t(ctx, b, "GoalAttraction")
-        moving = self.target.moving
         # the term is frozen: a static target's slots (per batch size) are computed once
+        moving = self.target.moving
         slots = self.slot_targets(t) if moving else _cached(self, ("slots", b), self.slot_targets, t)
         w = _cached(
             self,
             "w",
             lambda: self.stiffness * (np.ones(n_rob) if self.weights is None else self.weights),
         )
-        r = -1.0 if self.huber_radius is None else float(self.huber_radius)
+        return slots, w, -1.0 if self.huber_radius is None else float(self.huber_radius)
+
+    def accumulate(self, pos: np.ndarray, ctx: FieldContext, acc: _Accumulator) -> None:
+        n_rob = self.offsets.shape[-2]
+        pos = _check_pos(pos, n_rob, "GoalAttraction")
+        b = pos.shape[0]
+        t = _check_t(ctx, b, "GoalAttraction")
+        moving = self.target.moving
+        slots, w, r = self.kernel_args(b, t)
         vel = self.target.velocity(t) if moving else slots[:, 0]
         gt = acc.grad_t if moving else acc.grad
         acc.launch(_kernels.goal_kernel, _lk.goal_blocks_kernel, b, (pos, slots, w, r, vel, moving), (gt,))
@@ -723,17 +730,22 @@ class CentroidGoal(FieldTerm):
             k * val, grad.reshape(b, -1), hess.reshape(b, 2 * n_rob, 2 * n_rob), grad_t
         )
 
+    def kernel_args(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, float]:
+        """(mass weights, target (B, 2), stiffness, Huber radius) as ``centroid_kernel`` takes them."""
+        target = np.ascontiguousarray(self.target.position(t))
+        r = -1.0 if self.huber_radius is None else float(self.huber_radius)
+        return self.mass / self.mass.sum(), target, float(self.stiffness), r
+
     def accumulate(self, pos: np.ndarray, ctx: FieldContext, acc: _Accumulator) -> None:
         n_rob = self.mass.shape[0]
         pos = _check_pos(pos, n_rob, "CentroidGoal")
         b = pos.shape[0]
         t = _check_t(ctx, b, "CentroidGoal")
-        target = np.ascontiguousarray(self.target.position(t))
+        wgt, target, k, r = self.kernel_args(t)
         moving = self.target.moving
         vel = self.target.velocity(t) if moving else target
-        r = -1.0 if self.huber_radius is None else float(self.huber_radius)
         gt = acc.grad_t if moving else acc.grad
-        head = (pos, self.mass / self.mass.sum(), target, float(self.stiffness), r, vel, moving)
+        head = (pos, wgt, target, k, r, vel, moving)
         extra = (acc.layout.start, acc.layout.members) if isinstance(acc, _BlockAccumulator) else ()
         acc.launch(_kernels.centroid_kernel, _lk.centroid_blocks_kernel, b, head, (gt,), extra)
 
@@ -861,6 +873,10 @@ class ObstacleRepulsion(FieldTerm):
             grad_t = -np.einsum("bnkij,bnkj->bni", blocks, w).reshape(b, -1)
         return FieldEval(val, grad.reshape(b, -1), _block_diag(blocks.sum(axis=2)), grad_t)
 
+    def kernel_args(self) -> tuple[np.ndarray, float, float, float]:
+        """(radius, η, d₀, minimum clearance) as ``obstacle_kernel`` takes them."""
+        return self.radius, float(self.eta), float(self.d0), float(self.min_clearance)
+
     def accumulate(self, pos: np.ndarray, ctx: FieldContext, acc: _Accumulator) -> None:
         n_rob = self.radius.shape[0]
         pos = _check_pos(pos, n_rob, "ObstacleRepulsion")
@@ -873,8 +889,7 @@ class ObstacleRepulsion(FieldTerm):
             return
         moving = geo.velocity is not None
         vel = np.ascontiguousarray(geo.velocity, dtype=np.float64) if moving else u
-        head = (dist, u, rho, np.asarray(m, dtype=bool), self.radius, float(self.eta), float(self.d0),
-                float(self.min_clearance), vel, moving)  # fmt: skip
+        head = (dist, u, rho, np.asarray(m, dtype=bool), *self.kernel_args(), vel, moving)
         acc.launch(_kernels.obstacle_kernel, _lk.obstacle_blocks_kernel, b, head, (acc.grad_t if moving else acc.grad,))
 
     def evaluate_blocks(self, pos: np.ndarray, ctx: FieldContext, layout: GroupLayout) -> FieldEval:
@@ -1146,19 +1161,13 @@ class RobotRepulsion(FieldTerm):
         ge = p1[..., None] * u
         return FieldEval(p0.sum(-1), _pair_grad(i, j, ge, n_rob), _pair_hessian(i, j, ke, n_rob))
 
+    def kernel_args(self) -> tuple[np.ndarray, np.ndarray, float, float, float]:
+        """(pairs, radius, η, d₀, minimum clearance) as ``repulsion_kernel`` takes them."""
+        return self.pair_list, self.radius, float(self.eta), float(self.d0), float(self.min_clearance)
+
     def accumulate(self, pos: np.ndarray, ctx: FieldContext, acc: _Accumulator) -> None:
         pos = _check_pos(pos, self.radius.shape[0], "RobotRepulsion")
-        _jit.pick(_kernels.repulsion_kernel, pos.shape[0])(
-            pos,
-            self.pair_list,
-            self.radius,
-            float(self.eta),
-            float(self.d0),
-            float(self.min_clearance),
-            acc.val,
-            acc.grad,
-            acc.hess,
-        )
+        _jit.pick(_kernels.repulsion_kernel, pos.shape[0])(pos, *self.kernel_args(), acc.val, acc.grad, acc.hess)
 
     #: pairs evaluated at once by the numpy reference of the blocks (bounds its memory)
     _CHUNK = 1 << 18

@@ -9,7 +9,6 @@ the law asks it for obstacle distances through ``geometry_fn`` and never imports
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -17,6 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from formation_env import _jit
+from formation_env._records import build as _build
 from formation_env.errors import InfeasibleConstraintsError, NonFiniteError, ShapeError
 from formation_env.law import _constrained, _kernels
 from formation_env.law._checks import as_float_array, check_positive
@@ -371,9 +371,9 @@ def _diagnose(
         if not getattr(geometry_fn, "trusted_output", False):
             _check_geometry_output(geo, b, n_rob)
     fe = evaluate_fields(fields, pos, FieldContext(t, geo))  # step 1
-    mc = model._mass_coord_rows(b)
     if model.holonomic and _compiled_law(model):  # compiled steps 2–3
         return _diagnose_compiled(model, fe, geo, pos)
+    mc = model._mass_coord_rows(b)
     if model.holonomic:  # steps 2–3 on the curved constraint manifold, eq. (19.a)
         stack = _holonomic_stack(model.holonomic)
         jac_h = stack.jacobian(pos)
@@ -759,19 +759,7 @@ def _law_step_free(model, state, lam, vel_override, terms, geometry_fn, diagnosi
     return new, info
 
 
-_FIELD_NAMES: dict[type, tuple[str, ...]] = {}
 
-
-def _build(cls, *values):
-    """``cls(*values)`` for the law's and the env's frozen result dataclasses (no
-    ``__post_init__``), without the generated ``__init__``'s one ``object.__setattr__`` per field:
-    a 15-field StepInfo cost ~4 µs that way, several per env step."""
-    names = _FIELD_NAMES.get(cls)
-    if names is None:
-        names = _FIELD_NAMES[cls] = tuple(f.name for f in dataclasses.fields(cls))
-    obj = object.__new__(cls)
-    obj.__dict__.update(zip(names, values))
-    return obj
 
 
 def _compiled_law(model: FormationModel) -> bool:
@@ -810,8 +798,16 @@ def _diagnose_compiled(model: FormationModel, fe: FieldEval, geo, pos: np.ndarra
         _c(pos), fe.grad, fe.hess, fe.grad if gt is None else gt, gt is not None, *tab.span_args,
         _constrained.nchunk(b), tab.wsize, h, mu, modes, dim, nu, jac,
     )  # fmt: skip
+    return span_diagnosis(fe, geo, jac, h, mu, modes, dim, nu)
+
+
+def span_diagnosis(fe: FieldEval, geo, jac, h, mu, modes, dim, nu) -> Diagnosis:
+    """The :class:`Diagnosis` of ``span_kernel``'s outputs (h (B, n), μ (B, n), modes (B, n, n),
+    dim (B,), ν (B, K), Δ (B, K, n)) for the fields ``fe`` and obstacle geometry ``geo``: μ and
+    the modes cut to the batch's largest tangent dimension, as the numpy reference pads them."""
+    b, n = h.shape
     m = int(dim[0]) if b == 1 else int(dim.max()) if b else 0
-    if m < n:  # padded to the largest tangent dimension of the batch, as the reference
+    if m < n:
         mu, modes = np.ascontiguousarray(mu[:, :m]), np.ascontiguousarray(modes[:, :, :m])
     return _build(Diagnosis, fe, geo, jac, _build(Span, h, mu, modes, dim, nu))
 

@@ -652,7 +652,10 @@ _quick_count_serial = quick_count_kernel[0]
 _clearance_serial = clearance_kernel[0]
 
 
-def _resolve_quick(pint, pflt, geo, pmov, old, new, disp0, disp1, moving, rr, skin, zone, solid, counts, clear):
+def _resolve_quick(
+    pint, pflt, geo, pmov, old, new, disp0, disp1, moving, rr, skin, zone, solid, counts, clear,
+    c0_out, radius_out, alpha_out, part_out,
+):
     """Rule 1 of ``World.resolve`` (``_kernels.resolve_start_kernel``) and, when nobody stopped or
     starts inside an obstacle, ``contacts.rows_that_may_meet`` (``quick_count_kernel``, into
     ``counts``) in one launch, for batches small enough to run serially (a single env: the
@@ -660,7 +663,11 @@ def _resolve_quick(pint, pflt, geo, pmov, old, new, disp0, disp1, moving, rr, sk
     radius, alpha, part and whether nobody stopped (``counts`` is filled only then, with
     ``solid``). When nobody stopped and ``clear`` has the batch's rows, it also receives
     ``World.clearance`` at ``new`` (``_kernels.clearance_kernel``, the obstacles at ``disp1``):
-    the step's end when no robot meets another."""
+    the step's end when no robot meets another.
+
+    c0, radius, alpha and part go into the caller's ``*_out`` arrays (B, N), and only whether
+    nobody stopped is returned: boxing four new arrays on the way out cost more than the rest
+    of the launch's overhead at one env."""
     c0, radius, alpha, part, _, _ = _resolve_start_serial(
         pint, pflt, geo, pmov, old, new, disp0, disp1, moving, rr, skin, zone
     )
@@ -674,7 +681,11 @@ def _resolve_quick(pint, pflt, geo, pmov, old, new, disp0, disp1, moving, rr, sk
         _quick_count_serial(old, new, new, rr, skin, counts)
     if free_run and clear.shape[0] == nb:
         _clearance_serial(pint, pflt, geo, new, disp1, moving, rr, clear)
-    return c0, radius, alpha, part, free_run
+    c0_out[...] = c0
+    radius_out[...] = radius
+    alpha_out[...] = alpha
+    part_out[...] = part
+    return free_run
 
 
 resolve_quick_kernel = kernel(_resolve_quick)

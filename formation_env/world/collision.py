@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from formation_env import _jit
+from formation_env._records import build
 from formation_env.errors import ShapeError
 from formation_env.world import _contact_kernels, _kernels, contacts
 from formation_env.world.fast import _contiguous, _disp_arg, pair_query, pair_toi, part_distances
@@ -63,7 +64,8 @@ class Resolution:
     crushed: np.ndarray
     contacts: np.ndarray | None = None
     #: (B, N) ``World.clearance`` of ``pos`` at ``t_new`` when asked for (``clearance=True``) and
-    #: computed on the way (the single-env fast path where nobody stopped or met); else ``None``
+    #: computed on the way (the single-env fast path where nobody stopped or met, so that
+    #: ``collided``, ``pushed``, ``crushed`` and ``contacts`` are all zero); else ``None``
     clearance: np.ndarray | None = None
 
     @property
@@ -74,7 +76,7 @@ class Resolution:
 
 def _group_labels(groups: object, n: int) -> np.ndarray:
     if type(groups) is np.ndarray and groups.shape == (n,):
-        key = (groups.dtype.str, groups.tobytes())
+        key = (groups.dtype.num, groups.tobytes())  # (dtype.str formats a string each call)
         got = _LABELS.get(key)
         if got is None:
             got = _group_labels_checked(groups, n)
@@ -301,8 +303,12 @@ def resolve(
             # stopped) in one launch
             counts = np.zeros(b_, dtype=np.int64)
             clear = np.empty((b_, n_)) if clearance else _NO_CLEARANCE
-            c0, radius, alpha, part, free_run = _contact_kernels.resolve_quick_kernel[0](*args, solid, counts, clear)
-            if free_run and solid:
+            c0, radius, alpha = np.empty((3, b_, n_))  # views of one block, each C-contiguous
+            part = np.empty((b_, n_), dtype=np.int64)
+            free_run = _jit.pick(_contact_kernels.resolve_quick_kernel, b_)(
+                *args, solid, counts, clear, c0, radius, alpha, part
+            )
+            if free_run and solid and counts.any():
                 meet = counts > 0
         else:
             c0, radius, alpha, part, _, _ = _jit.pick(_kernels.resolve_start_kernel, b_)(*args)
@@ -313,8 +319,8 @@ def resolve(
             # nobody stopped: paths end at new (rule 2 changes nothing)
             if meet is None or not meet.any():
                 # nobody stopped, met or started overlapping: rules 2 to 4 change nothing
-                return Resolution(
-                    new.copy(), collided, alpha, obstacle, pushed, crushed, contacts_n,
+                return build(
+                    Resolution, new.copy(), collided, alpha, obstacle, pushed, crushed, contacts_n,
                     clear if clearance and _QUICK and b_ < _jit.PARALLEL_MIN_ROWS else None,
                 )  # fmt: skip
             if disp0 is None:

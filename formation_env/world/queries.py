@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from formation_env import _jit
+from formation_env._records import build
 from formation_env.errors import GeometryError, ShapeError
 from formation_env.law.fields import ObstacleGeometry
 from formation_env.world import _kernels
@@ -183,13 +184,15 @@ def geometry(
         t = world._time("t", t)
     backend = world._backend(backend or world.backend)
     if backend == "fast" and _jit.enabled():
-        d, moving = _disp_arg(world.part_displacement(t))
+        moving = world._motion.moving
+        d, moving = _disp_arg(world.part_displacement(t)) if moving else (_kernels.NO_DISP, False)
         b_ = pos.shape[0]
         dist, nrm, rho, mask, elem = _jit.pick(_kernels.geometry_kernel, b_)(
             *_kernels.pack(world.table), world._element_parts, _contiguous(pos), d, moving,
             world.robot_radius, float(influence),
         )  # fmt: skip
-        return ObstacleGeometry(dist, nrm, rho, mask, _entry_velocity(world, t, elem, mask))
+        vel = _entry_velocity(world, t, elem, mask) if moving else None
+        return build(ObstacleGeometry, dist, nrm, rho, mask, vel)
     rr = world.robot_radius[None, :]
     cut = np.broadcast_to(float(influence) + rr, pos.shape[:2])
     if backend == "pymunk":
