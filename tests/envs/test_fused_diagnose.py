@@ -112,3 +112,20 @@ def test_terms_not_of_the_fused_kind_are_refused():
     for terms in ((*fields, extra), (*fields, fields[0]), tuple(reversed(fields))):
         assert fused(st.law.pos, st.law.t, terms) is None
     assert fused(st.law.pos, st.law.t, fields) is not None
+
+
+def test_the_env_step_takes_the_fused_diagnosis(monkeypatch):
+    calls = []
+    original = FusedDiagnose.__call__
+
+    def counted(self, pos, t, terms):
+        got = original(self, pos, t, terms)
+        calls.append(got is not None)
+        return got
+
+    monkeypatch.setattr(FusedDiagnose, "__call__", counted)
+    env = formation_env.parallel_env("unicycle_line")
+    env.reset(seed=0)
+    for _ in range(5):
+        env.step({a: np.zeros(2, dtype=np.float32) for a in env.agents})
+    assert len(calls) >= 5 and all(calls)  # (reset's neutral infos take one throw-away step too)
