@@ -76,7 +76,8 @@ class Resolution:
 
 def _group_labels(groups: object, n: int) -> np.ndarray:
     if type(groups) is np.ndarray and groups.shape == (n,):
-        key = (groups.dtype.num, groups.tobytes())  # (dtype.str formats a string each call)
+        # (dtype.num and isnative name the type as dtype.str does, without formatting a string)
+        key = (groups.dtype.num, groups.dtype.isnative, groups.tobytes())
         got = _LABELS.get(key)
         if got is None:
             got = _group_labels_checked(groups, n)

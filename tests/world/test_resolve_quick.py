@@ -61,3 +61,14 @@ def test_clearance_on_the_way_equals_world_clearance(scenario):
             assert not res.collided.any() and not np.any(res.contacts)
             np.testing.assert_array_equal(res.clearance, w.clearance(res.pos, law.t + 0.05))
     assert seen[True] >= 10
+
+
+def test_group_label_cache_tells_byte_orders_apart():
+    # the cache is keyed by the array's type and bytes: the same bytes read big-endian are other labels
+    from formation_env.world.collision import _group_labels
+
+    little = np.array([256, 1, 0], dtype="<i8")
+    big = little.view(">i8")  # values 2⁴⁸, 2⁵⁶, 0
+    assert _group_labels(little, 3).tolist() == [2, 1, 0]
+    assert _group_labels(big, 3).tolist() == [1, 2, 0]
+    assert _group_labels(little, 3).tolist() == [2, 1, 0]
