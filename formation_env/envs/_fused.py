@@ -100,7 +100,7 @@ class FusedDiagnose:
 
     def __init__(self, core: FormationCore) -> None:
         world, model = core.world, core.model
-        self._model = model
+        self._world = world
         self._tab = model._tables
         self._has_geo = core._needs_geometry
         self._world_args = (
@@ -156,7 +156,7 @@ class FusedDiagnose:
 
     def __call__(self, pos: np.ndarray, t: np.ndarray, terms: tuple) -> Diagnosis | None:
         """The diagnosis at (``pos`` (B, N, 2) C-contiguous float64, ``t`` (B,)) for ``terms``."""
-        if not _constrained.enabled():
+        if not _constrained.enabled() or self._world.backend != "fast":  # (switched since build)
             return None
         b, n_rob = pos.shape[:2]
         if terms is not self._terms:  # (static targets: the arguments hold while the terms do)

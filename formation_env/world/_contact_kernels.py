@@ -659,15 +659,13 @@ def _resolve_quick(
     """Rule 1 of ``World.resolve`` (``_kernels.resolve_start_kernel``) and, when nobody stopped or
     starts inside an obstacle, ``contacts.rows_that_may_meet`` (``quick_count_kernel``, into
     ``counts``) in one launch, for batches small enough to run serially (a single env: the
-    Python and launch overhead of two kernels is most of its collision step). Returns c0,
-    radius, alpha, part and whether nobody stopped (``counts`` is filled only then, with
-    ``solid``). When nobody stopped and ``clear`` has the batch's rows, it also receives
-    ``World.clearance`` at ``new`` (``_kernels.clearance_kernel``, the obstacles at ``disp1``):
-    the step's end when no robot meets another.
-
-    c0, radius, alpha and part go into the caller's ``*_out`` arrays (B, N), and only whether
-    nobody stopped is returned: boxing four new arrays on the way out cost more than the rest
-    of the launch's overhead at one env."""
+    Python and launch overhead of two kernels is most of its collision step). Writes c0,
+    radius, alpha and part into the caller's ``*_out`` arrays (B, N) — boxing four new arrays
+    on the way out cost more than the rest of the launch's overhead at one env — and returns
+    whether nobody stopped (``counts`` is filled only then, with ``solid``). When nobody
+    stopped and ``clear`` has the batch's rows, it also receives ``World.clearance`` at ``new``
+    (``_kernels.clearance_kernel``, the obstacles at ``disp1``): the step's end when no robot
+    meets another."""
     c0, radius, alpha, part, _, _ = _resolve_start_serial(
         pint, pflt, geo, pmov, old, new, disp0, disp1, moving, rr, skin, zone
     )

@@ -129,3 +129,13 @@ def test_the_env_step_takes_the_fused_diagnosis(monkeypatch):
     for _ in range(5):
         env.step({a: np.zeros(2, dtype=np.float32) for a in env.agents})
     assert len(calls) >= 5 and all(calls)  # (reset's neutral infos take one throw-away step too)
+
+
+def test_a_world_switched_off_the_fast_backend_takes_the_generic_path():
+    env = formation_env.parallel_env("paper_circle")
+    env.reset(seed=0)
+    core, st = env.core, env.core_state
+    fields = core._fields(st.goal, st.shift, st.stiffness)
+    assert core._fused_diagnose(st.law.pos, st.law.t, fields) is not None
+    core.world.backend = "pymunk"  # the fused kernel is the fast backend's geometry
+    assert core._fused_diagnose(st.law.pos, st.law.t, fields) is None
