@@ -39,7 +39,7 @@ def _span_kernel(grad, hess, mc, want_modes=False):
     b, n = grad.shape
     h, mu = np.empty((b, n)), np.empty((b, n))
     modes = np.empty((b, n, n)) if want_modes else np.empty((1, 1, 1))
-    _jit.pick(_kernels.span_kernel, b)(grad, hess, mc, 0.05, 0.5, grad, False, want_modes, h, mu, modes)
+    _jit.pick(_kernels.span_kernel, b)(grad, hess, mc, 0.05, 0.5, grad, False, want_modes, h, mu, modes, _jit.nchunk(b))
     return h
 
 

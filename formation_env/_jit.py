@@ -35,6 +35,8 @@ import threading
 import types
 from typing import Any
 
+import numpy as np
+
 try:  # numba is a dependency; the guard keeps the package importable without it
     import numba as _nb
 except ImportError:  # pragma: no cover - exercised only where numba is missing
@@ -264,8 +266,6 @@ def threading_layer() -> str:
     if _layer is None:
         with _layer_lock:
             if _layer is None:
-                import numpy as np
-
                 _probe_kernel(np.empty(4))
                 _layer = str(_nb.threading_layer())
     return _layer
@@ -351,3 +351,24 @@ def inline(fn):
 
 
 prange = _nb.prange if _nb is not None else range
+
+
+def nchunk(rows: int) -> int:
+    """Chunks of ``rows`` for a kernel that loops ``for c in prange(nchunk)`` over contiguous
+    chunks of rows with one set of scratch buffers per chunk: one for the serial build (below
+    :data:`PARALLEL_MIN_ROWS`), a few per thread for the parallel one. Scratch allocated per row
+    inside a ``prange`` loop costs the parallel builds a third of their time on small rows
+    (measured: the free span at B = 1024, 8 coordinates, 2.77 ms against 1.97 ms chunked); the
+    per-row arithmetic, and so the result, is the same however the rows are chunked."""
+    if rows < PARALLEL_MIN_ROWS:
+        return 1
+    threads = _nb.get_num_threads() if _nb is not None else 1
+    return min(rows, 8 * threads)
+
+
+@inline
+def chunk(c, nchunk, nb):  # pragma: no cover - compiled
+    """Rows [lo, hi) of chunk ``c`` of ``nchunk`` over ``nb`` rows (int64 whatever the loop
+    index type)."""
+    ci = np.int64(c)
+    return (ci * nb) // nchunk, ((ci + 1) * nb) // nchunk

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from formation_env._jit import inline, kernel, prange
+from formation_env._jit import chunk, inline, kernel, prange
 from formation_env.law._constrained import _hol_eval, _maxabs
 from formation_env.law._kernels import _block_curvature_row
 
@@ -261,18 +261,22 @@ def _observe(
     spectrum,
     clip,
     out,
+    nchunk,
 ):
     """The observation blocks of ``observation_layout`` into ``out`` (B, N, D) float32, clipped
-    to ±clip. The numpy reference is ``FormationCore._observe_numpy``."""
+    to ±clip, rows in ``nchunk`` chunks (:func:`formation_env._jit.nchunk`). The numpy reference
+    is ``FormationCore._observe_numpy``."""
     nb, n = pos.shape[0], pos.shape[1]
     dim = out.shape[2]
-    for b in prange(nb):
+    for ch in prange(nchunk):
+        r0, r1 = chunk(ch, nchunk, nb)
         row = np.empty(dim)
         rel = np.empty((max(n - 1, 1), 2))
         dist = np.empty(max(n - 1, 1))
         order = np.empty(max(n - 1, 1), dtype=np.int64)
-        _observe_row(b, pos, goal, slots, shift, vel, heading, ferr, k, nearest, lidar, nrays, h, curv,
-                     mu_min, spectrum, clip, out, row, rel, dist, order)
+        for b in range(r0, r1):
+            _observe_row(b, pos, goal, slots, shift, vel, heading, ferr, k, nearest, lidar, nrays, h, curv,
+                         mu_min, spectrum, clip, out, row, rel, dist, order)
 
 
 observe_kernel = kernel(_observe)
@@ -297,7 +301,7 @@ def _bookkeeping(
     vel, heading, k, nearest, lidar, nrays, h, hess, mass, mu, spectrum, clip,
     steps_prev, max_cycles, term_success, term_collision,
     dist, ferr, ferr_norm, pdist, coll, hol_vel, terms, reward, success, first, ret, hit, curv, out,
-    steps, terminated, truncated, reached,
+    steps, terminated, truncated, reached, nchunk,
 ):
     """One pass per row of the env step's bookkeeping, fused: team errors (:func:`_team`), the
     collision count, rewards (:func:`_rewards`) and the observation (:func:`_observe`) of the new
@@ -307,37 +311,40 @@ def _bookkeeping(
     the straight one (``has_pdist``); ``mu`` (B, m) the modal spectrum, whose first entry the
     observation reads (as ``np.nan_to_num``). With ``hol_kernel`` the holonomic residual
     max |c(X)| is computed here into ``hol_res`` from the compiled law's tables (``hk``, ``hi``,
-    ``hp``); the episode ends (steps, terminated, truncated, reached) as ``FormationCore.step``."""
+    ``hp``); the episode ends (steps, terminated, truncated, reached) as ``FormationCore.step``.
+    Rows in ``nchunk`` chunks (:func:`formation_env._jit.nchunk`), one set of scratch each."""
     nb, n = pos.shape[0], pos.shape[1]
     dim = out.shape[2]
     mu_min = np.empty(nb)
-    for b in prange(nb):
-        if hol_kernel:
-            c = np.empty(hk.shape[0])
-            _hol_eval(pos[b], hk, hi, hp, c, c[:0].reshape((0, 0)), True, False)
-            hol_res[b] = _maxabs(c)
+    for ch in prange(nchunk):
+        r0, r1 = chunk(ch, nchunk, nb)
+        c = np.empty(hk.shape[0])
         row = np.empty(dim)
         rel = np.empty((max(n - 1, 1), 2))
         dst = np.empty(max(n - 1, 1))
         order = np.empty(max(n - 1, 1), dtype=np.int64)
-        _team_row(b, pos, goal, slots, shift, centroid, wgt, dist, ferr, ferr_norm)
-        _block_curvature_row(b, hess, mass, curv)
-        for i in range(n):
-            pdist[b, i] = pdist_in[b, i] if has_pdist else dist[b, i]
-            coll[b, i] = np.float64((1 if hit_b[b, i] else 0) + contacts[b, i])
-            coll_i[b, i] = (1 if hit_b[b, i] else 0) + contacts[b, i]
-        hol_vel[b] = hol_res[b] + vel_res[b]
-        _rewards_row(
-            b, dist, pdist, prev, gmask, ferr_norm, coll, hol_vel, actions, before, tol, ftol, has_form, w,
-            shared, n_goal, ret_prev, terms, reward, success, first, ret, hit,
-        )  # fmt: skip
-        mu_min[b] = _nan_to_num(mu[b, 0]) if mu.shape[1] > 0 else 0.0
-        _observe_row(b, pos, goal, slots, shift, vel, heading, ferr, k, nearest, lidar, nrays, h, curv,
-                     mu_min, spectrum, clip, out, row, rel, dst, order)
-        steps[b] = steps_prev[b] + 1
-        terminated[b] = (success[b] and term_success) or (hit[b] and term_collision)
-        truncated[b] = steps[b] >= max_cycles and not terminated[b]
-        reached[b] = before[b] or success[b]
+        for b in range(r0, r1):
+            if hol_kernel:
+                _hol_eval(pos[b], hk, hi, hp, c, c[:0].reshape((0, 0)), True, False)
+                hol_res[b] = _maxabs(c)
+            _team_row(b, pos, goal, slots, shift, centroid, wgt, dist, ferr, ferr_norm)
+            _block_curvature_row(b, hess, mass, curv)
+            for i in range(n):
+                pdist[b, i] = pdist_in[b, i] if has_pdist else dist[b, i]
+                coll[b, i] = np.float64((1 if hit_b[b, i] else 0) + contacts[b, i])
+                coll_i[b, i] = (1 if hit_b[b, i] else 0) + contacts[b, i]
+            hol_vel[b] = hol_res[b] + vel_res[b]
+            _rewards_row(
+                b, dist, pdist, prev, gmask, ferr_norm, coll, hol_vel, actions, before, tol, ftol, has_form, w,
+                shared, n_goal, ret_prev, terms, reward, success, first, ret, hit,
+            )  # fmt: skip
+            mu_min[b] = _nan_to_num(mu[b, 0]) if mu.shape[1] > 0 else 0.0
+            _observe_row(b, pos, goal, slots, shift, vel, heading, ferr, k, nearest, lidar, nrays, h, curv,
+                         mu_min, spectrum, clip, out, row, rel, dst, order)
+            steps[b] = steps_prev[b] + 1
+            terminated[b] = (success[b] and term_success) or (hit[b] and term_collision)
+            truncated[b] = steps[b] >= max_cycles and not terminated[b]
+            reached[b] = before[b] or success[b]
 
 
 bookkeeping_kernel = kernel(_bookkeeping)

@@ -819,7 +819,7 @@ class FormationCore:
             h, hess, self.model.mass, np.ascontiguousarray(mu), bool(cfg.observation.spectrum),
             float(cfg.observation.clip), steps_prev, int(self.max_cycles), bool(ep.terminate_on_success),
             bool(ep.terminate_on_collision), dist, ferr, ferr_norm, pdist, coll, hol_vel, terms, reward, success,
-            first, ret, hit_any, curv, obs, steps, terminated, truncated, reached,
+            first, ret, hit_any, curv, obs, steps, terminated, truncated, reached, _jit.nchunk(b),
         )  # fmt: skip
         return (
             coll_i, dist, ferr, ferr_norm, pdist, dict(zip(REWARD_TERMS, terms)), reward, success, ret, curv,
@@ -971,7 +971,7 @@ class FormationCore:
             _jit.pick(_swarm_kernels.observe_nbr_kernel, b)(
                 pos, goal_now, self.scenario.slots, state.shift, law.vel, law.heading, fe, nbr,
                 rays, lid.rays, state.h, state.local_curv, mu_min, spectrum,
-                float(cfg.observation.clip), out,
+                float(cfg.observation.clip), out, _jit.nchunk(b),
             )  # fmt: skip
             return out
         _jit.pick(_env_kernels.observe_kernel, b)(
@@ -992,6 +992,7 @@ class FormationCore:
             spectrum,
             float(cfg.observation.clip),
             out,
+            _jit.nchunk(b),
         )
         return out
 

@@ -388,20 +388,8 @@ def workspace_size(n: int, k: int, kv: int) -> int:
     return 12 * n * n + 6 * n * km + 3 * km * km + 40 * n + 12 * km + 64
 
 
-def nchunk(rows: int) -> int:
-    """Chunks of ``rows`` for the kernels (one scratch buffer each): one for the serial build
-    (below ``_jit.PARALLEL_MIN_ROWS``), a few per thread for the parallel one."""
-    if rows < _jit.PARALLEL_MIN_ROWS:
-        return 1
-    threads = _jit._nb.get_num_threads() if _jit._nb is not None else 1
-    return min(rows, 8 * threads)
-
-
-@inline
-def _chunk(c, nchunk, nb):
-    """Rows [lo, hi) of chunk ``c`` of ``nchunk`` (int64 whatever the loop index type)."""
-    ci = np.int64(c)
-    return (ci * nb) // nchunk, ((ci + 1) * nb) // nchunk
+nchunk = _jit.nchunk
+_chunk = _jit.chunk
 
 
 # ----------------------------------------------------------------------------- small linear algebra

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from formation_env._jit import inline, kernel, prange
+from formation_env._jit import chunk, inline, kernel, prange
 
 
 @inline
@@ -417,43 +417,55 @@ def _sym_eig(A, d, V, e):
             V[i, j] = w[j, i]
 
 
-def _span(grad, hess, mc, mu_floor, tau, grad_t, has_gt, want_modes, h, mu, modes):
-    """h = −U diag(1/max(|μ|, floor)) Uᵀ q for the pencil (J, M), U = M^(−1/2) W M-orthonormal
-    (T = I); the modes U into ``modes`` (B, n, n) when ``want_modes``."""
-    nb, n = grad.shape[0], grad.shape[1]
-    for b in prange(nb):
-        mrow = mc[b] if mc.shape[0] > 1 else mc[0]  # masses per env, or one row for all
-        s = np.empty(n)
+@inline
+def _span_row(b, grad, hess, mc, mu_floor, tau, grad_t, has_gt, want_modes, h, mu, modes, s, c, lam, wt, e, coef):
+    """One row of :func:`_span` (``s``, ``c``, ``lam``, ``wt``, ``e``, ``coef``: scratch, every
+    entry written before it is read)."""
+    n = grad.shape[1]
+    mrow = mc[b] if mc.shape[0] > 1 else mc[0]  # masses per env, or one row for all
+    for a in range(n):
+        s[a] = 1.0 / np.sqrt(mrow[a])
+    for a in range(n):
+        for k in range(n):
+            c[a, k] = 0.5 * (s[a] * hess[b, a, k] * s[k] + s[k] * hess[b, k, a] * s[a])
+    _sym_eig_t(c, lam, wt, e)  # eigenvectors as the rows of wt
+    for m in range(n):
+        mu[b, m] = lam[m]
+    for m in range(n):
+        acc = 0.0
         for a in range(n):
-            s[a] = 1.0 / np.sqrt(mrow[a])
-        c = np.empty((n, n))
-        for a in range(n):
-            for k in range(n):
-                c[a, k] = 0.5 * (s[a] * hess[b, a, k] * s[k] + s[k] * hess[b, k, a] * s[a])
-        lam = np.empty(n)
-        wt = np.empty((n, n))  # eigenvectors as rows
-        _sym_eig_t(c, lam, wt, np.empty(n))
+            q = grad[b, a] / tau
+            if has_gt:
+                q += grad_t[b, a]
+            acc += s[a] * wt[m, a] * q
+        am = abs(lam[m])
+        coef[m] = acc / (am if am > mu_floor else mu_floor)
+    for a in range(n):
+        acc = 0.0
         for m in range(n):
-            mu[b, m] = lam[m]
-        coef = np.zeros(n)
-        for m in range(n):
-            acc = 0.0
-            for a in range(n):
-                q = grad[b, a] / tau
-                if has_gt:
-                    q += grad_t[b, a]
-                acc += s[a] * wt[m, a] * q
-            am = abs(lam[m])
-            coef[m] = acc / (am if am > mu_floor else mu_floor)
+            acc += wt[m, a] * coef[m]
+        h[b, a] = -s[a] * acc
+    if want_modes:
         for a in range(n):
-            acc = 0.0
             for m in range(n):
-                acc += wt[m, a] * coef[m]
-            h[b, a] = -s[a] * acc
-        if want_modes:
-            for a in range(n):
-                for m in range(n):
-                    modes[b, a, m] = s[a] * wt[m, a]
+                modes[b, a, m] = s[a] * wt[m, a]
+
+
+def _span(grad, hess, mc, mu_floor, tau, grad_t, has_gt, want_modes, h, mu, modes, nchunk):
+    """h = −U diag(1/max(|μ|, floor)) Uᵀ q for the pencil (J, M), U = M^(−1/2) W M-orthonormal
+    (T = I); the modes U into ``modes`` (B, n, n) when ``want_modes``. Rows in ``nchunk``
+    chunks (:func:`formation_env._jit.nchunk`), one set of scratch buffers each."""
+    nb, n = grad.shape[0], grad.shape[1]
+    for ch in prange(nchunk):
+        r0, r1 = chunk(ch, nchunk, nb)
+        s = np.empty(n)
+        c = np.empty((n, n))
+        lam = np.empty(n)
+        wt = np.empty((n, n))
+        e = np.empty(n)
+        coef = np.empty(n)
+        for b in range(r0, r1):
+            _span_row(b, grad, hess, mc, mu_floor, tau, grad_t, has_gt, want_modes, h, mu, modes, s, c, lam, wt, e, coef)
 
 
 span_kernel = kernel(_span)

@@ -128,7 +128,8 @@ def _span_compiled(grad, hess, mc, mu_floor, tau, grad_t, want_modes=False):
     modes = np.empty((b, n, n)) if want_modes else np.empty((1, 1, 1))
     gt = grad if grad_t is None else grad_t
     _jit.pick(_kernels.span_kernel, b)(
-        grad, hess, mc, float(mu_floor), float(tau), gt, grad_t is not None, want_modes, h, mu, modes
+        grad, hess, mc, float(mu_floor), float(tau), gt, grad_t is not None, want_modes, h, mu, modes,
+        _jit.nchunk(b),
     )
     return h, mu, (modes if want_modes else None)
 

@@ -725,17 +725,13 @@ def _stop_groups(
 
     With ``only`` (B, G) bool, just those groups are placed (the other robots keep ``base``
     (B, N, 2)); returns positions (B, N, 2) and the fractions (B, G) after any halving."""
-    rr = world.robot_radius[None, :]
-    margin = radius - rr
-    check_radius = np.maximum(rr + margin - 0.5 * np.abs(margin), 0.0)
-    delta = new - old
+    check_radius = None  # the re-check's radius, needed only once a projection moved someone
     pos = new
     sel = None if only is None else only[:, gl]
     for attempt in range(world.max_bisections + 1):
         f = fg[:, gl]
         stopped = f < 1.0
-        pos = np.where(stopped[..., None], old + f[..., None] * delta, new)
-        pos = np.where((f == 0.0)[..., None], old, pos)
+        pos = _stopped_at(old, new, f, stopped)
         if sel is not None:
             pos = np.where(sel[..., None], pos, base)
             stopped = stopped & sel
@@ -752,6 +748,10 @@ def _stop_groups(
         if not np.any(moved):
             return pos, fg
         # a projected path is no longer part of the swept one: sweep it again
+        if check_radius is None:
+            rr = world.robot_radius[None, :]
+            margin = radius - rr
+            check_radius = np.maximum(rr + margin - 0.5 * np.abs(margin), 0.0)
         a, _ = sweep(world, old, pos, disp0, disp1, check_radius, moved, backend)
         bad = moved & (a < 1.0)
         if not np.any(bad):
@@ -762,6 +762,23 @@ def _stop_groups(
         fg = np.where(bad_g, 0.5 * fg if attempt < world.max_bisections - 1 else 0.0, fg)
     f = fg[:, gl]
     return np.where((f == 0.0)[..., None], old, pos), fg
+
+
+def _stopped_at(old, new, f, stopped):
+    """Where each robot is when its path old → new (B, N, 2) stops at fraction ``f`` (B, N):
+    ``old + f (new − old)`` where ``stopped``, ``old`` where f = 0, ``new`` elsewhere — computed
+    for the stopped robots only (the same values as ``np.where`` over the whole batch, which
+    costs a few full-batch temporaries when few robots stop)."""
+    pos = new.copy()
+    bi, ii = np.nonzero(stopped)
+    if len(bi):
+        fs = f[bi, ii]
+        o = old[bi, ii]
+        p = o + fs[:, None] * (new[bi, ii] - o)
+        zero = fs == 0.0
+        p[zero] = o[zero]
+        pos[bi, ii] = p
+    return pos
 
 
 _PUSH_DIRS = 6  # along the motion, the contact normal, then ±45° and ±90° from the motion

@@ -66,6 +66,27 @@ def test_rows_equal_pettingzoo_envs_with_matching_seeds():
             pobs[k] = e.reset()[0] if done else pobs_k
 
 
+@pytest.mark.parametrize("scenario", ["corridor", "paper_circle", "swarm"])
+def test_rows_of_a_large_batch_equal_those_of_a_small_one(scenario):
+    """70 rows run the parallel builds, their rows in chunks (``_jit.nchunk``), 3 rows the serial
+    ones: the rows they share step for step bit for bit (the free span, the bookkeeping pass and
+    the observation kernels take their scratch per chunk, not per row)."""
+    small, large = (formation_env.make_vec_env(scenario, b, seed=7) for b in (3, 70))
+    n = small.num_robots
+    k = 3 * n
+    so, lo = small.reset(), large.reset()
+    rng = np.random.default_rng(2)
+    for _ in range(40):
+        np.testing.assert_array_equal(so, lo[:k])
+        acts = rng.uniform(-1, 1, (large.num_envs, large.action_space.shape[0])).astype(np.float32)
+        so, srew, sdone, _ = small.step(acts[:k])
+        lo, lrew, ldone, _ = large.step(acts)
+        np.testing.assert_array_equal(srew, lrew[:k])
+        np.testing.assert_array_equal(sdone, ldone[:k])
+    np.testing.assert_array_equal(small.core_state.h, large.core_state.h[:3])
+    np.testing.assert_array_equal(small.core_state.mu, large.core_state.mu[:3])
+
+
 def test_row_streams_do_not_depend_on_batch_size():
     a = formation_env.make_vec_env("swarm", 2, seed=9).reset()
     c = formation_env.make_vec_env("swarm", 5, seed=9).reset()

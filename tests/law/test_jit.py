@@ -159,12 +159,13 @@ def test_serial_and_parallel_builds_agree_bit_for_bit():
     g, h, m = _random_pencil(B, 2 * N, False)
     mc = np.repeat(m, 2, axis=1)
     outs = []
-    for build in _kernels.span_kernel:
+    # the serial build in one chunk, the parallel one in chunks of every size down to one row
+    for build, chunks in ((_kernels.span_kernel[0], 1), *((_kernels.span_kernel[1], c) for c in (1, 3, B))):
         hh, mu = np.empty_like(g), np.empty_like(g)
         modes = np.empty((g.shape[0], g.shape[1], g.shape[1]))
-        build(g, h, mc, 0.01, 0.5, g, False, True, hh, mu, modes)
+        build(g, h, mc, 0.01, 0.5, g, False, True, hh, mu, modes, chunks)
         outs.append((hh, mu, modes))
-    assert all(np.array_equal(a, b) for a, b in zip(*outs))
+    assert all(np.array_equal(a, b) for out in outs[1:] for a, b in zip(outs[0], out))
     pos = RNG.normal(size=(B, N, 2))
     edges = np.array([(0, 1), (1, 2), (2, 3), (3, 4), (0, 4)])
     res = []
