@@ -109,6 +109,11 @@ def test_bench_env_quick_without_mpe2(no_peers):
     assert "formation_env corridor" in out
 
 
+def test_bench_row_worlds_quick(no_peers):
+    out = _run([str(BENCH / "bench_row_worlds.py"), "--quick"], no_peers)
+    assert "| B " in out and "row World calls" in out
+
+
 def test_profile_step_quick_has_every_phase(no_peers):
     out = _run([str(BENCH / "profile_step.py"), "--quick", "--scenario", "towing_chain", "--kernels"], no_peers)
     # a hook that no longer finds its function would silently drop a phase: update profile_step.py

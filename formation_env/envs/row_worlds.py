@@ -13,6 +13,14 @@ Nothing in the world changes: this is the adapter the core uses when a scenario 
 rendering) show. The cost is one Python call per row and query: about 1 ms per step at
 B = 16 against 0.1 ms for one batched World (measured on u_trap's obstacles; see the report of
 issue 14), small next to a PPO update.
+
+With the compiled kernels, static rows and the fast backend, ``geometry``, ``clearance``,
+``lidar`` and ``resolve`` call each row's serial kernel directly (the launch ``World`` makes for
+one row, without its argument checks and bookkeeping; ``resolve`` only where the row's quick
+kernel finds that nobody stopped or met, else the row's ``World.resolve``): the same values
+(``tests/envs/test_row_worlds_direct.py``), 2.2× the env steps of procedural_traps at B = 16
+and at B = 1024 (``benchmarks/bench_row_worlds.py``). One launch for all rows would need the
+world kernels to take stacked per-row part tables.
 """
 
 from __future__ import annotations
@@ -22,8 +30,18 @@ from typing import Any
 
 import numpy as np
 
+from formation_env import _jit
+from formation_env.law._checks import as_float_array
 from formation_env.law.fields import ObstacleGeometry
-from formation_env.world import ObstacleSpec, Resolution, World
+from formation_env.world import (
+    ObstacleSpec,
+    Resolution,
+    World,
+    _contact_kernels,
+    _kernels,
+    collision,
+)
+from formation_env.world.sensing import finish_rays, ray_fan
 
 __all__ = ["RowWorlds"]
 
@@ -61,6 +79,7 @@ class RowWorlds:
         self.num_envs = int(num_envs)
         first = World(tuple(base), self.robot_radius, 1, **self._kw)
         self._rows: list[World] = [first] * self.num_envs  # shared until a row gets its layout
+        self._moving_rows = self.num_envs if first._motion.moving else 0  # rows whose obstacles move
         # robot-robot contacts do not depend on obstacles: one batched world answers them
         self._contacts = World((), self.robot_radius, self.num_envs, **self._kw)
         self.skin = first.skin
@@ -71,6 +90,7 @@ class RowWorlds:
     def set_row(self, b: int, specs: Sequence[ObstacleSpec]) -> World:
         """Give row ``b`` the obstacles ``specs``; returns its new single-row world."""
         w = World(tuple(specs), self.robot_radius, 1, **self._kw)
+        self._moving_rows += int(w._motion.moving) - int(self._rows[b]._motion.moving)
         self._rows[b] = w
         return w
 
@@ -121,6 +141,11 @@ class RowWorlds:
         return np.zeros((self.num_envs, self.num_elements, 2))
 
     # ------------------------------------------------------------------ batched queries
+    def _direct(self, backend: str | None) -> bool:
+        """Whether the rows' serial kernels can be called directly: compiled kernels on, the fast
+        backend, and no row with moving obstacles (procedural layouts are static)."""
+        return self._moving_rows == 0 and (backend or self.backend) == "fast" and _jit.enabled()
+
     @staticmethod
     def _t(t: Any, b: int) -> Any:
         arr = np.asarray(t, dtype=np.float64)
@@ -131,6 +156,8 @@ class RowWorlds:
     ) -> ObstacleGeometry:
         """:meth:`World.geometry` row by row; K is the largest of the rows' (padded with
         ``mask`` False, ``distance`` and ``rho`` inf)."""
+        if self._direct(backend) and not check:
+            return self._geometry_direct(np.ascontiguousarray(pos, dtype=np.float64), float(influence))
         parts = [
             self._rows[b].geometry(pos[b : b + 1], self._t(t, b), influence, backend=backend, check=check)
             for b in range(self.num_envs)
@@ -152,6 +179,26 @@ class RowWorlds:
             vel,
         )
 
+    def _geometry_direct(self, pos: np.ndarray, influence: float) -> ObstacleGeometry:
+        """Each row's ``geometry_kernel`` launch as ``World.geometry`` makes it (static rows),
+        laid into the batch's arrays as :meth:`geometry` pads them."""
+        run = _kernels.geometry_kernel[0]
+        rr = self.robot_radius
+        got = [
+            run(*_kernels.pack(w.table), w._element_parts, pos[b : b + 1], _kernels.NO_DISP, False, rr, influence)
+            for b, w in enumerate(self._rows)
+        ]
+        b_, n = pos.shape[:2]
+        k = max(g[0].shape[2] for g in got)
+        dist, rho = np.full((2, b_, n, k), np.inf)
+        normal = np.zeros((b_, n, k, 2))
+        mask = np.zeros((b_, n, k), dtype=bool)
+        for b, (d, nrm, r, m, _) in enumerate(got):
+            kb = d.shape[2]
+            if kb:
+                dist[b, :, :kb], normal[b, :, :kb], rho[b, :, :kb], mask[b, :, :kb] = d[0], nrm[0], r[0], m[0]
+        return ObstacleGeometry(dist, normal, rho, mask, None)
+
     def geometry_fn(self, influence: float, *, backend: str | None = None, check: bool = True) -> Callable:
         def fn(pos: np.ndarray, t: Any) -> ObstacleGeometry:
             return self.geometry(pos, t, influence, backend=backend, check=check)
@@ -161,6 +208,13 @@ class RowWorlds:
     def clearance(
         self, pos: np.ndarray, t: Any, *, backend: str | None = None, check: bool = True
     ) -> np.ndarray:
+        if self._direct(backend) and not check:
+            pos = np.ascontiguousarray(pos, dtype=np.float64)
+            out = np.empty(pos.shape[:2])
+            run = _kernels.clearance_kernel[0]
+            for b, w in enumerate(self._rows):
+                run(*_kernels.pack(w.table), pos[b : b + 1], _kernels.NO_DISP, False, self.robot_radius, out[b : b + 1])
+            return out
         return np.concatenate(
             [
                 self._rows[b].clearance(pos[b : b + 1], self._t(t, b), backend=backend, check=check)
@@ -184,6 +238,8 @@ class RowWorlds:
         *,
         backend: str | None = None,
     ) -> np.ndarray:
+        if self._direct(backend):
+            return self._lidar_direct(pos, heading, num_rays, max_range, fov, include_robots)
         return np.concatenate(
             [
                 self._rows[b].lidar(
@@ -199,6 +255,25 @@ class RowWorlds:
                 for b in range(self.num_envs)
             ]
         )
+
+    def _lidar_direct(self, pos, heading, num_rays, max_range, fov, include_robots) -> np.ndarray:
+        """``World.lidar`` on the fast backend, row by row through each row's ``rays_kernel``
+        (``fast.ray_cast``), then the robots' circles and the clip for the whole batch."""
+        shape = (self.num_envs, self.num_robots)
+        pos = np.ascontiguousarray(as_float_array("pos", pos, (*shape, 2)))
+        heading = as_float_array("heading", heading, shape)
+        k, first, step = ray_fan(num_rays, max_range, fov)
+        angle0 = np.ascontiguousarray(heading + first)
+        reading = np.ones((*shape, k))
+        run = _kernels.rays_kernel[0]
+        cast_step = float(step if step > 0 else 1.0)
+        for b, w in enumerate(self._rows):
+            if w.table.num_parts:
+                run(
+                    *_kernels.pack(w.table), pos[b : b + 1], angle0[b : b + 1], cast_step, float(max_range),
+                    _kernels.NO_DISP, False, reading[b : b + 1],
+                )  # fmt: skip
+        return finish_rays(reading, pos, angle0, step, k, float(max_range), self.robot_radius, include_robots)
 
     def robot_contacts(self, pos: np.ndarray, *, backend: str | None = None) -> np.ndarray:
         return self._contacts.robot_contacts(pos, backend=backend)
@@ -221,6 +296,10 @@ class RowWorlds:
         """:meth:`World.resolve` row by row (``project_fn`` is batched, so it takes one row);
         robot–robot contacts are resolved within each row, as in one batched world. The
         ``clearance`` it returns is ``None`` (the caller asks the rows' worlds for it)."""
+        if self._direct(backend) and not check and collision._QUICK:
+            return self._resolve_direct(
+                old_pos, new_pos, t_old, t_new, groups, project_fn, backend, free, robot_contact
+            )
         res = [
             self._rows[b].resolve(
                 old_pos[b : b + 1],
@@ -246,3 +325,43 @@ class RowWorlds:
                 for r in res
             ]),
         )  # fmt: skip
+
+    def _resolve_direct(self, old_pos, new_pos, t_old, t_new, groups, project_fn, backend, free, robot_contact):
+        """:meth:`resolve` with each row's quick collision kernel launched as ``World.resolve``
+        launches it for one row; a row where someone stopped, started inside an obstacle or may
+        meet another robot (or that has no obstacle) takes its ``World.resolve`` instead."""
+        b_, n = self.num_envs, self.num_robots
+        old = np.ascontiguousarray(old_pos, dtype=np.float64)
+        new = np.ascontiguousarray(new_pos, dtype=np.float64)
+        solid = self._rows[0]._contact_mode(robot_contact) != "off" and n > 1
+        pos = new.copy()
+        fraction = np.empty((b_, n))
+        collided = np.zeros((b_, n), dtype=bool)
+        obstacle = np.full((b_, n), -1, dtype=np.intp)
+        pushed = np.zeros((b_, n), dtype=bool)
+        crushed = np.zeros((b_, n), dtype=bool)
+        contacts = np.zeros((b_, n), dtype=np.int64)
+        counts = np.zeros(1, dtype=np.int64)
+        c0, radius, alpha = np.empty((3, 1, n))
+        part = np.empty((1, n), dtype=np.int64)
+        run = _contact_kernels.resolve_quick_kernel[0]
+        for b, w in enumerate(self._rows):
+            if w.num_parts:
+                counts[0] = 0
+                free_run = run(
+                    *_kernels.pack(w.table), w._part_moves, old[b : b + 1], new[b : b + 1], _kernels.NO_DISP,
+                    _kernels.NO_DISP, False, w.robot_radius, w.skin, collision._ZONE, solid, counts,
+                    collision._NO_CLEARANCE, c0, radius, alpha, part,
+                )  # fmt: skip
+                if free_run and not (solid and counts[0] > 0):
+                    fraction[b] = alpha[0]  # nobody stopped or met: the row's paths end at new
+                    continue
+            r = w.resolve(
+                old[b : b + 1], new[b : b + 1], self._t(t_old, b), self._t(t_new, b), groups, project_fn,
+                backend=backend, free=free, robot_contact=robot_contact, check=False,
+            )  # fmt: skip
+            pos[b], collided[b], fraction[b], obstacle[b] = r.pos[0], r.collided[0], r.fraction[0], r.obstacle[0]
+            pushed[b], crushed[b] = r.pushed[0], r.crushed[0]
+            if r.contacts is not None:
+                contacts[b] = r.contacts[0]
+        return Resolution(pos, collided, fraction, obstacle, pushed, crushed, contacts)

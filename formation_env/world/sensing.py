@@ -41,28 +41,11 @@ def lidar(
     pos = world._pos("pos", pos)
     heading = as_float_array("heading", heading, (world.num_envs, world.num_robots))
     t = world._time("t", t)
-    if isinstance(num_rays, bool) or not isinstance(num_rays, int | np.integer) or num_rays < 1:
-        raise ShapeError(f"num_rays: expected a positive integer, got {num_rays!r}")
-    if not (
-        isinstance(max_range, int | float | np.floating)
-        and np.isfinite(max_range)
-        and max_range > 0
-    ):
-        raise ShapeError(f"max_range: must be a positive length, got {max_range!r}")
-    if not (isinstance(fov, int | float | np.floating) and 0 < fov <= 2 * np.pi + 1e-12):
-        raise ShapeError(f"fov: must lie in (0, 2π], got {fov!r}")
+    k, first, step = ray_fan(num_rays, max_range, fov)
     backend = world._backend(backend or world.backend)
-    k = int(num_rays)
-    if fov >= 2 * np.pi - 1e-12:
-        first, step = 0.0, 2 * np.pi / k
-    elif k == 1:
-        first, step = 0.0, 0.0
-    else:
-        first, step = -0.5 * fov, fov / (k - 1)
     angle0 = heading + first
-    ang = angle0[..., None] + step * np.arange(k)
-    direction = np.stack([np.cos(ang), np.sin(ang)], axis=-1)  # (B, N, K, 2)
     if backend == "pymunk":
+        direction = _directions(angle0, step, k)
         return _lidar_pymunk(world, pos, direction, t, float(max_range), include_robots)
     # one ray: any positive step gives the same single ray and keeps the angular window finite
     reading = ray_cast(
@@ -74,19 +57,63 @@ def lidar(
         float(max_range),
         world.part_displacement(t),
     )
-    n = world.num_robots
+    return finish_rays(reading, pos, angle0, step, k, float(max_range), world.robot_radius, include_robots)
+
+
+def ray_fan(num_rays: int, max_range: float, fov: float) -> tuple[int, float, float]:
+    """``num_rays``, ``max_range`` and ``fov`` of :meth:`World.lidar` checked; returns (K, the
+    first ray's angle from the heading, the angle between rays)."""
+    if isinstance(num_rays, bool) or not isinstance(num_rays, int | np.integer) or num_rays < 1:
+        raise ShapeError(f"num_rays: expected a positive integer, got {num_rays!r}")
+    if not (
+        isinstance(max_range, int | float | np.floating)
+        and np.isfinite(max_range)
+        and max_range > 0
+    ):
+        raise ShapeError(f"max_range: must be a positive length, got {max_range!r}")
+    if not (isinstance(fov, int | float | np.floating) and 0 < fov <= 2 * np.pi + 1e-12):
+        raise ShapeError(f"fov: must lie in (0, 2π], got {fov!r}")
+    k = int(num_rays)
+    if fov >= 2 * np.pi - 1e-12:
+        return k, 0.0, 2 * np.pi / k
+    if k == 1:
+        return k, 0.0, 0.0
+    return k, -0.5 * fov, fov / (k - 1)
+
+
+def _directions(angle0: np.ndarray, step: float, k: int) -> np.ndarray:
+    """Unit ray directions (B, N, K, 2): ray j at ``angle0 + j·step``."""
+    ang = angle0[..., None] + step * np.arange(k)
+    return np.stack([np.cos(ang), np.sin(ang)], axis=-1)
+
+
+def finish_rays(
+    reading: np.ndarray,
+    pos: np.ndarray,
+    angle0: np.ndarray,
+    step: float,
+    k: int,
+    max_range: float,
+    robot_radius: np.ndarray,
+    include_robots: bool,
+) -> np.ndarray:
+    """The obstacle readings (B, N, K) of :func:`ray_cast` with the other robots' circles
+    (``include_robots``), clipped to [0, 1]: the last part of :func:`lidar` (row by row the
+    same values as for the whole batch)."""
+    n = pos.shape[1]
     if include_robots and n > 1:
+        direction = _directions(angle0, step, k)
         others = ~np.eye(n, dtype=bool)[None, :, None, :]  # (1, N, 1, N): never itself
         oz = pos[..., 0] + 1j * pos[..., 1]
         s = _ray_circles(
             oz[:, :, None, None],
             max_range * (direction[..., 0] + 1j * direction[..., 1])[..., None],
             oz[:, None, None, :],
-            world.robot_radius,
+            robot_radius,
             others,
         )  # (B, N, K, N)
         gap = np.abs(oz[:, :, None] - oz[:, None, :])
-        inside = others[:, :, 0, :] & (gap <= world.robot_radius[None, None, :])  # (B, N, N)
+        inside = others[:, :, 0, :] & (gap <= robot_radius[None, None, :])  # (B, N, N)
         s = np.where(inside[:, :, None, :], 0.0, s)
         reading = np.minimum(reading, s.min(axis=-1))
     return np.clip(reading, 0.0, 1.0)

@@ -1,0 +1,72 @@
+"""Procedural layouts batched: RowWorlds' direct per-row kernel launches against the rows' own
+``World`` calls, in the same process.
+
+    python benchmarks/bench_row_worlds.py [--batch 16 1024] [--repeats 5] [--quick]
+
+``procedural_traps`` gives every batch row its own layout, which ``envs/row_worlds.py`` answers
+with one single-row ``World`` per row. Its ``geometry``, ``clearance``, ``lidar`` and
+``resolve`` launch each row's serial kernel directly (the same values: tested in
+``tests/envs/test_row_worlds_direct.py``); the baseline is the same env with that switched off
+(every query through the row's ``World`` method, as before). Both run on one VecEnv, taking
+turns every few steps with random actions, so the machine's load hits both alike; the table
+prints medians of the repeats and their ratio.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _util import machine_line, print_table
+
+import formation_env
+from formation_env.envs.row_worlds import RowWorlds
+
+
+def measure(batch: int, repeats: int, steps: int) -> tuple[float, float]:
+    """Median env-steps/s (direct, through the rows' World methods) of one VecEnv."""
+    direct = RowWorlds._direct
+    venv = formation_env.make_vec_env("procedural_traps", batch, seed=0)
+    venv.reset()
+    rng = np.random.default_rng(0)
+    acts = [rng.uniform(-1, 1, (venv.num_envs, venv.action_space.shape[0])).astype(np.float32) for _ in range(8)]
+    rates: dict[str, list[float]] = {"direct": [], "rows": []}
+    try:
+        for r in range(repeats):
+            for name in ("direct", "rows") if r % 2 == 0 else ("rows", "direct"):
+                RowWorlds._direct = direct if name == "direct" else (lambda self, backend: False)
+                venv.step(acts[0])  # one untimed step after the switch
+                t0 = time.perf_counter()
+                for k in range(steps):
+                    venv.step(acts[k % len(acts)])
+                rates[name].append(batch * steps / (time.perf_counter() - t0))
+    finally:
+        RowWorlds._direct = direct
+    return float(np.median(rates["direct"])), float(np.median(rates["rows"]))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--batch", type=int, nargs="+", default=[1, 16, 256, 1024])
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--quick", action="store_true", help="smoke run: small batches, one short repeat each")
+    args = ap.parse_args()
+    batches = [1, 4] if args.quick else args.batch
+    repeats = 1 if args.quick else args.repeats
+    print("## procedural_traps, make_vec_env: RowWorlds' direct kernel launches vs the rows' World calls\n")
+    print(f"- {machine_line()}; medians of {repeats} interleaved repeats\n")
+    rows = []
+    for b in batches:
+        steps = 2 if args.quick else max(3, 2000 // b)
+        fast, slow = measure(b, repeats, steps)
+        rows.append([b, f"{fast:,.0f}", f"{slow:,.0f}", f"{fast / slow:.2f}"])
+    print_table(["B", "direct env-steps/s", "row World calls env-steps/s", "ratio"], rows)
+
+
+if __name__ == "__main__":
+    main()

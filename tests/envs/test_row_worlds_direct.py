@@ -1,0 +1,112 @@
+"""Procedural layouts: RowWorlds' direct per-row kernel launches equal the rows' World answers.
+
+``RowWorlds`` answers ``geometry``, ``clearance``, ``lidar`` and ``resolve`` by launching each
+row's serial kernel itself (static rows, fast backend, kernels on) instead of calling the row's
+``World`` method, and ``resolve`` hands a row to its ``World.resolve`` whenever the quick kernel
+finds that someone stopped or may meet another robot. Both ways must give the same bits, query
+by query and over whole rollouts.
+"""
+
+from __future__ import annotations
+
+from functools import partial
+
+import numpy as np
+import pytest
+
+import formation_env
+from formation_env import _jit
+from formation_env.envs.row_worlds import RowWorlds
+
+pytestmark = pytest.mark.skipif(not _jit.enabled(), reason="numba kernels switched off")
+
+
+def _generic(monkeypatch):
+    monkeypatch.setattr(RowWorlds, "_direct", lambda self, backend: False)
+
+
+def _rollout(steps: int, b: int, seed: int, overrides=None):
+    venv = formation_env.make_vec_env("procedural_traps", b, seed=seed, overrides=overrides)
+    out = [venv.reset()]
+    rng = np.random.default_rng(3)
+    for _ in range(steps):
+        # large actions (speed up to σ_max) so that robots reach the trap walls and stop
+        acts = rng.uniform(-1, 1, (venv.num_envs, venv.action_space.shape[0])).astype(np.float32)
+        obs, rew, done, _ = venv.step(acts)
+        out += [obs, rew, done, venv.core_state.law.pos.copy(), venv.last_output.collisions.copy()]
+    return out
+
+
+# velocity actions drive robots into walls and each other (the law's λ actions keep clear)
+CASES = [{"control.mode": "velocity"}, {"control.mode": "velocity", "observation.lidar.include_robots": True}]
+
+
+@pytest.mark.parametrize("overrides", CASES, ids=["velocity", "velocity+robots"])
+def test_direct_rollouts_equal_the_rows_worlds(monkeypatch, overrides):
+    from formation_env.world import World
+
+    handed = []
+    resolve = World.resolve
+
+    def counted(self, *a, **k):
+        handed.append(1)
+        return resolve(self, *a, **k)
+
+    with monkeypatch.context() as m:
+        m.setattr(World, "resolve", counted)
+        fast = _rollout(120, 6, 11, overrides)
+    with monkeypatch.context() as m:
+        _generic(m)
+        slow = _rollout(120, 6, 11, overrides)
+    assert len(fast) == len(slow)
+    for a, c in zip(fast, slow):
+        np.testing.assert_array_equal(a, c)
+    hits = sum(int(np.sum(x)) for x in fast[5::5])
+    assert hits > 0, "no collision in the rollout: resolve's fallback path went untested"
+    # most rows take the quick kernel, the rows where someone stopped or met take World.resolve
+    assert 0 < len(handed) < 120 * 6 / 2, len(handed)
+
+
+def test_each_query_equals_the_rows_worlds(monkeypatch):
+    venv = formation_env.make_vec_env("procedural_traps", 5, seed=4)
+    venv.reset()
+    core = venv.core
+    world = core.world
+    assert isinstance(world, RowWorlds)
+    rng = np.random.default_rng(5)
+    for _ in range(25):
+        venv.step(rng.uniform(-1, 1, (venv.num_envs, 2)).astype(np.float32))
+        law = venv.core_state.law
+        pos, heading, t = law.pos, law.heading, law.t
+        # a displacement long enough to reach an obstacle from many places
+        new = pos + rng.normal(scale=0.6, size=pos.shape)
+        groups = core.model.groups
+        calls = {
+            "geometry": partial(world.geometry, pos, t, 0.8, check=False),
+            "clearance": partial(world.clearance, pos, t, check=False),
+            "lidar": partial(world.lidar, pos, heading, t, 16, 5.0),
+            "lidar fov": partial(world.lidar, pos, heading, t, 7, 3.0, fov=np.pi / 2, include_robots=True),
+            "resolve": partial(world.resolve, pos, new, t, t, groups, core.model.project, check=False),
+        }
+        for name, call in calls.items():
+            got = call()
+            with monkeypatch.context() as m:
+                _generic(m)
+                want = call()
+            if isinstance(got, np.ndarray):
+                np.testing.assert_array_equal(got, want, err_msg=name)
+                continue
+            for f in ("distance", "normal", "rho", "mask", "pos", "collided", "fraction", "obstacle",
+                      "pushed", "crushed", "contacts"):  # fmt: skip
+                if hasattr(want, f):
+                    np.testing.assert_array_equal(getattr(got, f), getattr(want, f), err_msg=f"{name}.{f}")
+
+
+def test_direct_lidar_names_bad_input():
+    venv = formation_env.make_vec_env("procedural_traps", 2, seed=0)
+    venv.reset()
+    law = venv.core_state.law
+    with pytest.raises(formation_env.errors.ShapeError, match="num_rays"):
+        venv.core.world.lidar(law.pos, law.heading, law.t, 0, 5.0)
+    with pytest.raises(formation_env.errors.FormationError, match="heading"):
+        venv.core.world.lidar(law.pos, law.heading[:, :1], law.t, 4, 5.0)
