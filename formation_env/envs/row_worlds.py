@@ -17,9 +17,10 @@ issue 14), small next to a PPO update.
 With the compiled kernels, static rows and the fast backend, ``geometry``, ``clearance``,
 ``lidar`` and ``resolve`` call each row's serial kernel directly (the launch ``World`` makes for
 one row, without its argument checks and bookkeeping; ``resolve`` only where the row's quick
-kernel finds that nobody stopped or met, else the row's ``World.resolve``): the same values
-(``tests/envs/test_row_worlds_direct.py``), 2.2× the env steps of procedural_traps at B = 16
-and at B = 1024 (``benchmarks/bench_row_worlds.py``). One launch for all rows would need the
+kernel finds that nobody stopped, going on to rule 3 alone where two robots may meet, else
+the row's ``World.resolve``): the same values (``tests/envs/test_row_worlds_direct.py``), about
+2× the env steps of procedural_traps at B = 16 and 2–2.6× at B = 1024
+(``benchmarks/bench_row_worlds.py``). One launch for all rows would need the
 world kernels to take stacked per-row part tables.
 """
 
@@ -328,12 +329,16 @@ class RowWorlds:
 
     def _resolve_direct(self, old_pos, new_pos, t_old, t_new, groups, project_fn, backend, free, robot_contact):
         """:meth:`resolve` with each row's quick collision kernel launched as ``World.resolve``
-        launches it for one row; a row where someone stopped, started inside an obstacle or may
-        meet another robot (or that has no obstacle) takes its ``World.resolve`` instead."""
+        launches it for one row. Where nobody stopped but two robots may meet, the row goes on
+        to rule 3 alone (``collision._robots_only``) as ``World.resolve`` does next in a static
+        world; a row where someone stopped or started inside an obstacle (or that has no
+        obstacle) takes its ``World.resolve``."""
         b_, n = self.num_envs, self.num_robots
         old = np.ascontiguousarray(old_pos, dtype=np.float64)
         new = np.ascontiguousarray(new_pos, dtype=np.float64)
-        solid = self._rows[0]._contact_mode(robot_contact) != "off" and n > 1
+        mode = self._rows[0]._contact_mode(robot_contact)
+        solid = mode != "off" and n > 1
+        gl = free_mask = None  # for rule 3, once a row needs it
         pos = new.copy()
         fraction = np.empty((b_, n))
         collided = np.zeros((b_, n), dtype=bool)
@@ -355,6 +360,19 @@ class RowWorlds:
                 )  # fmt: skip
                 if free_run and not (solid and counts[0] > 0):
                     fraction[b] = alpha[0]  # nobody stopped or met: the row's paths end at new
+                    continue
+                if free_run:  # nobody stopped, two robots may meet: rule 3 on this row
+                    if gl is None:
+                        gl = collision._group_labels(groups, n)
+                        free_mask = collision._free_mask(free, gl, n, project_fn)
+                    r = collision._robots_only(
+                        w, old[b : b + 1], new[b : b + 1], counts > 0, gl, free_mask, radius[0:1].copy(),
+                        project_fn, "fast", mode == "slide", alpha[0:1].copy(), np.zeros((1, n), dtype=bool),
+                        np.full((1, n), -1, dtype=np.intp), np.zeros((1, n), dtype=bool), np.zeros((1, n), dtype=bool),
+                        np.zeros((1, n), dtype=np.int64),
+                    )  # fmt: skip
+                    pos[b], collided[b], fraction[b], obstacle[b] = r.pos[0], r.collided[0], r.fraction[0], r.obstacle[0]
+                    contacts[b] = r.contacts[0]
                     continue
             r = w.resolve(
                 old[b : b + 1], new[b : b + 1], self._t(t_old, b), self._t(t_new, b), groups, project_fn,

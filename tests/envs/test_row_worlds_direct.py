@@ -43,17 +43,20 @@ CASES = [{"control.mode": "velocity"}, {"control.mode": "velocity", "observation
 
 @pytest.mark.parametrize("overrides", CASES, ids=["velocity", "velocity+robots"])
 def test_direct_rollouts_equal_the_rows_worlds(monkeypatch, overrides):
-    from formation_env.world import World
+    from formation_env.world import World, collision
 
-    handed = []
-    resolve = World.resolve
+    handed, met = [], []
 
-    def counted(self, *a, **k):
-        handed.append(1)
-        return resolve(self, *a, **k)
+    def counted(fn, log):
+        def run(*a, **k):
+            log.append(1)
+            return fn(*a, **k)
+
+        return run
 
     with monkeypatch.context() as m:
-        m.setattr(World, "resolve", counted)
+        m.setattr(World, "resolve", counted(World.resolve, handed))
+        m.setattr(collision, "_robots_only", counted(collision._robots_only, met))
         fast = _rollout(120, 6, 11, overrides)
     with monkeypatch.context() as m:
         _generic(m)
@@ -63,23 +66,36 @@ def test_direct_rollouts_equal_the_rows_worlds(monkeypatch, overrides):
         np.testing.assert_array_equal(a, c)
     hits = sum(int(np.sum(x)) for x in fast[5::5])
     assert hits > 0, "no collision in the rollout: resolve's fallback path went untested"
-    # most rows take the quick kernel, the rows where someone stopped or met take World.resolve
-    assert 0 < len(handed) < 120 * 6 / 2, len(handed)
+    # most rows take the quick kernel; rows where robots may meet go on to rule 3 alone (rows
+    # where someone stopped, to World.resolve: test_each_query_equals_the_rows_worlds)
+    assert 0 < len(met) < 120 * 6 / 2, len(met)
+    assert len(handed) <= len(met), (len(handed), len(met))
 
 
 def test_each_query_equals_the_rows_worlds(monkeypatch):
+    from formation_env.world import World
+
+    handed = []
+    resolve = World.resolve
+
+    def counted(self, *a, **k):
+        handed.append(1)
+        return resolve(self, *a, **k)
+
+    monkeypatch.setattr(World, "resolve", counted)
     venv = formation_env.make_vec_env("procedural_traps", 5, seed=4)
     venv.reset()
     core = venv.core
     world = core.world
     assert isinstance(world, RowWorlds)
     rng = np.random.default_rng(5)
+    stops = []
     for _ in range(25):
         venv.step(rng.uniform(-1, 1, (venv.num_envs, 2)).astype(np.float32))
         law = venv.core_state.law
         pos, heading, t = law.pos, law.heading, law.t
-        # a displacement long enough to reach an obstacle from many places
-        new = pos + rng.normal(scale=0.6, size=pos.shape)
+        # displacements long enough to reach the layout's obstacles (metres away at the start)
+        new = pos + rng.normal(scale=3.0, size=pos.shape)
         groups = core.model.groups
         calls = {
             "geometry": partial(world.geometry, pos, t, 0.8, check=False),
@@ -89,7 +105,10 @@ def test_each_query_equals_the_rows_worlds(monkeypatch):
             "resolve": partial(world.resolve, pos, new, t, t, groups, core.model.project, check=False),
         }
         for name, call in calls.items():
+            before = len(handed)
             got = call()
+            if name == "resolve":
+                stops.append(len(handed) - before)
             with monkeypatch.context() as m:
                 _generic(m)
                 want = call()
@@ -100,6 +119,7 @@ def test_each_query_equals_the_rows_worlds(monkeypatch):
                       "pushed", "crushed", "contacts"):  # fmt: skip
                 if hasattr(want, f):
                     np.testing.assert_array_equal(getattr(got, f), getattr(want, f), err_msg=f"{name}.{f}")
+    assert sum(stops) > 0, "no row stopped: the direct resolve's World.resolve fallback went untested"
 
 
 def test_direct_lidar_names_bad_input():
