@@ -15,12 +15,12 @@ B = 16 against 0.1 ms for one batched World (measured on u_trap's obstacles; see
 issue 14), small next to a PPO update.
 
 With the compiled kernels, static rows and the fast backend, ``geometry``, ``clearance``,
-``lidar`` and ``resolve`` call each row's serial kernel directly (the launch ``World`` makes for
-one row, without its argument checks and bookkeeping; ``resolve`` only where the row's quick
-kernel finds that nobody stopped, going on to rule 3 alone where two robots may meet, else
-the row's ``World.resolve``): the same values (``tests/envs/test_row_worlds_direct.py``), about
-2× the env steps of procedural_traps at B = 16 and 2–2.6× at B = 1024
-(``benchmarks/bench_row_worlds.py``). One launch for all rows would need the
+``lidar`` call each row's serial kernel directly (the launch ``World`` makes for one row,
+without its argument checks and bookkeeping), and ``resolve`` takes each row through
+``world.collision.resolve_row_quick`` (the quick kernel, then rule 3 alone where two robots may
+meet), else the row's ``World.resolve``: the same values
+(``tests/envs/test_row_worlds_direct.py``), about 2.2× the env steps of procedural_traps at
+B = 16 and at B = 1024 (``benchmarks/bench_row_worlds.py``). One launch for all rows would need the
 world kernels to take stacked per-row part tables.
 """
 
@@ -34,14 +34,7 @@ import numpy as np
 from formation_env import _jit
 from formation_env.law._checks import as_float_array
 from formation_env.law.fields import ObstacleGeometry
-from formation_env.world import (
-    ObstacleSpec,
-    Resolution,
-    World,
-    _contact_kernels,
-    _kernels,
-    collision,
-)
+from formation_env.world import ObstacleSpec, Resolution, World, _kernels, collision
 from formation_env.world.sensing import finish_rays, ray_fan
 
 __all__ = ["RowWorlds"]
@@ -297,7 +290,7 @@ class RowWorlds:
         """:meth:`World.resolve` row by row (``project_fn`` is batched, so it takes one row);
         robot–robot contacts are resolved within each row, as in one batched world. The
         ``clearance`` it returns is ``None`` (the caller asks the rows' worlds for it)."""
-        if self._direct(backend) and not check and collision._QUICK:
+        if self._direct(backend) and not check:
             return self._resolve_direct(
                 old_pos, new_pos, t_old, t_new, groups, project_fn, backend, free, robot_contact
             )
@@ -328,17 +321,15 @@ class RowWorlds:
         )  # fmt: skip
 
     def _resolve_direct(self, old_pos, new_pos, t_old, t_new, groups, project_fn, backend, free, robot_contact):
-        """:meth:`resolve` with each row's quick collision kernel launched as ``World.resolve``
-        launches it for one row. Where nobody stopped but two robots may meet, the row goes on
-        to rule 3 alone (``collision._robots_only``) as ``World.resolve`` does next in a static
-        world; a row where someone stopped or started inside an obstacle (or that has no
-        obstacle) takes its ``World.resolve``."""
+        """:meth:`resolve` with each row through ``collision.resolve_row_quick`` (the quick kernel,
+        then rule 3 alone where two robots may meet), and a row it leaves (someone stopped or
+        started inside an obstacle, or no obstacle) through its ``World.resolve``."""
         b_, n = self.num_envs, self.num_robots
         old = np.ascontiguousarray(old_pos, dtype=np.float64)
         new = np.ascontiguousarray(new_pos, dtype=np.float64)
         mode = self._rows[0]._contact_mode(robot_contact)
-        solid = mode != "off" and n > 1
-        gl = free_mask = None  # for rule 3, once a row needs it
+        gl = collision._group_labels(groups, n)
+        free_mask = collision._free_mask(free, gl, n, project_fn)
         pos = new.copy()
         fraction = np.empty((b_, n))
         collided = np.zeros((b_, n), dtype=bool)
@@ -346,38 +337,17 @@ class RowWorlds:
         pushed = np.zeros((b_, n), dtype=bool)
         crushed = np.zeros((b_, n), dtype=bool)
         contacts = np.zeros((b_, n), dtype=np.int64)
-        counts = np.zeros(1, dtype=np.int64)
-        c0, radius, alpha = np.empty((3, 1, n))
-        part = np.empty((1, n), dtype=np.int64)
-        run = _contact_kernels.resolve_quick_kernel[0]
         for b, w in enumerate(self._rows):
-            if w.num_parts:
-                counts[0] = 0
-                free_run = run(
-                    *_kernels.pack(w.table), w._part_moves, old[b : b + 1], new[b : b + 1], _kernels.NO_DISP,
-                    _kernels.NO_DISP, False, w.robot_radius, w.skin, collision._ZONE, solid, counts,
-                    collision._NO_CLEARANCE, c0, radius, alpha, part,
+            o, e = old[b : b + 1], new[b : b + 1]
+            r = collision.resolve_row_quick(w, o, e, gl, free_mask, project_fn, mode)
+            if isinstance(r, np.ndarray):  # nobody stopped or met: the row's paths end at new
+                fraction[b] = r[0]
+                continue
+            if r is None:  # someone stopped or started inside an obstacle: the general path
+                r = w.resolve(
+                    o, e, self._t(t_old, b), self._t(t_new, b), groups, project_fn,
+                    backend=backend, free=free, robot_contact=robot_contact, check=False,
                 )  # fmt: skip
-                if free_run and not (solid and counts[0] > 0):
-                    fraction[b] = alpha[0]  # nobody stopped or met: the row's paths end at new
-                    continue
-                if free_run:  # nobody stopped, two robots may meet: rule 3 on this row
-                    if gl is None:
-                        gl = collision._group_labels(groups, n)
-                        free_mask = collision._free_mask(free, gl, n, project_fn)
-                    r = collision._robots_only(
-                        w, old[b : b + 1], new[b : b + 1], counts > 0, gl, free_mask, radius[0:1].copy(),
-                        project_fn, "fast", mode == "slide", alpha[0:1].copy(), np.zeros((1, n), dtype=bool),
-                        np.full((1, n), -1, dtype=np.intp), np.zeros((1, n), dtype=bool), np.zeros((1, n), dtype=bool),
-                        np.zeros((1, n), dtype=np.int64),
-                    )  # fmt: skip
-                    pos[b], collided[b], fraction[b], obstacle[b] = r.pos[0], r.collided[0], r.fraction[0], r.obstacle[0]
-                    contacts[b] = r.contacts[0]
-                    continue
-            r = w.resolve(
-                old[b : b + 1], new[b : b + 1], self._t(t_old, b), self._t(t_new, b), groups, project_fn,
-                backend=backend, free=free, robot_contact=robot_contact, check=False,
-            )  # fmt: skip
             pos[b], collided[b], fraction[b], obstacle[b] = r.pos[0], r.collided[0], r.fraction[0], r.obstacle[0]
             pushed[b], crushed[b] = r.pushed[0], r.crushed[0]
             if r.contacts is not None:
