@@ -98,8 +98,9 @@ class FusedDiagnose:
     the core's configuration is not of the fused kind, and ``None`` from a call where this
     step's terms are not."""
 
-    def __init__(self, core: FormationCore) -> None:
-        world, model = core.world, core.model
+    def __init__(self, core: FormationCore, world=None) -> None:
+        model = core.model
+        world = core.world if world is None else world
         self._world = world
         self._tab = model._tables
         self._has_geo = core._needs_geometry
@@ -111,22 +112,26 @@ class FusedDiagnose:
         self._term_args: tuple | None = None
 
     @staticmethod
-    def build(core: FormationCore) -> FusedDiagnose | None:
+    def build(core: FormationCore, world=None) -> FusedDiagnose | None:
+        """For the core's batch in its world, or (``world`` given: the core's one-row spawn
+        world) for the few rows a reset re-diagnoses, in any batch."""
         from formation_env.world import World
 
-        model, world = core.model, core.world
+        model = core.model
+        rows = world is not None
+        world = core.world if world is None else world
         if not (
             core.mode != "shaping"  # φ_int changes with every action there
             and type(world) is World  # not the per-row worlds of procedural layouts
             and world.backend == "fast"
             and not world._motion.moving
-            and core.num_envs < _jit.PARALLEL_MIN_ROWS
+            and (rows or core.num_envs < _jit.PARALLEL_MIN_ROWS)
             and model.params.scheme == "global"
             and model.holonomic
             and model._tables is not None
         ):
             return None
-        return FusedDiagnose(core)
+        return FusedDiagnose(core, world)
 
     def _args_of(self, terms: tuple, b: int, t: np.ndarray) -> tuple | None:
         """The kernel's term arguments for ``terms``, or ``None`` if they are not of the fused kind."""
@@ -159,6 +164,8 @@ class FusedDiagnose:
         if not _constrained.enabled() or self._world.backend != "fast":  # (switched since build)
             return None
         b, n_rob = pos.shape[:2]
+        if b >= _jit.PARALLEL_MIN_ROWS:  # the serial build is the generic path's below this
+            return None
         if terms is not self._terms:  # (static targets: the arguments hold while the terms do)
             self._terms, self._term_args = terms, self._args_of(terms, b, t)
         targs = self._term_args

@@ -313,6 +313,8 @@ class FormationCore:
         from formation_env.envs._fused import FusedDiagnose
 
         self._fused_diagnose = FusedDiagnose.build(self) if self._fused_book else None
+        # and the few rows a reset re-diagnoses, in the one-row spawn world
+        self._fused_reset = FusedDiagnose.build(self, self._spawn_world)
         self._geodesic = None
         if config.reward.progress_metric == "geodesic" and self.procedural is not None:
             from formation_env.envs.geodesic import RowGeodesicFields
@@ -419,20 +421,28 @@ class FormationCore:
         diag = state.diag
         if diag is None or idx.size * 32 > b or self.mode == "shaping" or self.procedural is not None:
             return self._diagnose(law, goal, shift, stiff)
-        geo_fn = self._row_geo_fn  # the one-row world answers for one row at a time
+        # the rows that changed, diagnosed together (each row's arithmetic is its own: the same
+        # bits as one row at a time) and merged once; the spawn world answers for any batch
+        # (in one launch where the configuration is of the fused kind); the one-row world of
+        # moving obstacles or of the pymunk backend answers for one row at a time
         h, curv = state.h.copy(), state.local_curv.copy()
-        for r in idx:
-            sl = slice(r, r + 1)
-            row = LawState(law.pos[sl], law.heading[sl], law.t[sl], law.vel[sl])
-            d = diagnose(
-                self.model,
-                row,
-                fields=self.scenario.fields(goal[sl].copy()),
-                geometry_fn=geo_fn,
-                check=False,
-            )
-            diag = _merge_diagnosis(diag, d, np.array([r]))
-            h[r], curv[r] = d.h[0], self._curvature(d.fields.hess)[0]
+        if self._spawn_world.moving or self._spawn_world.backend != "fast":
+            for r in idx:
+                sl = slice(r, r + 1)
+                row = LawState(law.pos[sl], law.heading[sl], law.t[sl], law.vel[sl])
+                fields = self.scenario.fields(goal[sl].copy())
+                d = diagnose(self.model, row, fields=fields, geometry_fn=self._row_geo_fn, check=False)
+                diag = _merge_diagnosis(diag, d, np.array([r]))
+                h[r], curv[r] = d.h[0], self._curvature(d.fields.hess)[0]
+            return h, diag.mu, curv, diag
+        rows = LawState(law.pos[idx], law.heading[idx], law.t[idx], law.vel[idx])
+        fields = self.scenario.fields(goal[idx].copy())
+        fused = self._fused_reset if _jit.enabled() else None
+        d = fused(rows.pos, rows.t, fields) if fused is not None else None
+        if d is None:  # not of the fused kind
+            d = diagnose(self.model, rows, fields=fields, geometry_fn=self._row_geo_fn, check=False)
+        diag = _merge_diagnosis(diag, d, idx)
+        h[idx], curv[idx] = d.h, self._curvature(d.fields.hess)
         return h, diag.mu, curv, diag
 
     def targets(self, state: CoreState) -> np.ndarray:
@@ -522,28 +532,127 @@ class FormationCore:
                 ),
             )
 
-    def _sample_row(
-        self, rng: np.random.Generator, goal_point: np.ndarray | None = None, b: int | None = None
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        cfg = self.config
-        spawn_world = self._spawn_world if self.procedural is None or b is None else self.world.row(b)
-        sp = cfg.robots.spawn
-        sc = self.scenario
-        n = self.num_robots
-        g = cfg.goal
+    def _draw_goal(self, rng: np.random.Generator, goal_point: np.ndarray | None) -> np.ndarray:
+        """A new episode's goal point (2,): drawn from ``rng`` for region goals even where
+        ``goal_point`` replaces it (the spawn drawn next stays the seed's)."""
+        g = self.config.goal
         if g.type == "region":
             r = g.region
             goal = np.array([rng.uniform(r[0], r[2]), rng.uniform(r[1], r[3])])
         elif g.type == "path":
-            goal = sc.trajectory.position(np.zeros(1))[0]
+            goal = self.scenario.trajectory.position(np.zeros(1))[0]
         else:
             goal = np.asarray(g.point, dtype=np.float64)
-        if goal_point is not None:  # drawn above all the same: the spawn below stays the seed's
+        if goal_point is not None:
             goal = np.asarray(goal_point, dtype=np.float64)
+        return goal
+
+    def _draw_spawn(self, rng: np.random.Generator) -> np.ndarray:
+        """One candidate start (N, 2) around the nominal spawn, before projection."""
+        sp = self.config.robots.spawn
+        shift = rng.uniform(-1.0, 1.0, 2) * np.asarray(sp.center_jitter)
+        jitter = rng.uniform(-sp.jitter, sp.jitter, (self.num_robots, 2))
+        return self.scenario.nominal_spawn + shift + jitter
+
+    @staticmethod
+    def _no_spawn(last_err: FormationError | None) -> ConfigError:
+        return ConfigError(
+            "robots.spawn: no collision-free start found in 100 draws around the nominal spawn"
+            + (f" ({last_err})" if last_err else "")
+        )
+
+    def _draw_heading(self, rng: np.random.Generator, goal: np.ndarray, pos: np.ndarray) -> np.ndarray:
+        sp = self.config.robots.spawn
+        n = self.num_robots
+        if sp.heading == "goal":
+            d = goal - pos.mean(axis=0)
+            heading = np.full(n, np.arctan2(d[1], d[0]))
+        elif sp.heading == "random":
+            heading = rng.uniform(-np.pi, np.pi, n)
+        else:
+            heading = np.broadcast_to(np.asarray(sp.heading, dtype=np.float64), (n,)).copy()
+        return heading + rng.uniform(-1.0, 1.0, n) * sp.heading_jitter
+
+    def _draw_headings(self, idx, rngs, goal: np.ndarray, pos: np.ndarray) -> np.ndarray:
+        """:meth:`_draw_heading` for rows ``idx`` (goals (K, 2), starts (K, N, 2)): each row's
+        generator draws what it draws alone; the arithmetic is elementwise, the same bits."""
+        sp = self.config.robots.spawn
+        k, n = pos.shape[:2]
+        rand = sp.heading == "random"
+        if sp.heading == "goal":
+            d = goal - pos.mean(axis=1)
+            heading = np.repeat(np.arctan2(d[:, 1], d[:, 0])[:, None], n, axis=1)
+        elif rand:
+            heading = np.empty((k, n))
+        else:
+            heading = np.broadcast_to(np.asarray(sp.heading, dtype=np.float64), (k, n))
+        jitter = np.empty((k, n))
+        for j, b in enumerate(idx):
+            if rand:
+                heading[j] = rngs[b].uniform(-np.pi, np.pi, n)
+            jitter[j] = rngs[b].uniform(-1.0, 1.0, n)
+        return heading + jitter * sp.heading_jitter
+
+    def _rows_apart(self, pos: np.ndarray) -> np.ndarray:
+        """(K,) :meth:`_robots_apart` of each start (K, N, 2)."""
+        if self.num_robots > _LARGE_TEAM or len(pos) == 0:
+            return np.array([self._robots_apart(p) for p in pos], dtype=bool)
+        r = self.scenario.radius
+        d = np.linalg.norm(pos[:, :, None] - pos[:, None], axis=-1) - (r[:, None] + r[None])
+        d[:, np.arange(self.num_robots), np.arange(self.num_robots)] = np.inf
+        return np.all(d > 0, axis=(1, 2))
+
+    def _sample_rows(
+        self, idx: np.ndarray, rngs: list[np.random.Generator], goals: Mapping[int, np.ndarray] | None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`_sample_row` for rows ``idx`` of a fixed world at once: every row draws from
+        its own generator what it draws alone (goal, candidate starts until one is feasible and
+        clear, heading), and the candidates of all rows are projected and checked together
+        (each row's arithmetic is its own), so the starts are the same bit for bit."""
+        k, n = len(idx), self.num_robots
+        goal = np.empty((k, 2))
+        pos = np.empty((k, n, 2))
+        for j, b in enumerate(idx):
+            goal[j] = self._draw_goal(rngs[b], None if goals is None else goals.get(int(b)))
+        pending = np.arange(k)
+        last_err: list[FormationError | None] = [None] * k
+        tol = 1e3 * self.model.params.projection_tol
+        for _ in range(100):
+            cand = np.stack([self._draw_spawn(rngs[idx[j]]) for j in pending])
+            proj = cand
+            feasible = np.ones(len(pending), dtype=bool)
+            if self.model.holonomic:
+                res = self.model.project(cand)
+                proj = res.pos
+                feasible = ~(res.residual > tol)
+                for q in np.flatnonzero(~feasible):  # the error feasible_start raises for it
+                    try:
+                        self.model.feasible_start(cand[q : q + 1])
+                    except FormationError as exc:
+                        last_err[pending[q]] = exc
+            sw = self._spawn_world  # one row: a batch of them unchecked where it can answer it
+            if sw.backend == "fast" and _jit.enabled() and not sw.moving:
+                clear = sw.clearance(proj, np.zeros(len(pending)), check=False)
+            else:
+                clear = np.concatenate([sw.clearance(p[None], np.zeros(1)) for p in proj])
+            ok = feasible & np.all(clear > 1e-3, axis=1)
+            ok[ok] = self._rows_apart(proj[ok])
+            pos[pending[ok]] = proj[ok]
+            pending = pending[~ok]
+            if len(pending) == 0:
+                break
+        else:
+            raise self._no_spawn(last_err[pending[0]])
+        return pos, self._draw_headings(idx, rngs, goal, pos), goal
+
+    def _sample_row(
+        self, rng: np.random.Generator, goal_point: np.ndarray | None = None, b: int | None = None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        spawn_world = self._spawn_world if self.procedural is None or b is None else self.world.row(b)
+        goal = self._draw_goal(rng, goal_point)
         last_err: FormationError | None = None
         for _ in range(100):
-            shift = rng.uniform(-1.0, 1.0, 2) * np.asarray(sp.center_jitter)
-            pos = sc.nominal_spawn + shift + rng.uniform(-sp.jitter, sp.jitter, (n, 2))
+            pos = self._draw_spawn(rng)
             try:
                 pos = self.model.feasible_start(pos[None])[0]
             except FormationError as exc:
@@ -553,19 +662,8 @@ class FormationCore:
             if np.all(clear > 1e-3) and self._robots_apart(pos):
                 break
         else:
-            raise ConfigError(
-                "robots.spawn: no collision-free start found in 100 draws around the nominal spawn"
-                + (f" ({last_err})" if last_err else "")
-            )
-        if sp.heading == "goal":
-            d = goal - pos.mean(axis=0)
-            heading = np.full(n, np.arctan2(d[1], d[0]))
-        elif sp.heading == "random":
-            heading = rng.uniform(-np.pi, np.pi, n)
-        else:
-            heading = np.broadcast_to(np.asarray(sp.heading, dtype=np.float64), (n,)).copy()
-        heading = heading + rng.uniform(-1.0, 1.0, n) * sp.heading_jitter
-        return pos, heading, goal
+            raise self._no_spawn(last_err)
+        return pos, self._draw_heading(rng, goal, pos), goal
 
     def _robots_apart(self, pos: np.ndarray) -> bool:
         r = self.scenario.radius
@@ -597,14 +695,17 @@ class FormationCore:
         t = state.law.t.copy()
         vel = state.law.vel.copy()
         goal = state.goal.copy()
-        for b in idx:
-            if self.procedural is not None:
-                self._draw_layout(b, rngs[b])  # drawn for the configured goal
-            pos[b], heading[b], goal[b] = self._sample_row(
-                rngs[b], None if goals is None else goals.get(int(b)), b
-            )
-            t[b] = 0.0
-            vel[b] = 0.0
+        if self.procedural is None and len({id(rngs[b]) for b in idx}) == idx.size:
+            pos[idx], heading[idx], goal[idx] = self._sample_rows(idx, rngs, goals)
+        else:  # a layout per row, or rows sharing a generator: one row after the other
+            for b in idx:
+                if self.procedural is not None:
+                    self._draw_layout(b, rngs[b])  # drawn for the configured goal
+                pos[b], heading[b], goal[b] = self._sample_row(
+                    rngs[b], None if goals is None else goals.get(int(b)), b
+                )
+        t[idx] = 0.0
+        vel[idx] = 0.0
         shift = state.shift.copy()
         shift[rows] = 0.0
         stiff = state.stiffness.copy()

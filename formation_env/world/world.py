@@ -233,6 +233,11 @@ class World:
         ev = self._motion.element_velocity(self._time("t", t))
         return np.zeros((self.num_envs, self.num_elements, 2)) if ev is None else ev
 
+    @property
+    def moving(self) -> bool:
+        """True when some obstacle moves (its queries then depend on the time)."""
+        return bool(self._motion.moving)
+
     def part_displacement(self, t: np.ndarray | float) -> np.ndarray | None:
         """(B, P, 2) translation of every convex part at ``t``, or ``None`` when nothing moves."""
         if not self._motion.moving:

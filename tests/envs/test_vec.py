@@ -161,6 +161,59 @@ def test_partial_reset_keeps_a_consistent_diagnosis(scenario):
         assert np.array_equal(diag.geometry.distance[m], state.diag.geometry.distance[:, :, :k][m])
 
 
+@pytest.mark.parametrize(
+    "scenario, overrides, redraws",
+    [
+        ("paper_circle", {}, False),
+        ("rigid_transport", {}, False),
+        ("corridor", {}, False),
+        ("u_trap", {}, False),
+        ("swarm", {"robots.spawn.heading": "random", "robots.spawn.heading_jitter": 0.3}, False),
+        ("towing_chain", {"robots.spawn.heading": 0.4, "robots.spawn.heading_jitter": 0.2}, False),
+        # wide jitter: starts that overlap an obstacle or each other, so rows draw again
+        ("paper_circle", {"robots.spawn.jitter": 2.0, "robots.spawn.center_jitter": [3.0, 3.0]}, True),
+        ("rigid_transport", {"robots.spawn.jitter": 0.5, "robots.spawn.center_jitter": [2.0, 2.0]}, True),
+        ("corridor", {"robots.spawn.jitter": 0.4, "robots.spawn.center_jitter": [1.0, 2.0]}, True),
+    ],
+)
+def test_rows_reset_together_draw_what_they_draw_alone(scenario, overrides, redraws, monkeypatch):
+    """A reset samples its rows' starts together (candidates projected and checked at once):
+    each row's goal, start and heading, and its generator's state after, are those of the row
+    sampled alone."""
+    from formation_env.envs.core import FormationCore
+
+    core = FormationCore(formation_env.load_config(scenario, overrides=overrides), 24)
+    draws = []
+    original = FormationCore._draw_spawn
+    monkeypatch.setattr(
+        FormationCore, "_draw_spawn", lambda self, rng: draws.append(1) or original(self, rng)
+    )
+    idx = np.arange(3, 24, 2)
+    together = [np.random.default_rng(100 + b) for b in range(24)]
+    pos, heading, goal = core._sample_rows(idx, together, None)
+    if redraws:
+        assert len(draws) > len(idx)  # some rows drew again: the redraw path ran
+    for j, b in enumerate(idx):
+        alone = np.random.default_rng(100 + b)
+        p, h, g = core._sample_row(alone, None, int(b))
+        assert np.array_equal(p, pos[j]) and np.array_equal(h, heading[j]) and np.array_equal(g, goal[j])
+        assert alone.bit_generator.state == together[b].bit_generator.state
+
+
+def test_rows_sharing_a_generator_reset_one_after_the_other():
+    """Rows given the same generator draw in row order, as they always did."""
+    from formation_env.envs.core import FormationCore
+
+    core = FormationCore(formation_env.load_config("paper_circle"), 4)
+    shared = np.random.default_rng(7)
+    state = core.initial_state([shared] * 4)
+    again = np.random.default_rng(7)
+    for b in range(4):
+        p, h, g = core._sample_row(again, None, b)
+        assert np.array_equal(p, state.law.pos[b]) and np.array_equal(h, state.law.heading[b])
+        assert np.array_equal(g, state.goal[b])
+
+
 def test_observe_rows_equals_rows_of_observe():
     from formation_env.envs.core import FormationCore
 
