@@ -243,6 +243,9 @@ def sweep(
 #: serial batches (a single env) run rule 1 and the robots' broad phase in one launch
 #: (``_contact_kernels.resolve_quick_kernel``); tests switch it off to compare with the two-kernel path
 _QUICK = True
+#: the constrained contact loop's passes in one launch each (``_contact_kernels.contact_pass_kernel``)
+#: for teams of at most ``_contact_kernels.SMALL`` robots; False: the separate kernels and their glue
+_FUSED_PASS = True
 _NO_CLEARANCE = np.empty((0, 1))  # the quick kernel's clearance argument when none is asked for
 
 
@@ -545,8 +548,23 @@ def _solid_robots(
         return end, paths.tau, met, slide_part.astype(np.intp)
     touched = []
     slide_part = np.full((b_, n_), -1, dtype=np.intp)
+    # small teams on the fast backend: each pass in one launch, the pairs that met in a matrix
+    met_pairs = None
+    if _FUSED_PASS and backend == "fast" and _jit.enabled() and n_ <= _contact_kernels.SMALL:
+        met_pairs = np.zeros((b_, n_, n_), dtype=bool)
+        d0, moving = _disp_arg(disp0)
+        d1, _ = _disp_arg(disp1)
+        pass_args = (*_kernels.pack(world.table), world._part_moves, d0, d1, moving)
+        gl64 = gl.astype(np.int64)
 
     def events(snap: np.ndarray) -> None:
+        if met_pairs is not None:
+            _jit.pick(_contact_kernels.contact_pass_kernel, _work_rows(b_, n_))(
+                *pass_args, paths.o, paths.e1, paths.s1, paths.v2, paths.tau,
+                paths.slid, world.robot_radius, gl64, ng, free, snap, world.skin, _ZONE,
+                bool(slide), world.max_contact_rounds, slide_part, met_pairs,
+            )  # fmt: skip
+            return
         got, sp = _contact_pass(world, paths, gl, free, snap, slide, disp0, disp1, backend)
         touched.append(got)
         np.copyto(slide_part, sp, where=sp >= 0)
@@ -578,6 +596,11 @@ def _solid_robots(
         paths.s1[mem] = 0.0
         paths.tau[mem] = 0.0
         events(constrained)
+    if met_pairs is not None:
+        if not met_pairs.any():  # nobody met: the paths are those of rules 1–2
+            return pos, paths.tau, np.zeros((b_, n_), dtype=np.int64), slide_part
+        met = met_pairs.sum(axis=2, dtype=np.int64) + met_pairs.sum(axis=1, dtype=np.int64)
+        return paths.end(), paths.tau.copy(), met, slide_part
     pairs = np.concatenate(touched) if len(touched) > 1 else touched[0]
     if len(pairs) == 0:  # nobody met: the paths are those of rules 1–2
         return pos, paths.tau, np.zeros((b_, n_), dtype=np.int64), slide_part

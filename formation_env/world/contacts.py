@@ -449,6 +449,13 @@ def contact_counts(touched: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     return flat.reshape(shape).astype(np.int64)
 
 
+class _Unmoved:
+    """A projection that leaves the positions as they are (``project_fn`` of the warm-up)."""
+
+    def __init__(self, pos: np.ndarray) -> None:
+        self.pos = pos
+
+
 def warmup(rows: Sequence[int] | None = None) -> None:
     """Compile (or load from numba's cache) the contact kernels for batches of ``rows`` rows
     (default: one and ``PARALLEL_MIN_ROWS``, the serial and parallel builds): a tiny head-on pair
@@ -464,3 +471,6 @@ def warmup(rows: Sequence[int] | None = None) -> None:
         old = np.tile([[0.0, 0.0], [1.0, 0.05], [3.0, 1.0]], (b, 1, 1))
         new = np.tile([[3.0, 0.1], [1.0, 0.05], [2.0, 1.0]], (b, 1, 1))
         world.resolve(old, new, 0.0, 0.0, [0, 1, 2])
+        # robots 0 and 1 one constrained group (re-projected when it stops): the contact pass
+        # of the constrained loop
+        world.resolve(old, new, 0.0, 0.0, [0, 0, 1], project_fn=_Unmoved)
