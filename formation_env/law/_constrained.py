@@ -385,7 +385,7 @@ def _mat(ws, off, r, c):
 def workspace_size(n: int, k: int, kv: int) -> int:
     """Scratch floats one row needs: n = 2N coordinates, k holonomic rows, kv velocity rows."""
     km = max(k, kv, 1)
-    return 12 * n * n + 6 * n * km + 3 * km * km + 40 * n + 12 * km + 64
+    return 12 * n * n + 6 * n * km + 4 * km * km + 44 * n + 24 * km + 64
 
 
 nchunk = _jit.nchunk
@@ -557,12 +557,215 @@ def _min_norm_qr(a, k, m, rhs, winv, want_dx, dx, nu, ws):
 
 
 @inline
+def _cod(w, m, k, rtol, tau, rd, perm, cn, s2, tau2, ld, e):
+    """A complete orthogonal decomposition of ``w`` (m × k, overwritten) where its rank is
+    clear-cut. A Householder QR with column pivoting, A P = Q [R11 R12; 0 R22], stops where the
+    trailing block is negligible (‖R22‖_F ≤ 10⁻³ ``rtol`` |R_00|, so every singular value it holds
+    lies far below the SVD's cut ``rtol`` σ_max); then [R11 R12]ᵀ = Z L by a second QR (``s2``
+    (k × r) holds its reflectors and L's strict upper part, ``ld`` L's diagonal, ``tau2``). So
+    A = Q₁ Lᵀ Wᵀ with W = P Z (``perm`` holds P as floats) and C = Aᵀ = W L Q₁ᵀ: C⁺ = Q₁ L⁻¹ Wᵀ,
+    the pseudo-inverse the SVD gives when it keeps the same r singular values. Returns r, or −1
+    where the rank is not clear-cut (R11 ill conditioned, ‖R11‖_F‖R11⁻¹‖_F ≥ ``_QR_COND_MAX``, or
+    its smallest singular value within 10³ of the cut) or where A has full column rank (the
+    unpivoted QR's case): the caller then takes the SVD."""
+    lim = min(m, k)
+    fro2 = 0.0
+    for c in range(k):
+        perm[c] = c
+        for i in range(m):
+            fro2 += w[i, c] * w[i, c]
+    if not fro2 < np.inf:
+        return -1  # NaN or inf: the SVD's answer, whatever it is
+    if fro2 == 0.0:
+        return 0  # C = 0: nothing is kept, as the SVD keeps nothing
+    top = 0.0
+    r = lim
+    for j in range(lim):
+        best = -1.0
+        bc = j
+        for c in range(j, k):
+            acc = 0.0
+            for i in range(j, m):
+                acc += w[i, c] * w[i, c]
+            cn[c] = acc
+            if acc > best:
+                best = acc
+                bc = c
+        if j == 0:
+            top = np.sqrt(best)
+        if np.sqrt(best * (k - j)) <= 1e-3 * rtol * top:
+            r = j
+            break
+        if bc != j:
+            for i in range(m):
+                t = w[i, j]
+                w[i, j] = w[i, bc]
+                w[i, bc] = t
+            t = perm[j]
+            perm[j] = perm[bc]
+            perm[bc] = t
+        nrm = np.sqrt(best)
+        alpha = -nrm if w[j, j] >= 0 else nrm
+        w[j, j] -= alpha
+        vv = 0.0
+        for i in range(j, m):
+            vv += w[i, j] * w[i, j]
+        tau[j] = 2.0 / vv
+        rd[j] = alpha
+        for c in range(j + 1, k):
+            dot = 0.0
+            for i in range(j, m):
+                dot += w[i, j] * w[i, c]
+            dot *= tau[j]
+            for i in range(j, m):
+                w[i, c] -= dot * w[i, j]
+    if r == k:
+        return -1
+    # R11's conditioning: ‖R11‖_F and ‖R11⁻¹‖_F column by column (R11 x = e_c)
+    fro_r = 0.0
+    fro_i = 0.0
+    for c in range(r):
+        fro_r += rd[c] * rd[c]
+        for l in range(c):
+            fro_r += w[l, c] * w[l, c]
+        for i in range(r - 1, -1, -1):
+            acc = 1.0 if i == c else 0.0
+            for l in range(i + 1, r):
+                acc -= w[i, l] * e[l]
+            e[i] = acc / rd[i]
+            fro_i += e[i] * e[i]
+    if r > 0:
+        bound = np.sqrt(fro_r * fro_i)
+        if not (bound < _QR_COND_MAX and 1.0 > 1e3 * rtol * np.sqrt(fro2 * fro_i)):
+            return -1
+    # [R11 R12]ᵀ (k × r) = Z L
+    for c in range(k):
+        for j in range(r):
+            s2[c, j] = rd[j] if c == j else (w[j, c] if c > j else 0.0)
+    for j in range(r):
+        nrm = 0.0
+        for i in range(j, k):
+            nrm += s2[i, j] * s2[i, j]
+        nrm = np.sqrt(nrm)
+        alpha = -nrm if s2[j, j] >= 0 else nrm
+        s2[j, j] -= alpha
+        vv = 0.0
+        for i in range(j, k):
+            vv += s2[i, j] * s2[i, j]
+        tau2[j] = 2.0 / vv
+        ld[j] = alpha
+        for c in range(j + 1, r):
+            dot = 0.0
+            for i in range(j, k):
+                dot += s2[i, j] * s2[i, c]
+            dot *= tau2[j]
+            for i in range(j, k):
+                s2[i, c] -= dot * s2[i, j]
+    return r
+
+
+@inline
+def _cod_multipliers(s2, tau2, ld, perm, k, r, q, x, out, sign):
+    """``out`` (k,) ← sign · W L⁻ᵀ q (q (r,) in ``x[:r]`` on entry is overwritten; ``x`` (k,)),
+    with W = P Z and L from :func:`_cod`."""
+    for i in range(r):  # u = L⁻ᵀ q (Lᵀ lower triangular)
+        acc = q[i]
+        for l in range(i):
+            acc -= s2[l, i] * x[l]
+        x[i] = acc / ld[i]
+    for i in range(r, k):
+        x[i] = 0.0
+    _reflect(s2, tau2, k, r, x, False)  # Z [u; 0]
+    for c in range(k):
+        out[int(perm[c])] = sign * x[c]
+
+
+@inline
+def _min_norm_cod(a, k, m, rhs, winv, rcond, want_dx, dx, nu, ws):
+    """``_min_norm`` by :func:`_cod` where C = a diag(winv) has a clear-cut lower rank r
+    (redundant rows, such as the six distances of a rigid square of four robots, rank 5):
+    y = C⁺ rhs = Q₁ L⁻¹ Wᵀ rhs and ν = −(C Cᵀ)⁺ rhs = −W L⁻ᵀ L⁻¹ Wᵀ rhs, the SVD's truncated least
+    squares. Returns False, touching neither ``dx`` nor ``nu``, where the rank is not clear-cut."""
+    w, off = _mat(ws, 0, m, k)
+    s2, off = _mat(ws, off, k, k)
+    tau, off = _vec(ws, off, k)
+    rd, off = _vec(ws, off, k)
+    perm, off = _vec(ws, off, k)
+    cn, off = _vec(ws, off, k)
+    tau2, off = _vec(ws, off, k)
+    ld, off = _vec(ws, off, k)
+    e, off = _vec(ws, off, k)
+    x, off = _vec(ws, off, k)
+    s, off = _vec(ws, off, k)
+    y, off = _vec(ws, off, m)
+    for i in range(m):
+        for j in range(k):
+            w[i, j] = a[j, i] * winv[i]
+    r = _cod(w, m, k, rcond, tau, rd, perm, cn, s2, tau2, ld, e)
+    if r < 0:
+        return False
+    for c in range(k):  # Wᵀ rhs = Zᵀ Pᵀ rhs
+        x[c] = rhs[int(perm[c])]
+    _reflect(s2, tau2, k, r, x, True)
+    for i in range(r - 1, -1, -1):  # s = L⁻¹ Wᵀ rhs
+        acc = x[i]
+        for l in range(i + 1, r):
+            acc -= s2[i, l] * s[l]
+        s[i] = acc / ld[i]
+    if want_dx:  # y = Q₁ s
+        for i in range(m):
+            y[i] = s[i] if i < r else 0.0
+        _reflect(w, tau, m, r, y, False)
+        for i in range(m):
+            dx[i] = y[i] * winv[i]
+    _cod_multipliers(s2, tau2, ld, perm, k, r, s, x, nu, -1.0)
+    return True
+
+
+@inline
+def _cod_tangent(w, n, kk, g, inv, rank_tol, nu, zb, ws):
+    """The tangent basis and ν of ``_span_row`` by :func:`_cod` of Cᵀ = W (n × kk, overwritten)
+    where C has a clear-cut lower rank r: ker C is spanned by Q's last n − r columns (into ``z``
+    (n·n,), as an (n, n − r) matrix in its first n(n − r) entries) and ν = (C⁺)ᵀ M^(−1/2) g = W L⁻ᵀ Q₁ᵀ M^(−1/2) g, the SVD's least-squares
+    multipliers. Returns n − r, or −1 (``nu`` and ``z`` untouched) where the rank is not clear-cut."""
+    s2, off = _mat(ws, 0, kk, kk)
+    tau, off = _vec(ws, off, kk)
+    rd, off = _vec(ws, off, kk)
+    perm, off = _vec(ws, off, kk)
+    cn, off = _vec(ws, off, kk)
+    tau2, off = _vec(ws, off, kk)
+    ld, off = _vec(ws, off, kk)
+    e, off = _vec(ws, off, kk)
+    xk, off = _vec(ws, off, kk)
+    x, off = _vec(ws, off, n)
+    r = _cod(w, n, kk, rank_tol, tau, rd, perm, cn, s2, tau2, ld, e)
+    if r < 0:
+        return -1
+    for i in range(n):
+        x[i] = g[i] * inv[i]
+    _reflect(w, tau, n, r, x, True)
+    _cod_multipliers(s2, tau2, ld, perm, kk, r, x, xk, nu, 1.0)
+    z = zb[: n * (n - r)].reshape((n, n - r))
+    for c in range(n - r):  # ker C: the columns Q e_{r+c}
+        for i in range(n):
+            x[i] = 0.0
+        x[r + c] = 1.0
+        _reflect(w, tau, n, r, x, False)
+        for i in range(n):
+            z[i, c] = x[i]
+    return n - r
+
+
+@inline
 def _min_norm(a, k, m, rhs, winv, rcond, want_dx, dx, nu, ws):
     """Least W⁻²-norm dx (m,) with a·dx = rhs (least squares where inconsistent) and
     ν = −(C Cᵀ)⁺ rhs (k,), C = a diag(winv): ``projection._min_norm_correction`` for one row
-    (singular values under ``rcond`` times the largest dropped). Well-conditioned C (every
-    step of the shipped scenarios) by a QR (``_min_norm_qr``), the rest by a Jacobi SVD."""
+    (singular values under ``rcond`` times the largest dropped). Well-conditioned C of full row
+    rank by a QR (``_min_norm_qr``), a clear-cut lower rank (redundant rows) by a complete
+    orthogonal decomposition (``_min_norm_cod``), the rest by a Jacobi SVD."""
     if k <= m and _min_norm_qr(a, k, m, rhs, winv, want_dx, dx, nu, ws):
+        return
+    if _min_norm_cod(a, k, m, rhs, winv, rcond, want_dx, dx, nu, ws):
         return
     w, off = _mat(ws, 0, m, k)
     v, off = _mat(ws, off, k, k)
@@ -668,6 +871,16 @@ def _span_row(p, g, hs, gt, has_gt, mrow, hk, hi, hp, curved_term, mu_floor, tau
         if _qr_tangent(w, n, kk, g, inv, rank_tol, nu, z, ws[off_z:]):
             return _span_rest(p, g, hs, gt, has_gt, hk, hi, hp, curved_term, mu_floor, tau, inv, nu, z,
                               n - kk, h, mu, modes, ws[off_z:])  # fmt: skip
+        for a in range(n):
+            for j in range(kk):
+                w[a, j] = jac[j, a] * inv[a]
+    # a clear-cut lower rank (redundant rows): the same by a complete orthogonal decomposition
+    zb, off_z = _vec(ws, off, n * n)
+    d = _cod_tangent(w, n, kk, g, inv, rank_tol, nu, zb, ws[off_z:])
+    if d >= 0:
+        z = zb[: n * d].reshape((n, d))
+        return _span_rest(p, g, hs, gt, has_gt, hk, hi, hp, curved_term, mu_floor, tau, inv, nu, z, d, h,
+                          mu, modes, ws[off_z:])  # fmt: skip
     # else one SVD of C: Cᵀ V = W (rank decided by the singular values, as the reference)
     for a in range(n):
         for j in range(kk):

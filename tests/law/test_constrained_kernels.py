@@ -461,3 +461,111 @@ def test_qr_tangent_basis_and_multipliers(k, n):
         np.testing.assert_allclose(c @ z, 0.0, rtol=0, atol=1e-13)
         want = np.linalg.lstsq(c.T, g * inv, rcond=None)[0]
         np.testing.assert_allclose(nu, want, rtol=0, atol=1e-13 * min(case, 1e4) ** 2 * np.abs(want).max())
+
+
+def _rank_case(k, m, r, rng, spread=10.0):
+    """a (k, m) of rank r (singular values over [1, 1/spread], the rest exactly dependent rows
+    up to rounding), rhs, winv."""
+    u = np.linalg.qr(rng.normal(size=(k, k)))[0][:, :r]
+    v = np.linalg.qr(rng.normal(size=(m, m)))[0][:, :r]
+    c = (u * np.geomspace(1.0, 1.0 / spread, r)) @ v.T
+    winv = rng.uniform(0.5, 2.0, m)
+    return c / winv, rng.normal(size=k), winv
+
+
+@pytest.mark.parametrize("k,m,r", [(2, 4, 1), (3, 6, 2), (6, 8, 5), (5, 3, 3), (8, 6, 4), (4, 4, 0)])
+def test_min_norm_cod_equals_the_svd_on_redundant_rows(k, m, r):
+    """Redundant rows (rank r < k, such as the six distances of a rigid square of four robots,
+    rank 5; or more rows than coordinates): the complete orthogonal decomposition gives the SVD's
+    truncated least squares — the least-norm dx of the least-squares problem and
+    ν = −(C Cᵀ)⁺ rhs — and is taken wherever the rank is clear-cut."""
+    rng = np.random.default_rng(1000 * k + 10 * m + r)
+    for spread in (1.0, 10.0, 1e3):
+        a, rhs, winv = _rank_case(k, m, r, rng, spread)
+        dx, nu = np.full(m, np.nan), np.full(k, np.nan)
+        ws = np.empty(4 * (m * k + k * k + 12 * k + 2 * m))
+        assert _constrained._min_norm_cod(a, k, m, rhs, winv, 1e-10, True, dx, nu, ws)
+        ref_dx, ref_nu = _svd_min_norm(a, rhs, winv)
+        sx = max(np.abs(ref_dx).max(), 1.0)
+        sn = max(np.abs(ref_nu).max(), 1.0)
+        np.testing.assert_allclose(dx, ref_dx, rtol=0, atol=1e-12 * spread * sx)
+        np.testing.assert_allclose(nu, ref_nu, rtol=0, atol=1e-12 * spread**2 * sn)
+        nu2 = np.full(k, np.nan)  # the multipliers alone are the same numbers
+        assert _constrained._min_norm_cod(a, k, m, rhs, winv, 1e-10, False, dx, nu2, ws)
+        np.testing.assert_array_equal(nu2, nu)
+
+
+@pytest.mark.parametrize("case", ["full_rank", "near_cut", "ill_conditioned", "nan"])
+def test_min_norm_cod_leaves_unclear_ranks_to_the_svd(case):
+    """Full column rank (the unpivoted QR's case), a singular value near the cut, an ill
+    conditioned kept block and NaN rows leave the decomposition (False, nothing written);
+    ``_min_norm`` then gives the reference's answer (NaN goes on to the SVD route, as before)."""
+    rng = np.random.default_rng(11)
+    k, m = 4, 7
+    if case == "full_rank":
+        a, rhs, winv = _rank_case(k, m, k, rng)
+    else:
+        a, rhs, winv = _rank_case(k, m, 3, rng)
+        extra = np.linalg.qr(rng.normal(size=(m, m)))[0][:, 0] / winv
+        if case == "near_cut":  # a fourth singular value of 1e-9, ten times the 1e-10 cut
+            a = a + 1e-9 * np.outer(rng.normal(size=k) / 2.0, extra)
+        elif case == "ill_conditioned":
+            a, rhs, winv = _rank_case(k, m, 3, rng, spread=1e8)
+        else:
+            a[1, 2] = np.nan
+    dx, nu = np.full(m, np.nan), np.full(k, np.nan)
+    ws = np.empty(4 * (m * k + k * k + 12 * k + 2 * m))
+    assert not _constrained._min_norm_cod(a, k, m, rhs, winv, 1e-10, True, dx, nu, ws)
+    assert np.isnan(dx).all() and np.isnan(nu).all()
+    if case == "nan":  # left to the SVD route as before (numpy's SVD refuses NaN outright)
+        return
+    _constrained._min_norm(a, k, m, rhs, winv, 1e-10, True, dx, nu, ws)
+    ref_dx, ref_nu = _svd_min_norm(a, rhs, winv)
+    np.testing.assert_allclose(dx, ref_dx, rtol=0, atol=1e-6 * np.abs(ref_dx).max())
+    np.testing.assert_allclose(nu, ref_nu, rtol=0, atol=1e-6 * np.abs(ref_nu).max())
+
+
+@pytest.mark.parametrize("k,n,r", [(2, 4, 1), (6, 8, 5), (4, 8, 2), (9, 6, 5), (3, 6, 0)])
+def test_cod_tangent_basis_and_multipliers(k, n, r):
+    """The span's route for redundant rows: an orthonormal basis of ker C of dimension n − r and
+    ν = C⁺ᵀ M^(−1/2) g, the SVD's least-squares multipliers (the min-norm solution of
+    min |M^(−1/2) g − Cᵀν|)."""
+    rng = np.random.default_rng(100 * k + 10 * n + r)
+    for spread in (1.0, 1e3):
+        c, _, _ = _rank_case(k, n, r, rng, spread)
+        if r == 0:
+            c = np.zeros((k, n))
+        g, inv = rng.normal(size=n), rng.uniform(0.5, 2.0, n)
+        nu, zb = np.full(k, np.nan), np.full(n * n, np.nan)
+        ws = np.empty(4 * (k * k + 12 * k + n))
+        d = _constrained._cod_tangent(c.T.copy(), n, k, g, inv, 1e-9, nu, zb, ws)
+        assert d == n - r
+        z = zb[: n * d].reshape(n, d)
+        np.testing.assert_allclose(z.T @ z, np.eye(d), rtol=0, atol=1e-13)
+        np.testing.assert_allclose(c @ z, 0.0, rtol=0, atol=1e-13 * spread)
+        want = np.linalg.pinv(c.T, rcond=1e-9) @ (g * inv)
+        np.testing.assert_allclose(nu, want, rtol=0, atol=1e-12 * spread**2 * max(np.abs(want).max(), 1))
+
+
+def test_rigid_square_takes_the_decomposition_not_the_svd():
+    """rigid_transport's load: six distances of four robots (rank 5 on 8 coordinates at every
+    configuration: the three rigid motions) go by the decomposition in the projections and the
+    span, not by the SVD."""
+    rng = np.random.default_rng(0)
+    square = np.array([[0.0, 0.0], [0.7, 0.0], [0.0, 0.7], [0.7, 0.7]])
+    rigid = RigidConstraint.from_positions(square)
+    pos = square + rng.normal(0.0, 0.05, square.shape)  # off the manifold, as a projection sees it
+    jac = rigid.jacobian(pos[None])[0]
+    k, m = jac.shape
+    assert (k, m) == (6, 8) and np.linalg.matrix_rank(jac) == 5
+    rhs, winv = -rigid.residual(pos[None])[0], rng.uniform(0.5, 2.0, m)
+    dx, nu = np.empty(m), np.empty(k)
+    ws = np.empty(4 * (m * k + k * k + 12 * k + 2 * m))
+    assert not _constrained._min_norm_qr(jac, k, m, rhs, winv, True, dx, nu, ws)
+    assert _constrained._min_norm_cod(jac, k, m, rhs, winv, 1e-10, True, dx, nu, ws)
+    ref_dx, ref_nu = _svd_min_norm(jac, rhs, winv)
+    np.testing.assert_allclose(dx, ref_dx, rtol=0, atol=1e-13)
+    np.testing.assert_allclose(nu, ref_nu, rtol=0, atol=1e-12)
+    nu2, zb = np.empty(k), np.empty(m * m)
+    g = rng.normal(size=m)
+    assert _constrained._cod_tangent((jac * winv).T.copy(), m, k, g, winv, 1e-9, nu2, zb, ws) == 3
