@@ -56,7 +56,7 @@ def _diagnose_fused(
     has_cent, c_wgt, c_target, c_k, c_r,
     has_obs, o_radius, o_eta, o_d0, o_dmin,
     has_rep, r_pairs, r_radius, r_eta, r_d0, r_dmin,
-    pos, mc, hk, hi, hp, curved, mu_floor, tau, rank_tol, nchunk, wsize,
+    pos, mc, hk, hi, hp, curved, mu_floor, tau, rank_tol, qr_first, nchunk, wsize,
     val, grad, hess, h, mu, modes, dim, nu, jac,
 ):  # fmt: skip
     """``World.geometry`` (static obstacles), the terms' kernels into ``val``, ``grad``, ``hess``
@@ -79,7 +79,7 @@ def _diagnose_fused(
     if has_rep:
         _repulsion_serial(pos, r_pairs, r_radius, r_eta, r_d0, r_dmin, val, grad, hess)
     _span_serial(
-        pos, grad, hess, grad, False, mc, hk, hi, hp, curved, mu_floor, tau, rank_tol, nchunk, wsize,
+        pos, grad, hess, grad, False, mc, hk, hi, hp, curved, mu_floor, tau, rank_tol, qr_first, nchunk, wsize,
         h, mu, modes, dim, nu, jac,
     )  # fmt: skip
     return dist, nrm, rho, mask

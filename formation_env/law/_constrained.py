@@ -84,6 +84,9 @@ class Tables:
     has_car: bool
     needs_modes: bool
     wsize: int  # scratch floats per chunk of rows (:func:`workspace_size`)
+    #: whether the solves try the full-rank QR first: False where the holonomic rows are redundant
+    #: at every configuration (:func:`_redundant`), so the attempt would always fail
+    qr_first: bool
     num_velocity: int  # linear velocity rows: formation rows and no-slip rows
     span_args: tuple  # the model's constant arguments of span_kernel
     stage_args: tuple  # the model's constant arguments of step_kernel
@@ -91,6 +94,24 @@ class Tables:
     @property
     def num_holonomic(self) -> int:
         return int(self.hk.shape[0])
+
+
+def _redundant(model) -> bool:
+    """Whether the holonomic rows of ``model`` are dependent at generic configurations (two random
+    ones, both rank deficient: say a rigid set of more than 2N − 3 distances, such as
+    rigid_transport's six distances of four robots). Their solves then never take the full-rank
+    QR; a table that is only singular at special configurations still tries it first."""
+    from formation_env.law.constraints import stack_holonomic
+
+    if not model.holonomic:
+        return False
+    rng = np.random.default_rng(0)
+    for _ in range(2):
+        pos = rng.normal(0.0, 1.0, (1, model.num_robots, 2))
+        jac = stack_holonomic(model.holonomic, pos)[1][0]
+        if np.linalg.matrix_rank(jac) == jac.shape[0]:
+            return False
+    return True
 
 
 def pack(model) -> Tables | None:
@@ -165,6 +186,7 @@ def pack(model) -> Tables | None:
         bool(veh.has_car),
         bool(vk or sr.size),
         workspace_size(2 * model.num_robots, k, len(vk) + int(sr.size)),
+        not _redundant(model),
         len(vk) + int(sr.size),
         (),
         (),
@@ -172,11 +194,13 @@ def pack(model) -> Tables | None:
     for a in (out.hk, out.hi, out.hp, out.vk, out.vi, out.sr, out.vkind, out.vpar, out.groups):
         a.setflags(write=False)
     mc = model.mass_coord[None]
-    span_args = (mc, out.hk, out.hi, out.hp, True, float(p.mu_floor), float(p.tau), float(p.rank_tol))
+    span_args = (
+        mc, out.hk, out.hi, out.hp, True, float(p.mu_floor), float(p.tau), float(p.rank_tol), out.qr_first
+    )
     stage_args = (
         float(p.tau), mc, float(p.mu_floor), out.hk, out.hi, out.hp, out.vk, out.vi, out.sr, out.vkind,
         out.vpar, out.groups, out.num_groups, out.singletons, out.has_car, int(p.car_iterations),
-        float(p.projection_tol), int(p.projection_max_iter),
+        float(p.projection_tol), int(p.projection_max_iter), out.qr_first,
     )
     object.__setattr__(out, "span_args", span_args)
     object.__setattr__(out, "stage_args", stage_args)
@@ -757,13 +781,14 @@ def _cod_tangent(w, n, kk, g, inv, rank_tol, nu, zb, ws):
 
 
 @inline
-def _min_norm(a, k, m, rhs, winv, rcond, want_dx, dx, nu, ws):
+def _min_norm(a, k, m, rhs, winv, rcond, want_dx, dx, nu, ws, qr_first=True):
     """Least W⁻²-norm dx (m,) with a·dx = rhs (least squares where inconsistent) and
     ν = −(C Cᵀ)⁺ rhs (k,), C = a diag(winv): ``projection._min_norm_correction`` for one row
     (singular values under ``rcond`` times the largest dropped). Well-conditioned C of full row
     rank by a QR (``_min_norm_qr``), a clear-cut lower rank (redundant rows) by a complete
-    orthogonal decomposition (``_min_norm_cod``), the rest by a Jacobi SVD."""
-    if k <= m and _min_norm_qr(a, k, m, rhs, winv, want_dx, dx, nu, ws):
+    orthogonal decomposition (``_min_norm_cod``), the rest by a Jacobi SVD. ``qr_first`` False
+    skips the QR attempt for rows known to be redundant (it would fail: ``Tables.qr_first``)."""
+    if qr_first and k <= m and _min_norm_qr(a, k, m, rhs, winv, want_dx, dx, nu, ws):
         return
     if _min_norm_cod(a, k, m, rhs, winv, rcond, want_dx, dx, nu, ws):
         return
@@ -853,8 +878,9 @@ def _complement(vr, n, r, out, ws):
 
 @inline
 def _span_row(p, g, hs, gt, has_gt, mrow, hk, hi, hp, curved_term, mu_floor, tau, rank_tol,
-              h, mu, modes, nu, jac, ws):
-    """Steps 2–3 for one row (``span._span_modes`` with holonomic constraints); returns dim."""
+              h, mu, modes, nu, jac, ws, qr_first=True):
+    """Steps 2–3 for one row (``span._span_modes`` with holonomic constraints); returns dim.
+    ``qr_first`` False skips the full-rank QR attempt (rows known to be redundant)."""
     n = g.shape[0]
     kk = hk.shape[0]
     inv, off = _vec(ws, 0, n)
@@ -866,7 +892,7 @@ def _span_row(p, g, hs, gt, has_gt, mrow, hk, hi, hp, curved_term, mu_floor, tau
         for j in range(kk):
             w[a, j] = jac[j, a] * inv[a]
     # a well-conditioned C = Δ M^(−1/2) (full row rank): the tangent basis and ν by one QR of Cᵀ
-    if kk <= n:
+    if qr_first and kk <= n:
         z, off_z = _mat(ws, off, n, n - kk)
         if _qr_tangent(w, n, kk, g, inv, rank_tol, nu, z, ws[off_z:]):
             return _span_rest(p, g, hs, gt, has_gt, hk, hi, hp, curved_term, mu_floor, tau, inv, nu, z,
@@ -1028,7 +1054,7 @@ def _span_rest(p, g, hs, gt, has_gt, hk, hi, hp, curved_term, mu_floor, tau, inv
 
 
 def _span(pos, grad, hess, grad_t, has_gt, mc, hk, hi, hp, curved_term, mu_floor, tau, rank_tol,
-          nchunk, wsize, h, mu, modes, dim, nu, jac):
+          qr_first, nchunk, wsize, h, mu, modes, dim, nu, jac):
     """Steps 2–3 with holonomic constraints for every row: h (B, n), μ (B, n) NaN beyond the
     row's dim, modes (B, n, n) zero beyond it, dim (B,), ν (B, K), Δ (B, K, n)."""
     nb = pos.shape[0]
@@ -1039,7 +1065,7 @@ def _span(pos, grad, hess, grad_t, has_gt, mc, hk, hi, hp, curved_term, mu_floor
             mrow = mc[b] if mc.shape[0] > 1 else mc[0]
             gtr = grad_t[b] if has_gt else grad[b]
             dim[b] = _span_row(pos[b], grad[b], hess[b], gtr, has_gt, mrow, hk, hi, hp, curved_term,
-                               mu_floor, tau, rank_tol, h[b], mu[b], modes[b], nu[b], jac[b], ws)
+                               mu_floor, tau, rank_tol, h[b], mu[b], modes[b], nu[b], jac[b], ws, qr_first)
 
 
 span_kernel = kernel(_span)
@@ -1154,7 +1180,7 @@ def _saturate(vel, omega, q, vkind, vpar, groups, ng, singletons, sat, ws):
 @inline
 def _stage_row(p, th, hrow, lam, has_lam, vo, has_vel, u, murow, d, jh, q, mc, mu_floor,
                vk, vi, sr, vkind, vpar, groups, ng, singletons, has_car, dt, car_iters,
-               vel_des, vel, omega, mult, force, sat, mh, ws):
+               vel_des, vel, omega, mult, force, sat, mh, ws, qr_first=True):
     """Steps 4–7 of ``step._stage`` for one row (linear velocity rows); returns the residual of
     the applied velocity on every row (holonomic Δ, formation rows, no-slip rows at ``mh``)."""
     nr = th.shape[0]
@@ -1240,7 +1266,7 @@ def _stage_row(p, th, hrow, lam, has_lam, vo, has_vel, u, murow, d, jh, q, mc, m
             for a in range(n):
                 acc += jh[i, a] * vd[a]
             rhs[i] = -acc
-        _min_norm(jh, kh, n, rhs, winv, 1e-10, False, winv, mult[:kh], rest[off2:])
+        _min_norm(jh, kh, n, rhs, winv, 1e-10, False, winv, mult[:kh], rest[off2:], qr_first)
     for i in range(kt):
         mult[kh + i] = nu[i]
     res = 0.0
@@ -1283,7 +1309,7 @@ def _maxabs(c):
 
 
 @inline
-def _project_row(x, mrow, hk, hi, hp, tol, max_iter, rcond, ws):
+def _project_row(x, mrow, hk, hi, hp, tol, max_iter, rcond, ws, qr_first=True):
     """``project_positions`` for one row, in place on ``x`` (N, 2): (max |c| after, iterations)."""
     nr = x.shape[0]
     n = 2 * nr
@@ -1307,7 +1333,7 @@ def _project_row(x, mrow, hk, hi, hp, tol, max_iter, rcond, ws):
         _hol_eval(x, hk, hi, hp, c, jac, False, True)
         for i in range(kk):
             rhs[i] = -c[i]
-        _min_norm(jac, kk, n, rhs, winv, rcond, True, dx, nu, rest)
+        _min_norm(jac, kk, n, rhs, winv, rcond, True, dx, nu, rest, qr_first)
         for i in range(nr):
             x[i, 0] += dx[2 * i]
             x[i, 1] += dx[2 * i + 1]
@@ -1319,7 +1345,7 @@ def _project_row(x, mrow, hk, hi, hp, tol, max_iter, rcond, ws):
 
 def _step(pos, heading, h, lam, has_lam, vo, has_vel, modes, mu, dim, jac, nu_f, grad, grad_t, has_gt,
           tau, mc, mu_floor, hk, hi, hp, vk, vi, sr, vkind, vpar, groups, ng, singletons, has_car,
-          car_iters, tol, max_iter, dt, integrate, wrap, nchunk, wsize,
+          car_iters, tol, max_iter, qr_first, dt, integrate, wrap, nchunk, wsize,
           vel_des, vel, omega, mult, force, sat, mh, vres, fforce, pos_out, heading_out, hres, iters):
     """Steps 4–7 for every row and, with ``integrate``, the Euler move over ``dt`` and the position
     projection (step 8); ``wrap`` wraps the new heading to [−π, π). q = g/τ + ∂g/∂t (the descent
@@ -1347,6 +1373,7 @@ def _step(pos, heading, h, lam, has_lam, vo, has_vel, modes, mu, dim, jac, nu_f,
                 pos[b], heading[b], h[b], lam[lb], has_lam, vo[vb], has_vel, modes[b], mu[b], dim[b],
                 jac[b], q, mrow, mu_floor, vk, vi, sr, vkind, vpar, groups, ng, singletons, has_car,
                 dt, car_iters, vel_des[b], vel[b], omega[b], mult[b], force[b], sat[b], mh[b], ws[:wsize],
+                qr_first,
             )  # fmt: skip
             if integrate:
                 nr = pos.shape[1]
@@ -1356,7 +1383,9 @@ def _step(pos, heading, h, lam, has_lam, vo, has_vel, modes, mu, dim, jac, nu_f,
                     th = heading[b, i] + dt * omega[b, i]
                     heading_out[b, i] = _wrap(th) if wrap else th
                 if kk > 0:
-                    hres[b], iters[b] = _project_row(pos_out[b], mrow, hk, hi, hp, tol, max_iter, 1e-10, ws[:wsize])
+                    hres[b], iters[b] = _project_row(
+                        pos_out[b], mrow, hk, hi, hp, tol, max_iter, 1e-10, ws[:wsize], qr_first
+                    )
                 else:
                     hres[b] = 0.0
                     iters[b] = 0
@@ -1418,7 +1447,7 @@ def _reproject(pos, heading, vel_avg, modes, mu, dim, jac, q, omega, mc, mu_floo
 reproject_kernel = kernel(_reproject)
 
 
-def _project(pos, mc, hk, hi, hp, tol, max_iter, rcond, nchunk, wsize, pos_out, res, iters):
+def _project(pos, mc, hk, hi, hp, tol, max_iter, rcond, qr_first, nchunk, wsize, pos_out, res, iters):
     """``projection.project_positions`` for every row (``pos_out`` starts as a copy of ``pos``)."""
     nb = pos.shape[0]
     for c in prange(nchunk):
@@ -1429,7 +1458,7 @@ def _project(pos, mc, hk, hi, hp, tol, max_iter, rcond, nchunk, wsize, pos_out, 
             for i in range(pos.shape[1]):
                 pos_out[b, i, 0] = pos[b, i, 0]
                 pos_out[b, i, 1] = pos[b, i, 1]
-            res[b], iters[b] = _project_row(pos_out[b], mrow, hk, hi, hp, tol, max_iter, rcond, ws)
+            res[b], iters[b] = _project_row(pos_out[b], mrow, hk, hi, hp, tol, max_iter, rcond, ws, qr_first)
 
 
 project_kernel = kernel(_project)

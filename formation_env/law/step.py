@@ -781,7 +781,8 @@ def _project_compiled(model: FormationModel, pos: np.ndarray):
     out, res, iters = np.empty_like(pos), np.empty(b), np.empty(b, dtype=np.int64)
     _jit.pick(_constrained.project_kernel, b)(
         pos, model.mass_coord[None], tab.hk, tab.hi, tab.hp, float(p.projection_tol),
-        int(p.projection_max_iter), 1e-10, _constrained.nchunk(b), tab.wsize, out, res, iters,
+        int(p.projection_max_iter), 1e-10, tab.qr_first, _constrained.nchunk(b), tab.wsize, out, res,
+        iters,
     )  # fmt: skip
     return PositionProjection(out, res, iters)
 

@@ -148,6 +148,44 @@ def test_tables_cover_the_shipped_scenarios_and_refuse_nonlinear_rows():
     assert model._tables is None  # quadratic rows keep the numpy path
 
 
+def test_only_generically_redundant_rows_skip_the_full_rank_qr():
+    """``Tables.qr_first`` is off exactly where the holonomic rows are dependent everywhere:
+    rigid_transport's six distances of four robots; a rigid triangle, a bar chain or circles keep
+    the QR attempt (they are singular only at special configurations)."""
+    flags = {n: FormationCore(formation_env.load_config(n), 1).model._tables.qr_first for n in SCENARIOS}
+    assert flags == {n: n != "rigid_transport" for n in SCENARIOS}
+    rng = np.random.default_rng(3)
+    for which in (0, 1):
+        _, cons = _random_holonomic(rng, which)
+        n_rob = 5 if which == 0 else 4
+        assert FormationModel(np.ones(n_rob), (), cons, ())._tables.qr_first
+
+
+def test_skipping_the_qr_attempt_changes_no_bit(monkeypatch, compiled):
+    """On redundant rows the QR attempt always fails and writes nothing, so skipping it leaves
+    every result of a rigid_transport rollout (span, stage, projection) bit for bit the same."""
+    cfg = formation_env.load_config("rigid_transport")
+
+    def rollout():
+        venv = formation_env.make_vec_env(cfg, 8, seed=4)
+        venv.reset()
+        rng = np.random.default_rng(2)
+        out = []
+        for _ in range(40):
+            a = rng.uniform(-1, 1, (venv.num_envs,) + venv.action_space.shape).astype(np.float32)
+            obs, rew, _, _ = venv.step(a)
+            out += [obs.copy(), rew.copy(), venv.core_state.law.pos.copy()]
+        return out
+
+    skipped = rollout()
+    assert not formation_env.make_vec_env(cfg, 1).core.model._tables.qr_first
+    monkeypatch.setattr(_constrained, "_redundant", lambda model: False)
+    tried = rollout()
+    assert formation_env.make_vec_env(cfg, 1).core.model._tables.qr_first
+    for x, y in zip(skipped, tried, strict=True):
+        np.testing.assert_array_equal(x, y)
+
+
 @pytest.mark.parametrize("seed", range(6))
 def test_span_matches_numpy_on_random_inputs(monkeypatch, seed):
     rng = np.random.default_rng(seed)
