@@ -562,20 +562,13 @@ class FormationCore:
         )
 
     def _draw_heading(self, rng: np.random.Generator, goal: np.ndarray, pos: np.ndarray) -> np.ndarray:
-        sp = self.config.robots.spawn
-        n = self.num_robots
-        if sp.heading == "goal":
-            d = goal - pos.mean(axis=0)
-            heading = np.full(n, np.arctan2(d[1], d[0]))
-        elif sp.heading == "random":
-            heading = rng.uniform(-np.pi, np.pi, n)
-        else:
-            heading = np.broadcast_to(np.asarray(sp.heading, dtype=np.float64), (n,)).copy()
-        return heading + rng.uniform(-1.0, 1.0, n) * sp.heading_jitter
+        """The headings (N,) of one start ``pos`` (N, 2): :meth:`_draw_headings` for one row."""
+        return self._draw_headings([0], [rng], goal[None], pos[None])[0]
 
     def _draw_headings(self, idx, rngs, goal: np.ndarray, pos: np.ndarray) -> np.ndarray:
-        """:meth:`_draw_heading` for rows ``idx`` (goals (K, 2), starts (K, N, 2)): each row's
-        generator draws what it draws alone; the arithmetic is elementwise, the same bits."""
+        """The headings (K, N) of rows ``idx`` (goals (K, 2), starts (K, N, 2)): ``spawn.heading``
+        plus its jitter, each row drawing from its own generator ``rngs[b]`` what it draws alone
+        (the arithmetic is elementwise: a row gets the same bits in any batch)."""
         sp = self.config.robots.spawn
         k, n = pos.shape[:2]
         rand = sp.heading == "random"

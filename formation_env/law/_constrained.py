@@ -480,6 +480,27 @@ def _col_norms(w, m, k, sig):
 
 
 @inline
+def _house(w, m, ncol, j, nrm, tau):
+    """Householder step j of a QR of ``w`` (m × ncol) in place: the reflector H_j = I − tau_j v vᵀ
+    that maps column j (rows j…m−1, of norm ``nrm`` > 0) onto −sign·nrm e_j, its v stored there
+    and tau_j in ``tau[j]``, applied to columns j+1…ncol−1. Returns R's diagonal entry."""
+    alpha = -nrm if w[j, j] >= 0 else nrm
+    w[j, j] -= alpha
+    vv = 0.0
+    for i in range(j, m):
+        vv += w[i, j] * w[i, j]
+    tau[j] = 2.0 / vv
+    for c in range(j + 1, ncol):
+        dot = 0.0
+        for i in range(j, m):
+            dot += w[i, j] * w[i, c]
+        dot *= tau[j]
+        for i in range(j, m):
+            w[i, c] -= dot * w[i, j]
+    return alpha
+
+
+@inline
 def _householder_r(w, m, k, tau, rd, ri):
     """Householder QR of ``w`` (m × k, k ≤ m) in place: the reflectors v_j in column j from the
     diagonal down (H_j = I − tau_j v_j v_jᵀ), R's diagonal in ``rd`` and its strict upper part in
@@ -493,21 +514,10 @@ def _householder_r(w, m, k, tau, rd, ri):
         nrm = np.sqrt(nrm)
         if not nrm > 0.0:
             return np.inf
-        alpha = -nrm if w[j, j] >= 0 else nrm
-        w[j, j] -= alpha
-        vv = 0.0
-        for i in range(j, m):
-            vv += w[i, j] * w[i, j]
-        tau[j] = 2.0 / vv
+        alpha = _house(w, m, k, j, nrm, tau)
         rd[j] = alpha
         fro_r += alpha * alpha
         for c in range(j + 1, k):
-            dot = 0.0
-            for i in range(j, m):
-                dot += w[i, j] * w[i, c]
-            dot *= tau[j]
-            for i in range(j, m):
-                w[i, c] -= dot * w[i, j]
             fro_r += w[j, c] * w[j, c]  # R[j, c]
     fro_i = 0.0
     for c in range(k):
@@ -628,21 +638,7 @@ def _cod(w, m, k, rtol, tau, rd, perm, cn, s2, tau2, ld, e):
             t = perm[j]
             perm[j] = perm[bc]
             perm[bc] = t
-        nrm = np.sqrt(best)
-        alpha = -nrm if w[j, j] >= 0 else nrm
-        w[j, j] -= alpha
-        vv = 0.0
-        for i in range(j, m):
-            vv += w[i, j] * w[i, j]
-        tau[j] = 2.0 / vv
-        rd[j] = alpha
-        for c in range(j + 1, k):
-            dot = 0.0
-            for i in range(j, m):
-                dot += w[i, j] * w[i, c]
-            dot *= tau[j]
-            for i in range(j, m):
-                w[i, c] -= dot * w[i, j]
+        rd[j] = _house(w, m, k, j, np.sqrt(best), tau)
     if r == k:
         return -1
     # R11's conditioning: ‖R11‖_F and ‖R11⁻¹‖_F column by column (R11 x = e_c)
@@ -670,21 +666,7 @@ def _cod(w, m, k, rtol, tau, rd, perm, cn, s2, tau2, ld, e):
         nrm = 0.0
         for i in range(j, k):
             nrm += s2[i, j] * s2[i, j]
-        nrm = np.sqrt(nrm)
-        alpha = -nrm if s2[j, j] >= 0 else nrm
-        s2[j, j] -= alpha
-        vv = 0.0
-        for i in range(j, k):
-            vv += s2[i, j] * s2[i, j]
-        tau2[j] = 2.0 / vv
-        ld[j] = alpha
-        for c in range(j + 1, r):
-            dot = 0.0
-            for i in range(j, k):
-                dot += s2[i, j] * s2[i, c]
-            dot *= tau2[j]
-            for i in range(j, k):
-                s2[i, c] -= dot * s2[i, j]
+        ld[j] = _house(s2, k, r, j, np.sqrt(nrm), tau2)
     return r
 
 
@@ -843,32 +825,12 @@ def _complement(vr, n, r, out, ws):
         nrm = np.sqrt(nrm)
         if nrm == 0.0:
             continue
-        alpha = -nrm if a[j, j] >= 0 else nrm
-        a[j, j] -= alpha
-        vv = 0.0
-        for i in range(j, n):
-            vv += a[i, j] * a[i, j]
-        tau[j] = 2.0 / vv
-        for c in range(j + 1, r):
-            dot = 0.0
-            for i in range(j, n):
-                dot += a[i, j] * a[i, c]
-            dot *= tau[j]
-            for i in range(j, n):
-                a[i, c] -= dot * a[i, j]
+        _house(a, n, r, j, nrm, tau)
     for c in range(n - r):
         for i in range(n):
             x[i] = 0.0
         x[r + c] = 1.0
-        for j in range(r - 1, -1, -1):
-            if tau[j] == 0.0:
-                continue
-            dot = 0.0
-            for i in range(j, n):
-                dot += a[i, j] * x[i]
-            dot *= tau[j]
-            for i in range(j, n):
-                x[i] -= dot * a[i, j]
+        _reflect(a, tau, n, r, x, False)  # (a zero column's tau 0 leaves x as it is)
         for i in range(n):
             out[i, c] = x[i]
 

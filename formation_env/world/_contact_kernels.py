@@ -562,60 +562,82 @@ def _contact_events(
             )  # fmt: skip
 
 
+@inline
+def _row_pass(
+    pint, pflt, geo, pmov, disp0, disp1, moving,
+    o, e1, s1, v2, tau, slid, radius, groups, ngroups, free, snap, skin, zone, slide, max_rounds,
+    b, ext, lo, hi, order, slide_part, no_pairs, no_touch,
+):  # fmt: skip
+    """One contact pass on row b from scratch, as ``collision._contact_pass`` and its numpy glue
+    compute it: the reach of the paths as they stand (``contacts.reach``, then + (radius + skin)),
+    the broad phase, the pairs' margins (``contacts.pair_margins``) and the contact rounds (the
+    paths updated in place, the part that ended a slide into ``slide_part[b]``). Returns the
+    candidate pairs (i, j) and which of them touched (``no_pairs``, ``no_touch`` where none)."""
+    n = o.shape[1]
+    for i in range(n):
+        dx = e1[b, i, 0] - o[b, i, 0]
+        dy = e1[b, i, 1] - o[b, i, 1]
+        d1 = np.sqrt(dx * dx + dy * dy)
+        vx = v2[b, i, 0]
+        vy = v2[b, i, 1]
+        r = d1 + (1.0 - s1[b, i]) * np.sqrt(vx * vx + vy * vy)
+        if slide and free[i] and not slid[b, i]:
+            full = d1 / s1[b, i] if s1[b, i] > 0 else 0.0
+            r = max(r, full)
+        ext[b, i] = r + (radius[i] + skin)
+    _row_order(o, ext, b, order, lo[b], hi[b])
+    m = _row_sweep_pairs(o, ext, b, order, lo[b], hi[b], no_pairs, no_pairs, 0, False)
+    if m == 0:
+        return no_pairs, no_pairs, no_touch
+    pi = np.empty(m, dtype=np.int64)
+    pj = np.empty(m, dtype=np.int64)
+    _row_sweep_pairs(o, ext, b, order, lo[b], hi[b], pi, pj, 0, True)
+    big_r = np.empty(m)
+    pzone = np.empty(m, dtype=np.bool_)
+    for k in range(m):
+        i = pi[k]
+        j = pj[k]
+        dx = o[b, i, 0] - o[b, j, 0]
+        dy = o[b, i, 1] - o[b, j, 1]
+        rr = radius[i] + radius[j]
+        g0 = np.sqrt(dx * dx + dy * dy) - rr
+        pzone[k] = g0 < zone * skin
+        big_r[k] = rr + (min(skin, g0) if pzone[k] else skin)
+    touched = np.zeros(m, dtype=np.bool_)
+    _row_events(
+        pint, pflt, geo, pmov, disp0, disp1, moving, o, e1, s1, v2, tau, slid,
+        radius, groups, ngroups, free, snap, skin, zone, slide, max_rounds, b, 0, m,
+        pi, pj, big_r, pzone, touched, slide_part,
+    )  # fmt: skip
+    return pi, pj, touched
+
+
 def _solid_pass(
     pint, pflt, geo, pmov, disp0, disp1, moving,
     o, e1, s1, v2, tau, slid, radius, groups, ngroups, free, skin, zone, slide, max_rounds,
     slide_part, met, end,
 ):  # fmt: skip
-    """One contact pass per row from scratch — reach, broad phase, margins, rounds — for teams
-    whose stopped groups need no re-projection (``collision._solid_robots``' fast path);
-    ``met`` (B, N) receives how many robots each robot met, ``end`` (B, N, 2) where it ends."""
+    """One contact pass per row from scratch (:func:`_row_pass`) for teams whose stopped groups
+    need no re-projection (``collision._solid_robots``' fast path); ``met`` (B, N) receives how
+    many robots each robot met, ``end`` (B, N, 2) where it ends."""
     nb, n = o.shape[0], o.shape[1]
     ext = np.empty((nb, n))
     lo = np.empty((nb, n))
     hi = np.empty((nb, n))
     order = np.empty((nb, n), dtype=np.int64)
-    dummy = np.zeros(1, dtype=np.int64)
+    no_pairs = np.zeros(0, dtype=np.int64)
+    no_touch = np.zeros(0, dtype=np.bool_)
     snap = np.zeros(ngroups, dtype=np.bool_)
     for b in prange(nb):
-        for i in range(n):  # contacts.reach
-            dx = e1[b, i, 0] - o[b, i, 0]
-            dy = e1[b, i, 1] - o[b, i, 1]
-            d1 = np.sqrt(dx * dx + dy * dy)
-            vx = v2[b, i, 0]
-            vy = v2[b, i, 1]
-            r = d1 + (1.0 - s1[b, i]) * np.sqrt(vx * vx + vy * vy)
-            if slide and free[i] and not slid[b, i]:
-                full = d1 / s1[b, i] if s1[b, i] > 0 else 0.0
-                r = max(r, full)
-            ext[b, i] = r + radius[i] + skin
-        _row_order(o, ext, b, order, lo[b], hi[b])
-        m = _row_sweep_pairs(o, ext, b, order, lo[b], hi[b], dummy, dummy, 0, False)
-        if m > 0:
-            pi = np.empty(m, dtype=np.int64)
-            pj = np.empty(m, dtype=np.int64)
-            _row_sweep_pairs(o, ext, b, order, lo[b], hi[b], pi, pj, 0, True)
-            big_r = np.empty(m)
-            pzone = np.empty(m, dtype=np.bool_)
-            for k in range(m):  # contacts.pair_margins
-                i = pi[k]
-                j = pj[k]
-                dx = o[b, i, 0] - o[b, j, 0]
-                dy = o[b, i, 1] - o[b, j, 1]
-                rr = radius[i] + radius[j]
-                g0 = np.sqrt(dx * dx + dy * dy) - rr
-                pzone[k] = g0 < zone * skin
-                big_r[k] = rr + (min(skin, g0) if pzone[k] else skin)
-            touched = np.zeros(m, dtype=np.bool_)
-            _row_events(
-                pint, pflt, geo, pmov, disp0, disp1, moving, o, e1, s1, v2, tau, slid,
-                radius, groups, ngroups, free, snap, skin, zone, slide, max_rounds, b, 0, m,
-                pi, pj, big_r, pzone, touched, slide_part,
-            )  # fmt: skip
-            for k in range(m):
-                if touched[k]:
-                    met[b, pi[k]] += 1
-                    met[b, pj[k]] += 1
+        pi, pj, touched = _row_pass(
+            pint, pflt, geo, pmov, disp0, disp1, moving, o, e1, s1, v2, tau, slid, radius, groups,
+            ngroups, free, snap, skin, zone, slide, max_rounds, b, ext, lo, hi, order, slide_part,
+            no_pairs, no_touch,
+        )  # fmt: skip
+        for k in range(touched.shape[0]):
+            if touched[k]:
+                met[b, pi[k]] += 1
+                met[b, pj[k]] += 1
         for i in range(n):
             x, y = _pos(o, e1, s1, v2, tau, b, i, 1.0)
             end[b, i, 0] = x
@@ -630,56 +652,25 @@ def _contact_pass(
     o, e1, s1, v2, tau, slid, radius, groups, ngroups, free, snap, skin, zone, slide, max_rounds,
     slide_part, met_pairs,
 ):  # fmt: skip
-    """``collision._contact_pass`` on the fast backend in one launch, for rows of at most
-    :data:`SMALL` robots: per row, the reach of the paths as they stand (``contacts.reach``),
-    the broad phase, the pairs' margins (``contacts.pair_margins``) and the contact rounds, as
-    the separate kernels and their numpy glue compute them. Updates the paths in place, ORs
-    each pair that touched into ``met_pairs`` (B, N, N) at [b, i, j], i < j, and writes the
-    obstacle part that ended a slide into ``slide_part`` (B, N) (kept where none did)."""
+    """``collision._contact_pass`` on the fast backend in one launch (:func:`_row_pass` per row),
+    for the constrained contact loop: updates the paths in place, ORs each pair that touched into
+    ``met_pairs`` (B, N, N) at [b, i, j], i < j, and writes the obstacle part that ended a slide
+    into ``slide_part`` (B, N) (kept where none did)."""
     nb, n = o.shape[0], o.shape[1]
     ext = np.empty((nb, n))
     lo = np.empty((nb, n))
     hi = np.empty((nb, n))
     order = np.empty((nb, n), dtype=np.int64)
     part = np.full((nb, n), -1, dtype=np.int64)
-    dummy = np.zeros(1, dtype=np.int64)
+    no_pairs = np.zeros(0, dtype=np.int64)
+    no_touch = np.zeros(0, dtype=np.bool_)
     for b in prange(nb):
-        for i in range(n):  # contacts.reach, then + (radius + skin) as the glue adds it
-            dx = e1[b, i, 0] - o[b, i, 0]
-            dy = e1[b, i, 1] - o[b, i, 1]
-            d1 = np.sqrt(dx * dx + dy * dy)
-            vx = v2[b, i, 0]
-            vy = v2[b, i, 1]
-            r = d1 + (1.0 - s1[b, i]) * np.sqrt(vx * vx + vy * vy)
-            if slide and free[i] and not slid[b, i]:
-                full = d1 / s1[b, i] if s1[b, i] > 0 else 0.0
-                r = max(r, full)
-            ext[b, i] = r + (radius[i] + skin)
-        _row_order(o, ext, b, order, lo[b], hi[b])
-        m = _row_sweep_pairs(o, ext, b, order, lo[b], hi[b], dummy, dummy, 0, False)
-        if m == 0:
-            continue
-        pi = np.empty(m, dtype=np.int64)
-        pj = np.empty(m, dtype=np.int64)
-        _row_sweep_pairs(o, ext, b, order, lo[b], hi[b], pi, pj, 0, True)
-        big_r = np.empty(m)
-        pzone = np.empty(m, dtype=np.bool_)
-        for k in range(m):  # contacts.pair_margins
-            i = pi[k]
-            j = pj[k]
-            dx = o[b, i, 0] - o[b, j, 0]
-            dy = o[b, i, 1] - o[b, j, 1]
-            rr = radius[i] + radius[j]
-            g0 = np.sqrt(dx * dx + dy * dy) - rr
-            pzone[k] = g0 < zone * skin
-            big_r[k] = rr + (min(skin, g0) if pzone[k] else skin)
-        touched = np.zeros(m, dtype=np.bool_)
-        _row_events(
-            pint, pflt, geo, pmov, disp0, disp1, moving, o, e1, s1, v2, tau, slid,
-            radius, groups, ngroups, free, snap, skin, zone, slide, max_rounds, b, 0, m,
-            pi, pj, big_r, pzone, touched, part,
+        pi, pj, touched = _row_pass(
+            pint, pflt, geo, pmov, disp0, disp1, moving, o, e1, s1, v2, tau, slid, radius, groups,
+            ngroups, free, snap, skin, zone, slide, max_rounds, b, ext, lo, hi, order, part,
+            no_pairs, no_touch,
         )  # fmt: skip
-        for k in range(m):
+        for k in range(touched.shape[0]):
             if touched[k]:
                 met_pairs[b, pi[k], pj[k]] = True
         for i in range(n):
