@@ -608,7 +608,7 @@ class FormationCore:
         for j, b in enumerate(idx):
             goal[j] = self._draw_goal(rngs[b], None if goals is None else goals.get(int(b)))
         pending = np.arange(k)
-        last_err: list[FormationError | None] = [None] * k
+        last_bad: list[np.ndarray | None] = [None] * k  # each row's last infeasible candidate
         tol = 1e3 * self.model.params.projection_tol
         for _ in range(100):
             cand = np.stack([self._draw_spawn(rngs[idx[j]]) for j in pending])
@@ -617,12 +617,9 @@ class FormationCore:
             if self.model.holonomic:
                 res = self.model.project(cand)
                 proj = res.pos
-                feasible = ~(res.residual > tol)
-                for q in np.flatnonzero(~feasible):  # the error feasible_start raises for it
-                    try:
-                        self.model.feasible_start(cand[q : q + 1])
-                    except FormationError as exc:
-                        last_err[pending[q]] = exc
+                feasible = ~(res.residual > tol)  # feasible_start's test
+                for q in np.flatnonzero(~feasible):
+                    last_bad[pending[q]] = cand[q]
             sw = self._spawn_world  # one row: a batch of them unchecked where it can answer it
             if sw.backend == "fast" and _jit.enabled() and not sw.moving:
                 clear = sw.clearance(proj, np.zeros(len(pending)), check=False)
@@ -634,8 +631,14 @@ class FormationCore:
             pending = pending[~ok]
             if len(pending) == 0:
                 break
-        else:
-            raise self._no_spawn(last_err[pending[0]])
+        else:  # with the error feasible_start raises for the row's last infeasible candidate
+            err = None
+            if last_bad[pending[0]] is not None:
+                try:
+                    self.model.feasible_start(last_bad[pending[0]][None])
+                except FormationError as exc:
+                    err = exc
+            raise self._no_spawn(err)
         return pos, self._draw_headings(idx, rngs, goal, pos), goal
 
     def _sample_row(

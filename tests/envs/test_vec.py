@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import formation_env
-from formation_env.errors import ActionError
+from formation_env.errors import ActionError, ConfigError
 
 
 def test_vecenv_contract_and_autoreset():
@@ -247,3 +247,14 @@ def test_one_row_resetting_in_a_large_batch():
     st = venv._state
     h, mu, curv, _ = venv.core._diagnose(st.law, st.goal, st.shift, st.stiffness)
     assert np.array_equal(h, st.h) and np.array_equal(mu, st.mu) and np.array_equal(curv, st.local_curv)
+
+
+def test_resets_that_find_no_clear_start_say_so_batched_or_alone(monkeypatch):
+    """Where no candidate start is ever clear of the obstacles, the batched reset (three rows)
+    and one env raise the same ConfigError naming ``robots.spawn`` after their 100 draws."""
+    for b in (3, 1):
+        venv = formation_env.make_vec_env("paper_circle", b, seed=0)
+        sw = venv.core._spawn_world
+        monkeypatch.setattr(sw, "clearance", lambda pos, t, check=True: np.full(pos.shape[:2], -1.0))
+        with pytest.raises(ConfigError, match=r"robots\.spawn: no collision-free start found in 100 draws"):
+            venv.reset()
