@@ -123,10 +123,12 @@ def _warm(configs: Sequence[Any], batch: int) -> None:
     """Run two steps and observations of each scenario at batch size ``batch`` (compiles its kernels)."""
     import numpy as np
 
+    from formation_env.envs import row_worlds
     from formation_env.envs.core import FormationCore
     from formation_env.world import contacts
 
     contacts.warmup(rows=(batch,))  # robot–robot contacts, which scenarios at rest need not reach
+    row_worlds.warmup(rows=(batch,))  # procedural layouts' stacked rows, likewise
     for cfg in configs:
         cfg = load_config(cfg) if not isinstance(cfg, ScenarioConfig) else cfg
         core = FormationCore(cfg, batch)

@@ -10,18 +10,16 @@ environment core makes (``geometry``, ``clearance``, ``lidar``, ``resolve``,
 Nothing in the world changes: this is the adapter the core uses when a scenario has a
 ``layout`` section. Row-agnostic attributes (``table``, ``obstacles``, ``elements``,
 ``part_element``, ``num_parts``) describe row 0, the row single-env front ends (PettingZoo,
-rendering) show. The cost is one Python call per row and query: about 1 ms per step at
-B = 16 against 0.1 ms for one batched World (measured on u_trap's obstacles; see the report of
-issue 14), small next to a PPO update.
+rendering) show. Without the compiled kernels the cost is one Python call per row and query.
 
-With the compiled kernels, static rows and the fast backend, ``geometry``, ``clearance``,
-``lidar`` call each row's serial kernel directly (the launch ``World`` makes for one row,
-without its argument checks and bookkeeping), and ``resolve`` takes each row through
-``world.collision.resolve_row_quick`` (the quick kernel, then rule 3 alone where two robots may
-meet), else the row's ``World.resolve``: the same values
-(``tests/envs/test_row_worlds_direct.py``), about 2.2× the env steps of procedural_traps at
-B = 16 and at B = 1024 (``benchmarks/bench_row_worlds.py``). One launch for all rows would need the
-world kernels to take stacked per-row part tables.
+With the compiled kernels, static rows and the fast backend, the rows' part tables sit in one
+stack (``world._stacked.StackedParts``) and ``geometry``, ``clearance``, ``lidar`` and ``resolve``
+are one launch each over all rows: every row runs the serial kernel its own ``World`` would
+launch, on its slice of the stack. ``resolve`` does rules 1 to 3 for all rows that start clear
+of obstacles (rule 3 in one launch of the solid pass) and hands a row to its ``World.resolve``
+only where rule 4 or a re-sweep is needed. The values are the rows' own
+(``tests/envs/test_row_worlds_direct.py``); procedural_traps at B = 1024 went from 51 to 7.0 ms
+a step with it (``benchmarks/profile_step.py --scenario procedural_traps --batch 1024``).
 """
 
 from __future__ import annotations
@@ -34,7 +32,9 @@ import numpy as np
 from formation_env import _jit
 from formation_env.law._checks import as_float_array
 from formation_env.law.fields import ObstacleGeometry
-from formation_env.world import ObstacleSpec, Resolution, World, _kernels, collision
+from formation_env.world import ObstacleSpec, Resolution, World, _kernels, _stacked, collision
+from formation_env.world import contacts as contacts_mod
+from formation_env.world._stacked import StackedParts
 from formation_env.world.sensing import finish_rays, ray_fan
 
 __all__ = ["RowWorlds"]
@@ -73,6 +73,7 @@ class RowWorlds:
         self.num_envs = int(num_envs)
         first = World(tuple(base), self.robot_radius, 1, **self._kw)
         self._rows: list[World] = [first] * self.num_envs  # shared until a row gets its layout
+        self._stack: StackedParts | None = None  # the rows' tables stacked for the direct queries
         self._moving_rows = self.num_envs if first._motion.moving else 0  # rows whose obstacles move
         # robot-robot contacts do not depend on obstacles: one batched world answers them
         self._contacts = World((), self.robot_radius, self.num_envs, **self._kw)
@@ -86,6 +87,8 @@ class RowWorlds:
         w = World(tuple(specs), self.robot_radius, 1, **self._kw)
         self._moving_rows += int(w._motion.moving) - int(self._rows[b]._motion.moving)
         self._rows[b] = w
+        if self._stack is not None:
+            self._stack.set_row(b, w)
         return w
 
     def row(self, b: int) -> World:
@@ -173,24 +176,22 @@ class RowWorlds:
             vel,
         )
 
+    def _stacked(self) -> StackedParts:
+        """The rows' part tables in one stack (built at the first direct query, kept up to date
+        by :meth:`set_row`)."""
+        if self._stack is None:
+            self._stack = StackedParts(self._rows)
+        return self._stack
+
     def _geometry_direct(self, pos: np.ndarray, influence: float) -> ObstacleGeometry:
-        """Each row's ``geometry_kernel`` launch as ``World.geometry`` makes it (static rows),
-        laid into the batch's arrays as :meth:`geometry` pads them."""
-        run = _kernels.geometry_kernel[0]
-        rr = self.robot_radius
-        got = [
-            run(*_kernels.pack(w.table), w._element_parts, pos[b : b + 1], _kernels.NO_DISP, False, rr, influence)
-            for b, w in enumerate(self._rows)
-        ]
-        b_, n = pos.shape[:2]
-        k = max(g[0].shape[2] for g in got)
-        dist, rho = np.full((2, b_, n, k), np.inf)
-        normal = np.zeros((b_, n, k, 2))
-        mask = np.zeros((b_, n, k), dtype=bool)
-        for b, (d, nrm, r, m, _) in enumerate(got):
-            kb = d.shape[2]
-            if kb:
-                dist[b, :, :kb], normal[b, :, :kb], rho[b, :, :kb], mask[b, :, :kb] = d[0], nrm[0], r[0], m[0]
+        """Every row's ``geometry_kernel`` launch as ``World.geometry`` makes it (static rows), in
+        one launch over the stacked tables, laid into the batch's arrays as :meth:`geometry`
+        pads them."""
+        st = self._stacked()
+        dist, normal, rho, mask = _jit.pick(_stacked.rows_geometry_kernel, pos.shape[0])(
+            st.pint, st.pflt, st.geo, st.offset, st.count, st.eparts, st.eoffset, st.ecount, pos,
+            self.robot_radius, influence, _kernels.NO_DISP,
+        )  # fmt: skip
         return ObstacleGeometry(dist, normal, rho, mask, None)
 
     def geometry_fn(self, influence: float, *, backend: str | None = None, check: bool = True) -> Callable:
@@ -205,9 +206,10 @@ class RowWorlds:
         if self._direct(backend) and not check:
             pos = np.ascontiguousarray(pos, dtype=np.float64)
             out = np.empty(pos.shape[:2])
-            run = _kernels.clearance_kernel[0]
-            for b, w in enumerate(self._rows):
-                run(*_kernels.pack(w.table), pos[b : b + 1], _kernels.NO_DISP, False, self.robot_radius, out[b : b + 1])
+            st = self._stacked()
+            _jit.pick(_stacked.rows_clearance_kernel, pos.shape[0])(
+                st.pint, st.pflt, st.geo, st.offset, st.count, pos, self.robot_radius, _kernels.NO_DISP, out
+            )
             return out
         return np.concatenate(
             [
@@ -259,14 +261,11 @@ class RowWorlds:
         k, first, step = ray_fan(num_rays, max_range, fov)
         angle0 = np.ascontiguousarray(heading + first)
         reading = np.ones((*shape, k))
-        run = _kernels.rays_kernel[0]
-        cast_step = float(step if step > 0 else 1.0)
-        for b, w in enumerate(self._rows):
-            if w.table.num_parts:
-                run(
-                    *_kernels.pack(w.table), pos[b : b + 1], angle0[b : b + 1], cast_step, float(max_range),
-                    _kernels.NO_DISP, False, reading[b : b + 1],
-                )  # fmt: skip
+        st = self._stacked()
+        _jit.pick(_stacked.rows_rays_kernel, shape[0])(
+            st.pint, st.pflt, st.geo, st.offset, st.count, pos, angle0, float(step if step > 0 else 1.0),
+            float(max_range), _kernels.NO_DISP, reading,
+        )  # fmt: skip
         return finish_rays(reading, pos, angle0, step, k, float(max_range), self.robot_radius, include_robots)
 
     def robot_contacts(self, pos: np.ndarray, *, backend: str | None = None) -> np.ndarray:
@@ -321,35 +320,119 @@ class RowWorlds:
         )  # fmt: skip
 
     def _resolve_direct(self, old_pos, new_pos, t_old, t_new, groups, project_fn, backend, free, robot_contact):
-        """:meth:`resolve` with each row through ``collision.resolve_row_quick`` (the quick kernel,
-        then rule 3 alone where two robots may meet), and a row it leaves (someone stopped or
-        started inside an obstacle, or no obstacle) through its ``World.resolve``."""
+        """:meth:`resolve` of all rows at once, as each row's ``collision.resolve`` computes it
+        on the fast backend: rule 1 (and whether two robots may meet where nobody stopped) in one
+        launch of the quick kernel over the stacked tables; rule 2 for the rows where someone
+        stopped (their groups at their fraction, projected); rule 3 in one launch of the solid
+        pass over the rows where two robots may meet. A row goes through its own
+        ``World.resolve`` instead when it has no obstacle, someone starts inside one (rule 4),
+        the projection moves a stopped robot (a re-sweep against the row's obstacles) or a
+        constrained group may meet another robot (re-projection in the contact loop)."""
         b_, n = self.num_envs, self.num_robots
         old = np.ascontiguousarray(old_pos, dtype=np.float64)
         new = np.ascontiguousarray(new_pos, dtype=np.float64)
         mode = self._rows[0]._contact_mode(robot_contact)
         gl = collision._group_labels(groups, n)
+        ng = int(gl.max()) + 1
         free_mask = collision._free_mask(free, gl, n, project_fn)
+        solid = mode != "off" and n > 1
+        st = self._stacked()
+        counts = np.zeros(b_, dtype=np.int64)
+        c0, radius, alpha = np.empty((3, b_, n))
+        part = np.zeros((b_, n), dtype=np.int64)
+        quick = np.zeros(b_, dtype=bool)
+        general = np.ones(b_, dtype=bool)
+        if collision._QUICK:
+            _jit.pick(_stacked.rows_quick_kernel, b_)(
+                st.pint, st.pflt, st.geo, st.pmov, st.offset, st.count, old, new, self.robot_radius,
+                self.skin, collision._ZONE, solid, _kernels.NO_DISP, collision._NO_CLEARANCE,
+                counts, c0, radius, alpha, part, quick,
+            )  # fmt: skip
+            general = st.count == 0
+            general[~general] = c0[~general].min(axis=1) < 0.0  # rule 4 frees robots started inside
         pos = new.copy()
-        fraction = np.empty((b_, n))
+        fraction = np.ones((b_, n))
         collided = np.zeros((b_, n), dtype=bool)
         obstacle = np.full((b_, n), -1, dtype=np.intp)
         pushed = np.zeros((b_, n), dtype=bool)
         crushed = np.zeros((b_, n), dtype=bool)
         contacts = np.zeros((b_, n), dtype=np.int64)
-        for b, w in enumerate(self._rows):
-            o, e = old[b : b + 1], new[b : b + 1]
-            r = collision.resolve_row_quick(w, o, e, gl, free_mask, project_fn, mode)
-            if isinstance(r, np.ndarray):  # nobody stopped or met: the row's paths end at new
-                fraction[b] = r[0]
-                continue
-            if r is None:  # someone stopped or started inside an obstacle: the general path
-                r = w.resolve(
-                    o, e, self._t(t_old, b), self._t(t_new, b), groups, project_fn,
-                    backend=backend, free=free, robot_contact=robot_contact, check=False,
-                )  # fmt: skip
+        meet = quick & (counts > 0) if solid else np.zeros(b_, dtype=bool)
+        # rule 2: the groups of the rows where someone stopped stop together
+        stop = np.flatnonzero(~general & ~quick)
+        if len(stop):
+            fg = np.minimum(collision._group_min(alpha[stop], gl, ng), 1.0)
+            f = fg[:, gl]
+            stopped = f < 1.0
+            at = collision._stopped_at(old[stop], new[stop], f, stopped)
+            rows = np.flatnonzero(np.any(stopped & (f > 0.0), axis=1))
+            if project_fn is not None and len(rows):
+                interp = at[rows]
+                proj = np.asarray(project_fn(interp).pos, dtype=np.float64)
+                take = stopped[rows] & (f[rows] > 0.0)
+                sub = np.where(take[..., None], proj, interp)
+                at[rows] = sub
+                moved = np.any(take & np.any(sub != interp, axis=-1), axis=1)
+                general[stop[rows[moved]]] = True  # a projected path is swept again: the row's world
+            keep = ~general[stop]
+            stop, at, f = stop[keep], at[keep], f[keep]
+            pos[stop], fraction[stop] = at, f
+            if solid:
+                meet[stop] = contacts_mod.rows_that_may_meet(old[stop], new[stop], at, self.robot_radius, self.skin)
+        hit = (alpha < 1.0) & ~general[:, None]
+        # rule 3: robots are solid to each other, all the rows where two may meet in one pass
+        if project_fn is not None and not free_mask.all():
+            general |= meet  # a constrained group re-projects in the contact loop: the row's world
+        rows = np.flatnonzero(meet & ~general)
+        if len(rows):
+            paths = contacts_mod.Paths.stopped_at(old[rows], pos[rows], fraction[rows])
+            met = np.zeros((len(rows), n), dtype=np.int64)
+            slide_part = np.full((len(rows), n), -1, dtype=np.int64)
+            end = np.empty((len(rows), n, 2))
+            _jit.pick(_stacked.rows_solid_pass_kernel, len(rows))(
+                st.pint, st.pflt, st.geo, st.pmov, st.offset, st.count, rows.astype(np.int64),
+                _kernels.NO_DISP, paths.o, paths.e1, paths.s1, paths.v2, paths.tau, paths.slid,
+                self.robot_radius, gl.astype(np.int64), ng, free_mask, self.skin, collision._ZONE,
+                mode == "slide", self._rows[0].max_contact_rounds, slide_part, met, end,
+            )  # fmt: skip
+            f_obstacles = fraction[rows]
+            tau = paths.tau
+            pos[rows], fraction[rows], contacts[rows] = end, tau, met
+            # a robot stopped by another before it reached the obstacle its sweep found did not hit it
+            h = hit[rows] & ~((tau < f_obstacles) & (alpha[rows] > tau + 1e-12))
+            slid_hit = slide_part >= 0
+            hit[rows] = h | slid_hit
+            part[rows] = np.where(slid_hit, slide_part, part[rows])
+        hb, hi = np.nonzero(hit)
+        collided[hb, hi] = True
+        obstacle[hb, hi] = st.obstacle[st.offset[hb] + part[hb, hi]]
+        for b in np.flatnonzero(general):
+            r = self._rows[b].resolve(
+                old[b : b + 1], new[b : b + 1], self._t(t_old, b), self._t(t_new, b), groups, project_fn,
+                backend=backend, free=free, robot_contact=robot_contact, check=False,
+            )  # fmt: skip
             pos[b], collided[b], fraction[b], obstacle[b] = r.pos[0], r.collided[0], r.fraction[0], r.obstacle[0]
             pushed[b], crushed[b] = r.pushed[0], r.crushed[0]
             if r.contacts is not None:
                 contacts[b] = r.contacts[0]
         return Resolution(pos, collided, fraction, obstacle, pushed, crushed, contacts)
+
+
+def warmup(rows: Sequence[int] | None = None) -> None:
+    """Compile (or load from numba's cache) the stacked-row kernels for batches of ``rows`` rows
+    (default: one and ``PARALLEL_MIN_ROWS``, the serial and parallel builds): every query, a
+    head-on pair of robots (rule 3 in one launch) and a robot stopped by a wall, so that no
+    rollout of a procedural scenario pauses to compile them."""
+    from formation_env.world.shapes import SegmentObstacle
+
+    if not _jit.enabled():
+        return
+    wall = (SegmentObstacle([0.0, -0.2], [4.0, -0.2], thickness=0.0),)
+    for b in rows if rows is not None else (1, _jit.PARALLEL_MIN_ROWS):
+        worlds = RowWorlds(wall, np.full(3, 0.1), b)
+        old = np.tile([[0.0, 0.0], [1.0, 0.05], [3.0, 1.0]], (b, 1, 1))
+        new = np.tile([[3.0, 0.1], [1.0, 0.05], [2.0, -1.0]], (b, 1, 1))
+        worlds.resolve(old, new, 0.0, 0.0, [0, 1, 2], check=False)
+        worlds.geometry(old, 0.0, 1.0, check=False)
+        worlds.clearance(old, 0.0, check=False)
+        worlds.lidar(old, np.zeros((b, 3)), 0.0, 4, 2.0)

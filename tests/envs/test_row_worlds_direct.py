@@ -43,7 +43,7 @@ CASES = [{"control.mode": "velocity"}, {"control.mode": "velocity", "observation
 
 @pytest.mark.parametrize("overrides", CASES, ids=["velocity", "velocity+robots"])
 def test_direct_rollouts_equal_the_rows_worlds(monkeypatch, overrides):
-    from formation_env.world import World, collision
+    from formation_env.world import World, _stacked, collision
 
     handed, met = [], []
 
@@ -54,9 +54,17 @@ def test_direct_rollouts_equal_the_rows_worlds(monkeypatch, overrides):
 
         return run
 
+    def rows_counted(pair):
+        def run(*a, **k):
+            met.extend(a[6].tolist())  # the batch rows the pass takes
+            return pair[0](*a, **k)
+
+        return (run, run)
+
     with monkeypatch.context() as m:
         m.setattr(World, "resolve", counted(World.resolve, handed))
         m.setattr(collision, "_robots_only", counted(collision._robots_only, met))
+        m.setattr(_stacked, "rows_solid_pass_kernel", rows_counted(_stacked.rows_solid_pass_kernel))
         fast = _rollout(120, 6, 11, overrides)
     with monkeypatch.context() as m:
         _generic(m)
@@ -66,8 +74,9 @@ def test_direct_rollouts_equal_the_rows_worlds(monkeypatch, overrides):
         np.testing.assert_array_equal(a, c)
     hits = sum(int(np.sum(x)) for x in fast[5::5])
     assert hits > 0, "no collision in the rollout: resolve's fallback path went untested"
-    # most rows take the quick kernel; rows where robots may meet go on to rule 3 alone (rows
-    # where someone stopped, to World.resolve: test_each_query_equals_the_rows_worlds)
+    # most rows take the quick kernel; rows where robots may meet go on to rule 3 alone, all in
+    # one launch of the solid pass (rows where someone stopped, to World.resolve:
+    # test_each_query_equals_the_rows_worlds)
     assert 0 < len(met) < 120 * 6 / 2, len(met)
     assert len(handed) <= len(met), (len(handed), len(met))
 
@@ -130,3 +139,49 @@ def test_direct_lidar_names_bad_input():
         venv.core.world.lidar(law.pos, law.heading, law.t, 0, 5.0)
     with pytest.raises(formation_env.errors.FormationError, match="heading"):
         venv.core.world.lidar(law.pos, law.heading[:, :1], law.t, 4, 5.0)
+
+
+def test_a_row_that_outgrows_the_stack_is_restacked(monkeypatch):
+    """set_row with more parts, more polygon vertices and more elements than any row had
+    restacks every row; each query then still gives the rows' World answers, and a row given
+    back a small layout leaves no trace of the big one."""
+    from formation_env.world import CircleObstacle, PolygonObstacle
+
+    venv = formation_env.make_vec_env("procedural_traps", 4, seed=2)
+    venv.reset()
+    world = venv.core.world
+    law = venv.core_state.law
+    pos, heading, t = law.pos, law.heading, law.t
+    world.clearance(pos, t, check=False)  # builds the stack
+    stack = world._stack
+    stride, vertices = stack.stride, stack.vertices
+    base = venv.core.procedural.base
+    near = pos[2].mean(axis=0)
+    octagon = near + 0.9 * np.stack([np.cos(np.arange(8) * np.pi / 4), np.sin(np.arange(8) * np.pi / 4)], 1)
+    big = tuple(base) + tuple(
+        CircleObstacle(near + [1.0 + 0.4 * k, 0.2 * k], 0.1) for k in range(stride)
+    ) + (PolygonObstacle(octagon + [0.0, 1.5]),)
+    small = world.row(1).obstacles
+    rng = np.random.default_rng(0)
+    for b, specs in ((2, big), (2, small), (0, big)):
+        world.set_row(b, specs)
+        new = pos + rng.normal(scale=1.5, size=pos.shape)
+        calls = {
+            "geometry": partial(world.geometry, pos, t, 1.5, check=False),
+            "clearance": partial(world.clearance, pos, t, check=False),
+            "lidar": partial(world.lidar, pos, heading, t, 16, 5.0),
+            "resolve": partial(world.resolve, pos, new, t, t, venv.core.model.groups, None, check=False),
+        }
+        for name, call in calls.items():
+            got = call()
+            with monkeypatch.context() as m:
+                _generic(m)
+                want = call()
+            if isinstance(got, np.ndarray):
+                np.testing.assert_array_equal(got, want, err_msg=name)
+                continue
+            for f in ("distance", "normal", "rho", "mask", "pos", "collided", "fraction", "obstacle", "contacts"):
+                if hasattr(want, f):
+                    np.testing.assert_array_equal(getattr(got, f), getattr(want, f), err_msg=f"{name}.{f}")
+    assert world._stack is stack and stack.stride > stride and stack.vertices > vertices
+    assert stack.count[2] == world.row(2).num_parts < stack.count[0]
