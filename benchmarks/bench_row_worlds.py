@@ -1,15 +1,19 @@
-"""Procedural layouts batched: RowWorlds' direct per-row kernel launches against the rows' own
-``World`` calls, in the same process.
+"""Procedural layouts batched: RowWorlds' stacked launches against the rows' own ``World`` calls,
+in the same process, and what a reset costs.
 
     python benchmarks/bench_row_worlds.py [--batch 16 1024] [--repeats 5] [--quick]
 
 ``procedural_traps`` gives every batch row its own layout, which ``envs/row_worlds.py`` answers
 with one single-row ``World`` per row. Its ``geometry``, ``clearance``, ``lidar`` and
-``resolve`` launch each row's serial kernel directly (the same values: tested in
-``tests/envs/test_row_worlds_direct.py``); the baseline is the same env with that switched off
-(every query through the row's ``World`` method, as before). Both run on one VecEnv, taking
-turns every few steps with random actions, so the machine's load hits both alike; the table
-prints medians of the repeats and their ratio.
+``resolve`` run as one launch each over the rows' stacked part tables (``world/_stacked.py``;
+the same values: tested in ``tests/envs/test_row_worlds_direct.py``); the baseline is the same
+env with that switched off (every query through the row's ``World`` method, as before). Both run
+on one VecEnv, taking turns every few steps with random actions, so the machine's load hits both
+alike; the table prints medians of the repeats and their ratio.
+
+The last column is the median time of ``reset()`` divided by B: what each row's new episode
+costs (a new layout drawn, its ``World`` built, its start sampled). Episodes end after
+``episode.max_cycles`` steps, so at steady state a step pays for B / max_cycles row resets.
 """
 
 from __future__ import annotations
@@ -50,6 +54,18 @@ def measure(batch: int, repeats: int, steps: int) -> tuple[float, float]:
     return float(np.median(rates["direct"])), float(np.median(rates["rows"]))
 
 
+def reset_ms(batch: int, repeats: int) -> float:
+    """Median ms of one VecEnv ``reset()`` per row."""
+    venv = formation_env.make_vec_env("procedural_traps", batch, seed=0)
+    venv.reset()
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        venv.reset()
+        times.append(time.perf_counter() - t0)
+    return 1e3 * float(np.median(times)) / batch
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--batch", type=int, nargs="+", default=[1, 16, 256, 1024])
@@ -58,14 +74,14 @@ def main() -> None:
     args = ap.parse_args()
     batches = [1, 4] if args.quick else args.batch
     repeats = 1 if args.quick else args.repeats
-    print("## procedural_traps, make_vec_env: RowWorlds' direct kernel launches vs the rows' World calls\n")
+    print("## procedural_traps, make_vec_env: RowWorlds' stacked launches vs the rows' World calls\n")
     print(f"- {machine_line()}; medians of {repeats} interleaved repeats\n")
     rows = []
     for b in batches:
-        steps = 2 if args.quick else max(3, 2000 // b)
+        steps = 2 if args.quick else max(20, 2000 // b)
         fast, slow = measure(b, repeats, steps)
-        rows.append([b, f"{fast:,.0f}", f"{slow:,.0f}", f"{fast / slow:.2f}"])
-    print_table(["B", "direct env-steps/s", "row World calls env-steps/s", "ratio"], rows)
+        rows.append([b, f"{fast:,.0f}", f"{slow:,.0f}", f"{fast / slow:.2f}", f"{reset_ms(b, repeats):.2f}"])
+    print_table(["B", "stacked env-steps/s", "row World calls env-steps/s", "ratio", "reset ms / row"], rows)
 
 
 if __name__ == "__main__":

@@ -150,7 +150,7 @@ class PartTable:
                 lo, hi = (y0, y1) if ax == 0 else (x0, x1)
                 exact &= bool(
                     kinds[int(p)] == CAPSULE
-                    and np.allclose(v[:, ax] - side * r, face, rtol=0.0, atol=1e-12)
+                    and bool(np.all(np.abs(v[:, ax] - side * r - face) <= 1e-12))
                     and span.min() <= lo
                     and span.max() >= hi
                 )
@@ -160,10 +160,13 @@ class PartTable:
         radius = np.asarray(radii, dtype=np.float64).reshape(-1)
         center = np.zeros((len(kinds), 2))
         bound = np.zeros(len(kinds))
-        for p, v in enumerate(vertices):
-            c = v.mean(axis=0)
-            center[p] = c
-            bound[p] = float(np.max(np.linalg.norm(v - c, axis=1))) + radius[p]
+        counts = np.array([v.shape[0] for v in vertices], dtype=np.intp)
+        for c in np.unique(counts):  # parts with c vertices at once (a layout has a few counts)
+            ids = np.flatnonzero(counts == c)
+            v = np.stack([vertices[p] for p in ids])  # (m, c, 2)
+            mid = v.mean(axis=1)
+            center[ids] = mid
+            bound[ids] = np.max(np.linalg.norm(v - mid[:, None, :], axis=2), axis=1) + radius[ids]
         circ = np.flatnonzero(kind == CIRCLE)
         cap = np.flatnonzero(kind == CAPSULE)
         poly = np.flatnonzero(kind == POLY)

@@ -242,3 +242,21 @@ def test_waypoint_path_and_velocity_motion() -> None:
     )
     np.testing.assert_allclose(disp[:, 1], [[0, 0], [0, 0], [0, 1], [0, 1], [0, 1]], atol=1e-12)
     np.testing.assert_allclose(disp[:, 2], t[:, None] * np.array([1.0, -2.0]))
+
+
+def test_part_table_bounding_circles_are_each_parts_own():
+    """PartTable.build computes the centres and bounding radii of parts with the same vertex
+    count together; each equals its part's own mean vertex and farthest vertex + rounding."""
+    from formation_env.world import fast
+
+    rng = np.random.default_rng(0)
+    for _ in range(100):
+        k = int(rng.integers(1, 12))
+        verts = [rng.normal(size=(int(rng.choice([1, 2, 3, 4, 5, 8, 12])), 2)) * 10 for _ in range(k)]
+        kinds = [fast.CIRCLE if len(v) == 1 else fast.CAPSULE if len(v) == 2 else fast.POLY for v in verts]
+        radii = list(rng.uniform(0.0, 1.0, k))
+        table = fast.PartTable.build(kinds, verts, radii, list(range(k)))
+        for p, v in enumerate(verts):
+            c = v.mean(axis=0)
+            np.testing.assert_array_equal(table.center[p], c)
+            assert table.bound[p] == float(np.max(np.linalg.norm(v - c, axis=1))) + radii[p]
