@@ -144,7 +144,8 @@ def test_direct_lidar_names_bad_input():
 def test_a_row_that_outgrows_the_stack_is_restacked(monkeypatch):
     """set_row with more parts, more polygon vertices and more elements than any row had
     restacks every row; each query then still gives the rows' World answers, and a row given
-    back a small layout leaves no trace of the big one."""
+    back a small layout leaves no trace of the big one; a row without obstacles is answered as
+    its World answers it."""
     from formation_env.world import CircleObstacle, PolygonObstacle
 
     venv = formation_env.make_vec_env("procedural_traps", 4, seed=2)
@@ -163,7 +164,7 @@ def test_a_row_that_outgrows_the_stack_is_restacked(monkeypatch):
     ) + (PolygonObstacle(octagon + [0.0, 1.5]),)
     small = world.row(1).obstacles
     rng = np.random.default_rng(0)
-    for b, specs in ((2, big), (2, small), (0, big)):
+    for b, specs in ((2, big), (2, small), (0, big), (3, ())):  # (3: no obstacle at all)
         world.set_row(b, specs)
         new = pos + rng.normal(scale=1.5, size=pos.shape)
         calls = {
@@ -184,4 +185,4 @@ def test_a_row_that_outgrows_the_stack_is_restacked(monkeypatch):
                 if hasattr(want, f):
                     np.testing.assert_array_equal(getattr(got, f), getattr(want, f), err_msg=f"{name}.{f}")
     assert world._stack is stack and stack.stride > stride and stack.vertices > vertices
-    assert stack.count[2] == world.row(2).num_parts < stack.count[0]
+    assert stack.count[2] == world.row(2).num_parts < stack.count[0] and stack.count[3] == 0
