@@ -45,7 +45,7 @@ RAYS = CAT_STATIC | CAT_MOVING | CAT_CAP | _CAT_MOVING_CAP
 OBSTACLE_RAYS = pymunk.ShapeFilter(mask=RAYS)
 
 
-def _make_shape(el: Element, k: int, body: pymunk.Body) -> pymunk.Shape:
+def _make_shape(el: Element, k: int, body: pymunk.Body | None) -> pymunk.Shape:
     part = el.parts[k]
     try:
         if part.kind == "circle":
@@ -156,21 +156,7 @@ class RowSpaces:
         self, part_obstacle: np.ndarray, arenas: Sequence[tuple[int, ArenaWalls]]
     ) -> PartTable:
         """The fast path's tables, read back from row 0's pymunk shapes themselves (rest pose)."""
-        kinds, verts, radii = [], [], []
-        for shape in self.part_shapes[0]:
-            if isinstance(shape, pymunk.Circle):
-                kinds.append(CIRCLE)
-                verts.append(np.array([tuple(shape.offset)], dtype=np.float64))
-            elif isinstance(shape, pymunk.Segment):
-                kinds.append(CAPSULE)
-                verts.append(np.array([tuple(shape.a), tuple(shape.b)], dtype=np.float64))
-            else:
-                kinds.append(POLY)
-                verts.append(np.array([tuple(v) for v in shape.get_vertices()], dtype=np.float64))
-            radii.append(float(shape.radius))
-        # arena walls (left, right, bottom, top parts of one obstacle) get the box shortcut
-        boxes = tuple((arena.bounds, np.flatnonzero(part_obstacle == i)) for i, arena in arenas)
-        return PartTable.build(kinds, verts, radii, list(self.part_element), boxes)
+        return _table_of(self.part_shapes[0], self.part_element, part_obstacle, arenas)
 
     def place(self, b: int, disp: np.ndarray | None) -> None:
         """Move row ``b``'s kinematic obstacle bodies to ``disp`` (B, P, 2) and refresh pymunk's caches."""
@@ -205,3 +191,45 @@ class RowSpaces:
         for i, body in enumerate(self.robot_bodies[b]):
             body.position = (float(pos[b, i, 0]), float(pos[b, i, 1]))
             space.reindex_shapes_for_body(body)
+
+
+def _table_of(shapes, part_element, part_obstacle, arenas) -> PartTable:
+    """:class:`PartTable` read back from the convex parts' pymunk shapes (rest pose)."""
+    kinds, verts, radii = [], [], []
+    for shape in shapes:
+        if isinstance(shape, pymunk.Circle):
+            kinds.append(CIRCLE)
+            verts.append(np.array([tuple(shape.offset)], dtype=np.float64))
+        elif isinstance(shape, pymunk.Segment):
+            kinds.append(CAPSULE)
+            verts.append(np.array([tuple(shape.a), tuple(shape.b)], dtype=np.float64))
+        else:
+            kinds.append(POLY)
+            verts.append(np.array([tuple(v) for v in shape.get_vertices()], dtype=np.float64))
+        radii.append(float(shape.radius))
+    # arena walls (left, right, bottom, top parts of one obstacle) get the box shortcut
+    boxes = tuple((arena.bounds, np.flatnonzero(part_obstacle == i)) for i, arena in arenas)
+    return PartTable.build(kinds, verts, radii, list(part_element), boxes)
+
+
+def part_layout(elements: Sequence[Element]) -> tuple[np.ndarray, np.ndarray]:
+    """(P,) the element of each convex part and (P,) its element's index among the moving ones
+    (−1 if static), in the part order of :class:`RowSpaces`."""
+    movers = [e for e, el in enumerate(elements) if el.motion.moving]
+    mover_of_element = {int(e): k for k, e in enumerate(movers)}
+    part_element = [e for e, el in enumerate(elements) for _ in el.parts]
+    return (
+        np.asarray(part_element, dtype=np.intp),
+        np.array([mover_of_element.get(int(e), -1) for e in part_element], dtype=np.intp),
+    )
+
+
+def part_table(
+    elements: Sequence[Element], part_obstacle: np.ndarray, arenas: Sequence[tuple[int, ArenaWalls]]
+) -> PartTable:
+    """The table :meth:`RowSpaces.table` reads back, without building a ``Space``: each convex
+    part as a body-less pymunk shape (pymunk's checks and its convex hull of a polygon, in its
+    vertex order), read back the same way. For worlds whose pymunk spaces may never be queried
+    (the fast backend), which then build them only on first use."""
+    shapes = [_make_shape(el, k, None) for el in elements for k in range(len(el.parts))]
+    return _table_of(shapes, part_layout(elements)[0], part_obstacle, arenas)

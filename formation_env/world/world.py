@@ -40,7 +40,14 @@ from formation_env.world.collision import Resolution
 from formation_env.world.fast import PartTable
 from formation_env.world.motion import ObstacleMotion
 from formation_env.world.shapes import ArenaWalls, Element, ObstacleSpec, obstacle_from_dict
-from formation_env.world.spaces import CAT_MOVING, CAT_ROBOT, CAT_STATIC, RowSpaces
+from formation_env.world.spaces import (
+    CAT_MOVING,
+    CAT_ROBOT,
+    CAT_STATIC,
+    RowSpaces,
+    part_layout,
+    part_table,
+)
 
 __all__ = ["CAT_MOVING", "CAT_ROBOT", "CAT_STATIC", "CONTACT_MODES", "Resolution", "World"]
 
@@ -128,15 +135,15 @@ class World:
             e for i, s in enumerate(specs) for e in s.elements(i)
         )
         self._arenas = [(i, s) for i, s in enumerate(specs) if isinstance(s, ArenaWalls)]
-        self._pymunk = RowSpaces(self.elements, radius, self.num_envs)
-        pm = self._pymunk
-        self._part_element = pm.part_element
-        self._part_mover = pm.part_mover
+        # the pymunk spaces are built on first use (:attr:`_pymunk`): the fast backend never
+        # queries them, and a procedural layout's row world is built at every reset of its row
+        self._spaces: RowSpaces | None = None
+        self._part_element, self._part_mover = part_layout(self.elements)
         self._part_moves = self._part_mover >= 0
         self._part_obstacle = np.array(
             [self.elements[e].index for e in self._part_element], dtype=np.intp
         )
-        self.table: PartTable = pm.table(self._part_obstacle, self._arenas)
+        self.table: PartTable = part_table(self.elements, self._part_obstacle, self._arenas)
         # element → its parts, padded with -1 (an element may have several convex parts)
         counts = np.bincount(self._part_element, minlength=self.num_elements)
         self._single_part = bool(np.all(counts == 1))
@@ -148,6 +155,14 @@ class World:
             self._element_parts[e, : len(ids)] = ids
         self._motion = ObstacleMotion(self.elements, self._element_parts, self.num_parts)
         self._movers = self._motion.movers
+
+    @property
+    def _pymunk(self) -> RowSpaces:
+        """The rows' pymunk spaces (:class:`~formation_env.world.spaces.RowSpaces`), built at the
+        first call; their shapes give :attr:`table` bit for bit (``tests/world/test_world_distance.py``)."""
+        if self._spaces is None:
+            self._spaces = RowSpaces(self.elements, self.robot_radius, self.num_envs)
+        return self._spaces
 
     @staticmethod
     def _backend(backend: str | None) -> str:

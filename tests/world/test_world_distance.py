@@ -260,3 +260,35 @@ def test_part_table_bounding_circles_are_each_parts_own():
             c = v.mean(axis=0)
             np.testing.assert_array_equal(table.center[p], c)
             assert table.bound[p] == float(np.max(np.linalg.norm(v - c, axis=1))) + radii[p]
+
+
+def _tables_equal(a, b) -> None:
+    for f in ("kind", "radius", "element", "center", "bound", "circ", "circ_c", "cap", "cap_a", "cap_b",
+              "cap_n", "poly", "poly_v", "poly_e", "poly_inv", "poly_n", "slot"):  # fmt: skip
+        np.testing.assert_array_equal(getattr(a, f), getattr(b, f), err_msg=f)
+    assert len(a.boxes) == len(b.boxes)
+    for (ba, ia), (bb, ib) in zip(a.boxes, b.boxes):
+        np.testing.assert_array_equal(ba, bb)
+        np.testing.assert_array_equal(ia, ib)
+
+
+def test_the_table_without_a_space_is_the_one_pymunk_reads_back():
+    """World builds its part table from body-less pymunk shapes and its pymunk spaces only on
+    first use; the table equals the one read back from the spaces' shapes, for every shape kind,
+    every shipped scenario's obstacles and procedural layouts, and the spaces are built lazily."""
+    import formation_env
+    from formation_env.scenario import obstacle_specs
+
+    worlds = [World(list(every_kind().values()), [0.1, 0.2], 2)]
+    for name in formation_env.list_scenarios():
+        worlds.append(World(obstacle_specs(formation_env.load_config(name)), [0.1], 1))
+    venv = formation_env.make_vec_env("procedural_traps", 6, seed=3)
+    venv.reset()
+    worlds += [venv.core.world.row(b) for b in range(6)]
+    for w in worlds:
+        assert w._spaces is None  # nothing asked pymunk yet
+        table = w.table
+        _tables_equal(table, w._pymunk.table(w._part_obstacle, w._arenas))
+        np.testing.assert_array_equal(w._part_element, w._pymunk.part_element)
+        np.testing.assert_array_equal(w._part_mover, w._pymunk.part_mover)
+        assert w._spaces is not None and w.table is table
