@@ -321,13 +321,14 @@ class RowWorlds:
 
     def _resolve_direct(self, old_pos, new_pos, t_old, t_new, groups, project_fn, backend, free, robot_contact):
         """:meth:`resolve` of all rows at once, as each row's ``collision.resolve`` computes it
-        on the fast backend: rule 1 (and whether two robots may meet where nobody stopped) in one
-        launch of the quick kernel over the stacked tables; rule 2 for the rows where someone
-        stopped (their groups at their fraction, projected); rule 3 in one launch of the solid
-        pass over the rows where two robots may meet. A row goes through its own
-        ``World.resolve`` instead when it has no obstacle, someone starts inside one (rule 4),
-        the projection moves a stopped robot (a re-sweep against the row's obstacles) or a
-        constrained group may meet another robot (re-projection in the contact loop)."""
+        on the fast backend: rule 1 in one launch over the stacked tables, and whether two
+        robots may meet (``contacts.rows_that_may_meet``, the quick kernel's count) for all rows;
+        rule 2 for the rows where someone stopped (their groups at their fraction, projected);
+        rule 3 in one launch of the solid pass over the rows where two robots may meet. A row
+        goes through its own ``World.resolve`` instead when it has no obstacle, someone starts
+        inside one (rule 4), the projection moves a stopped robot (a re-sweep against the row's
+        obstacles) or a constrained group may meet another robot (re-projection in the contact
+        loop)."""
         b_, n = self.num_envs, self.num_robots
         old = np.ascontiguousarray(old_pos, dtype=np.float64)
         new = np.ascontiguousarray(new_pos, dtype=np.float64)
@@ -337,16 +338,15 @@ class RowWorlds:
         free_mask = collision._free_mask(free, gl, n, project_fn)
         solid = mode != "off" and n > 1
         st = self._stacked()
-        counts = np.zeros(b_, dtype=np.int64)
         c0, radius, alpha = np.empty((3, b_, n))
         part = np.zeros((b_, n), dtype=np.int64)
         quick = np.zeros(b_, dtype=bool)
         general = np.ones(b_, dtype=bool)
         if collision._QUICK:
             _jit.pick(_stacked.rows_quick_kernel, b_)(
-                st.pint, st.pflt, st.geo, st.pmov, st.offset, st.count, old, new, self.robot_radius,
-                self.skin, collision._ZONE, solid, _kernels.NO_DISP, collision._NO_CLEARANCE,
-                counts, c0, radius, alpha, part, quick,
+                st.pint, st.pflt, st.geo, st.pmov, st.offset, st.count, st.stride, old, new,
+                self.robot_radius, self.skin, collision._ZONE, _kernels.NO_DISP, c0, radius, alpha,
+                part, quick,
             )  # fmt: skip
             general = st.count == 0
             general[~general] = c0[~general].min(axis=1) < 0.0  # rule 4 frees robots started inside
@@ -357,7 +357,9 @@ class RowWorlds:
         pushed = np.zeros((b_, n), dtype=bool)
         crushed = np.zeros((b_, n), dtype=bool)
         contacts = np.zeros((b_, n), dtype=np.int64)
-        meet = quick & (counts > 0) if solid else np.zeros(b_, dtype=bool)
+        meet = np.zeros(b_, dtype=bool)
+        if solid and quick.any():  # where nobody stopped, two robots may meet on their paths to new
+            meet = quick & contacts_mod.rows_that_may_meet(old, new, new, self.robot_radius, self.skin)
         # rule 2: the groups of the rows where someone stopped stop together
         stop = np.flatnonzero(~general & ~quick)
         if len(stop):
@@ -419,7 +421,7 @@ class RowWorlds:
 
 
 def warmup(rows: Sequence[int] | None = None) -> None:
-    """Compile (or load from numba's cache) the stacked-row kernels for batches of ``rows`` rows
+    """Compile (or load from the disk cache) the stacked-row kernels for batches of ``rows`` rows
     (default: one and ``PARALLEL_MIN_ROWS``, the serial and parallel builds): every query, a
     head-on pair of robots (rule 3 in one launch) and a robot stopped by a wall, so that no
     rollout of a procedural scenario pauses to compile them."""

@@ -371,10 +371,52 @@ def _contacts(pos, radius, out):
 contacts_kernel = kernel(_contacts)
 
 
+@inline
+def _geometry_point(pint, pflt, geo, eparts, pos, disp, moving, b, i, ri, influence, sd, sg, sr, se):
+    """The distance field's entries of robot i of row b (``World.geometry``): for every element
+    within ``influence`` of its surface, in element order, the nearest part's distance, normal,
+    ρ and the element into slots 0, 1, … of ``sd``, ``sg``, ``sr``, ``se`` [b, i]; returns the count."""
+    ne, mp = eparts.shape[0], eparts.shape[1]
+    px = pos[b, i, 0]
+    py = pos[b, i, 1]
+    cut = influence + ri
+    c = 0
+    for e in range(ne):
+        best = INF
+        pb = -1
+        for j in range(mp):
+            p = eparts[e, j]
+            if p < 0:
+                break
+            x = px
+            y = py
+            if moving:
+                x = px - disp[b, p, 0]
+                y = py - disp[b, p, 1]
+            d = _distance(pint, pflt, geo, p, x, y, cut)
+            if pb < 0 or d < best:
+                best = d
+                pb = p
+        if pb >= 0 and best - ri < influence:
+            x = px
+            y = py
+            if moving:
+                x = px - disp[b, pb, 0]
+                y = py - disp[b, pb, 1]
+            _, gx, gy, rho = _query(pint, pflt, geo, pb, x, y)
+            sd[b, i, c] = best
+            sg[b, i, c, 0] = gx
+            sg[b, i, c, 1] = gy
+            sr[b, i, c] = rho
+            se[b, i, c] = e
+            c += 1
+    return c
+
+
 def _geometry(pint, pflt, geo, eparts, pos, disp, moving, radius, influence):
     """``World.geometry`` (fast) end to end: returns distance, normal, ρ, mask (B, N, K[, 2]) and
     the element of each entry (B, N, K) (−1 on padding)."""
-    nb, n, ne, mp = pos.shape[0], pos.shape[1], eparts.shape[0], eparts.shape[1]
+    nb, n, ne = pos.shape[0], pos.shape[1], eparts.shape[0]
     sd = np.empty((nb, n, ne))
     sg = np.empty((nb, n, ne, 2))
     sr = np.empty((nb, n, ne))
@@ -382,41 +424,9 @@ def _geometry(pint, pflt, geo, eparts, pos, disp, moving, radius, influence):
     count = np.zeros((nb, n), dtype=np.int64)
     for b in prange(nb):
         for i in range(n):
-            px = pos[b, i, 0]
-            py = pos[b, i, 1]
-            ri = radius[i]
-            cut = influence + ri
-            c = 0
-            for e in range(ne):
-                best = INF
-                pb = -1
-                for j in range(mp):
-                    p = eparts[e, j]
-                    if p < 0:
-                        break
-                    x = px
-                    y = py
-                    if moving:
-                        x = px - disp[b, p, 0]
-                        y = py - disp[b, p, 1]
-                    d = _distance(pint, pflt, geo, p, x, y, cut)
-                    if pb < 0 or d < best:
-                        best = d
-                        pb = p
-                if pb >= 0 and best - ri < influence:
-                    x = px
-                    y = py
-                    if moving:
-                        x = px - disp[b, pb, 0]
-                        y = py - disp[b, pb, 1]
-                    _, gx, gy, rho = _query(pint, pflt, geo, pb, x, y)
-                    sd[b, i, c] = best
-                    sg[b, i, c, 0] = gx
-                    sg[b, i, c, 1] = gy
-                    sr[b, i, c] = rho
-                    se[b, i, c] = e
-                    c += 1
-            count[b, i] = c
+            count[b, i] = _geometry_point(
+                pint, pflt, geo, eparts, pos, disp, moving, b, i, radius[i], influence, sd, sg, sr, se
+            )
     k = 0
     for b in range(nb):
         for i in range(n):
@@ -548,6 +558,54 @@ def _sweep(pint, pflt, geo, pmov, start, end, disp0, disp1, moving, rr, skin, ra
 sweep_kernel = kernel(_sweep)
 
 
+@inline
+def _resolve_start_point(
+    pint, pflt, geo, pmov, old, new, disp0, disp1, moving, rr, skin, lim, b, i,
+    c0p, length, c0, radius, alpha, part,
+):  # fmt: skip
+    """:func:`_resolve_start` for robot i of row b (``lim`` = zone·skin)."""
+    ri = rr[i]
+    big = _row_paths(b, i, old, new, disp0, disp1, moving, pmov, length)
+    _row_start(pint, pflt, geo, b, i, old, disp0, moving, ri, ri + big + 3.0 * skin, c0p)
+    dx = new[b, i, 0] - old[b, i, 0]
+    dy = new[b, i, 1] - old[b, i, 1]
+    low = INF
+    inward = False
+    part_in = -1
+    for p in range(pint.shape[0]):
+        c = c0p[b, i, p]
+        if not (c < lim):
+            continue
+        if c < low:
+            low = c
+        x = old[b, i, 0]
+        y = old[b, i, 1]
+        rx = dx
+        ry = dy
+        if moving:
+            x = x - disp0[b, p, 0]
+            y = y - disp0[b, p, 1]
+            rx = dx - (disp1[b, p, 0] - disp0[b, p, 0])
+            ry = dy - (disp1[b, p, 1] - disp0[b, p, 1])
+        _, gx, gy, _ = _query(pint, pflt, geo, p, x, y)
+        if gx * rx + gy * ry < -1e-9 * length[b, i, p]:
+            inward = True
+            part_in = p
+    c0[b, i] = low
+    margin = skin
+    if low < lim:
+        margin = low - max(0.5 * abs(low), 1e-12)
+    rad = max(ri + margin, 0.0)
+    radius[b, i] = rad
+    if inward:
+        alpha[b, i] = 0.0
+        part[b, i] = part_in
+    else:
+        a, q = _row_sweep(pint, pflt, geo, b, i, old, new, disp0, disp1, moving, ri, rad, c0p, length)
+        alpha[b, i] = a
+        part[b, i] = q
+
+
 def _resolve_start(pint, pflt, geo, pmov, old, new, disp0, disp1, moving, rr, skin, zone):
     """Rule 1 of ``World.resolve`` (fast backend): start clearances, contact zone and the sweep.
 
@@ -565,48 +623,10 @@ def _resolve_start(pint, pflt, geo, pmov, old, new, disp0, disp1, moving, rr, sk
     lim = zone * skin
     for b in prange(nb):
         for i in range(n):
-            ri = rr[i]
-            big = _row_paths(b, i, old, new, disp0, disp1, moving, pmov, length)
-            _row_start(pint, pflt, geo, b, i, old, disp0, moving, ri, ri + big + 3.0 * skin, c0p)
-            dx = new[b, i, 0] - old[b, i, 0]
-            dy = new[b, i, 1] - old[b, i, 1]
-            low = INF
-            inward = False
-            part_in = -1
-            for p in range(npart):
-                c = c0p[b, i, p]
-                if not (c < lim):
-                    continue
-                if c < low:
-                    low = c
-                x = old[b, i, 0]
-                y = old[b, i, 1]
-                rx = dx
-                ry = dy
-                if moving:
-                    x = x - disp0[b, p, 0]
-                    y = y - disp0[b, p, 1]
-                    rx = dx - (disp1[b, p, 0] - disp0[b, p, 0])
-                    ry = dy - (disp1[b, p, 1] - disp0[b, p, 1])
-                _, gx, gy, _ = _query(pint, pflt, geo, p, x, y)
-                if gx * rx + gy * ry < -1e-9 * length[b, i, p]:
-                    inward = True
-                    part_in = p
-            c0[b, i] = low
-            margin = skin
-            if low < lim:
-                margin = low - max(0.5 * abs(low), 1e-12)
-            rad = max(ri + margin, 0.0)
-            radius[b, i] = rad
-            if inward:
-                alpha[b, i] = 0.0
-                part[b, i] = part_in
-            else:
-                a, q = _row_sweep(
-                    pint, pflt, geo, b, i, old, new, disp0, disp1, moving, ri, rad, c0p, length
-                )
-                alpha[b, i] = a
-                part[b, i] = q
+            _resolve_start_point(
+                pint, pflt, geo, pmov, old, new, disp0, disp1, moving, rr, skin, lim, b, i,
+                c0p, length, c0, radius, alpha, part,
+            )  # fmt: skip
     return c0, radius, alpha, part, c0p, length
 
 
@@ -616,84 +636,91 @@ resolve_start_kernel = kernel(_resolve_start)
 # ----------------------------------------------------------------------------- lidar
 
 
-def _rays(pint, pflt, geo, origin, angle0, step, max_range, disp, moving, out):
-    """``ray_cast``: out (B, N, K) preset to 1; the rays in each near part's angular window are cast."""
-    nb, n, nr, npart = origin.shape[0], origin.shape[1], out.shape[2], pint.shape[0]
+@inline
+def _rays_row(pint, pflt, geo, origin, angle0, step, max_range, disp, moving, out, b, cks, sks):
+    """:func:`_rays` for row b; ``cks``, ``sks`` (K,) the cosines and sines of ``step·k``."""
+    n, nr, npart = origin.shape[1], out.shape[2], pint.shape[0]
     two_pi = 2.0 * np.pi
     inv_range = 1.0 / max_range
+    for i in range(n):
+        ox = origin[b, i, 0]
+        oy = origin[b, i, 1]
+        a0 = angle0[b, i]
+        c0 = np.cos(a0)
+        s0 = np.sin(a0)
+        # arena boxes: from inside, a ray leaves through the box's side
+        for p in range(npart):
+            if pint[p, 2] != 0 or not _in_box(pflt, p, ox, oy):
+                continue
+            x0 = pflt[p, 4]
+            y0 = pflt[p, 5]
+            x1 = pflt[p, 6]
+            y1 = pflt[p, 7]
+            for k in range(nr):
+                ck = cks[k]
+                sk = sks[k]
+                dx = c0 * ck - s0 * sk
+                dy = s0 * ck + c0 * sk
+                tx = ((x1 - ox) if dx >= 0 else (ox - x0)) / abs(dx) if dx != 0.0 else INF
+                ty = ((y1 - oy) if dy >= 0 else (oy - y0)) / abs(dy) if dy != 0.0 else INF
+                v = min(tx, ty) * inv_range
+                if v < out[b, i, k]:
+                    out[b, i, k] = v
+        blind = False
+        for p in range(npart):
+            if pint[p, 3] >= 0 and _in_box(pflt, p, ox, oy):
+                continue
+            rx = ox
+            ry = oy
+            if moving:
+                rx = ox - disp[b, p, 0]
+                ry = oy - disp[b, p, 1]
+            tcx = pflt[p, 1] - rx
+            tcy = pflt[p, 2] - ry
+            dist2 = tcx * tcx + tcy * tcy
+            reach = max_range + pflt[p, 3]
+            if not (dist2 < reach * reach):
+                continue
+            dist = np.sqrt(dist2)
+            enclosed = dist <= pflt[p, 3]
+            if enclosed and _query(pint, pflt, geo, p, rx, ry)[0] <= 0.0:
+                blind = True  # inside (or on) a part: the robot sees nothing but it
+                break
+            if enclosed:
+                half = np.pi
+            else:
+                half = np.arcsin(min(pflt[p, 3] / max(dist, 1e-300), 1.0))
+            rel = np.mod(np.arctan2(tcy, tcx) - a0, two_pi)
+            for w in range(3):
+                shift = (w - 1) * two_pi
+                lo = max(np.ceil((rel + shift - half) / step - 1e-9), 0.0)
+                hi = min(np.floor((rel + shift + half) / step + 1e-9), nr - 1.0)
+                if enclosed:
+                    if w != 1:
+                        continue
+                    lo = 0.0
+                    hi = nr - 1.0
+                for kf in range(int(lo), int(hi) + 1):
+                    ck = cks[kf]
+                    sk = sks[kf]
+                    dx = max_range * (c0 * ck - s0 * sk)
+                    dy = max_range * (s0 * ck + c0 * sk)
+                    s = _first_contact(pint, geo, p, rx, ry, dx, dy, pflt[p, 0])
+                    if s <= 1.0 and s < out[b, i, kf]:
+                        out[b, i, kf] = s
+        if blind:
+            for k in range(nr):
+                out[b, i, k] = 0.0
+
+
+def _rays(pint, pflt, geo, origin, angle0, step, max_range, disp, moving, out):
+    """``ray_cast``: out (B, N, K) preset to 1; the rays in each near part's angular window are cast."""
+    nr = out.shape[2]
     ang = step * np.arange(nr).astype(np.float64)
     cks = np.cos(ang)  # ray k = ray 0 turned by step·k (angle-addition formulas, as in numpy)
     sks = np.sin(ang)
-    for b in prange(nb):
-        for i in range(n):
-            ox = origin[b, i, 0]
-            oy = origin[b, i, 1]
-            a0 = angle0[b, i]
-            c0 = np.cos(a0)
-            s0 = np.sin(a0)
-            # arena boxes: from inside, a ray leaves through the box's side
-            for p in range(npart):
-                if pint[p, 2] != 0 or not _in_box(pflt, p, ox, oy):
-                    continue
-                x0 = pflt[p, 4]
-                y0 = pflt[p, 5]
-                x1 = pflt[p, 6]
-                y1 = pflt[p, 7]
-                for k in range(nr):
-                    ck = cks[k]
-                    sk = sks[k]
-                    dx = c0 * ck - s0 * sk
-                    dy = s0 * ck + c0 * sk
-                    tx = ((x1 - ox) if dx >= 0 else (ox - x0)) / abs(dx) if dx != 0.0 else INF
-                    ty = ((y1 - oy) if dy >= 0 else (oy - y0)) / abs(dy) if dy != 0.0 else INF
-                    v = min(tx, ty) * inv_range
-                    if v < out[b, i, k]:
-                        out[b, i, k] = v
-            blind = False
-            for p in range(npart):
-                if pint[p, 3] >= 0 and _in_box(pflt, p, ox, oy):
-                    continue
-                rx = ox
-                ry = oy
-                if moving:
-                    rx = ox - disp[b, p, 0]
-                    ry = oy - disp[b, p, 1]
-                tcx = pflt[p, 1] - rx
-                tcy = pflt[p, 2] - ry
-                dist2 = tcx * tcx + tcy * tcy
-                reach = max_range + pflt[p, 3]
-                if not (dist2 < reach * reach):
-                    continue
-                dist = np.sqrt(dist2)
-                enclosed = dist <= pflt[p, 3]
-                if enclosed and _query(pint, pflt, geo, p, rx, ry)[0] <= 0.0:
-                    blind = True  # inside (or on) a part: the robot sees nothing but it
-                    break
-                if enclosed:
-                    half = np.pi
-                else:
-                    half = np.arcsin(min(pflt[p, 3] / max(dist, 1e-300), 1.0))
-                rel = np.mod(np.arctan2(tcy, tcx) - a0, two_pi)
-                for w in range(3):
-                    shift = (w - 1) * two_pi
-                    lo = max(np.ceil((rel + shift - half) / step - 1e-9), 0.0)
-                    hi = min(np.floor((rel + shift + half) / step + 1e-9), nr - 1.0)
-                    if enclosed:
-                        if w != 1:
-                            continue
-                        lo = 0.0
-                        hi = nr - 1.0
-                    for kf in range(int(lo), int(hi) + 1):
-                        ck = cks[kf]
-                        sk = sks[kf]
-                        dx = max_range * (c0 * ck - s0 * sk)
-                        dy = max_range * (s0 * ck + c0 * sk)
-                        s = _first_contact(pint, geo, p, rx, ry, dx, dy, pflt[p, 0])
-                        if s <= 1.0 and s < out[b, i, kf]:
-                            out[b, i, kf] = s
-            if blind:
-                for k in range(nr):
-                    out[b, i, k] = 0.0
+    for b in prange(origin.shape[0]):
+        _rays_row(pint, pflt, geo, origin, angle0, step, max_range, disp, moving, out, b, cks, sks)
 
 
 rays_kernel = kernel(_rays)

@@ -25,10 +25,7 @@ from formation_env.world import _contact_kernels, _kernels
 
 __all__ = ["StackedParts"]
 
-_geometry_serial = _kernels.geometry_kernel[0]
 _clearance_serial = _kernels.clearance_kernel[0]
-_rays_serial = _kernels.rays_kernel[0]
-_quick_serial = _contact_kernels.resolve_quick_kernel[0]
 _solid_serial = _contact_kernels.solid_pass_kernel[0]
 
 
@@ -116,40 +113,42 @@ class StackedParts:
 
 
 def _rows_geometry(pint, pflt, geo, off, cnt, eparts, eoff, ecnt, pos, rr, influence, no_disp):
-    """``World.geometry`` of every row on its own tables: distance, normal, ρ, mask
-    (B, N, K[, 2]) with K the largest count over the rows (padding as the row kernel pads)."""
+    """``World.geometry`` of every row on its own tables (``_kernels._geometry_point`` per robot,
+    as the row kernel computes it): distance, normal, ρ, mask (B, N, K[, 2]) with K the largest
+    count over the rows (padding as the row kernel pads)."""
     nb, n = pos.shape[0], pos.shape[1]
     ne = eparts.shape[0] // nb if nb else 0
     sd = np.full((nb, n, ne), np.inf)
     sg = np.zeros((nb, n, ne, 2))
     sr = np.full((nb, n, ne), np.inf)
-    sm = np.zeros((nb, n, ne), dtype=np.bool_)
-    kb = np.zeros(nb, dtype=np.int64)
+    se = np.empty((nb, n, ne), dtype=np.int64)
+    count = np.zeros((nb, n), dtype=np.int64)
     for b in prange(nb):
         p0 = off[b]
         p1 = p0 + cnt[b]
         e0 = eoff[b]
-        d, g, r, m, _ = _geometry_serial(
-            pint[p0:p1], pflt[p0:p1], geo[p0:p1], eparts[e0 : e0 + ecnt[b]], pos[b : b + 1],
-            no_disp, False, rr, influence,
-        )  # fmt: skip
-        k = d.shape[2]
-        kb[b] = k
+        tp = pint[p0:p1]
+        tf = pflt[p0:p1]
+        tg = geo[p0:p1]
+        ep = eparts[e0 : e0 + ecnt[b]]
         for i in range(n):
-            for s in range(k):
-                sd[b, i, s] = d[0, i, s]
-                sg[b, i, s, 0] = g[0, i, s, 0]
-                sg[b, i, s, 1] = g[0, i, s, 1]
-                sr[b, i, s] = r[0, i, s]
-                sm[b, i, s] = m[0, i, s]
+            count[b, i] = _kernels._geometry_point(
+                tp, tf, tg, ep, pos, no_disp, False, b, i, rr[i], influence, sd, sg, sr, se
+            )
     k = 0
     for b in range(nb):
-        k = max(k, kb[b])
+        for i in range(n):
+            k = max(k, count[b, i])
+    mask = np.zeros((nb, n, k), dtype=np.bool_)
+    for b in range(nb):
+        for i in range(n):
+            for s in range(count[b, i]):
+                mask[b, i, s] = True
     return (
         np.ascontiguousarray(sd[:, :, :k]),
         np.ascontiguousarray(sg[:, :, :k]),
         np.ascontiguousarray(sr[:, :, :k]),
-        np.ascontiguousarray(sm[:, :, :k]),
+        mask,
     )
 
 
@@ -170,39 +169,57 @@ rows_clearance_kernel = kernel(_rows_clearance)
 
 
 def _rows_rays(pint, pflt, geo, off, cnt, origin, angle0, step, max_range, no_disp, out):
-    """``ray_cast`` of every row on its own tables, into ``out`` (B, N, K) preset to 1."""
+    """``ray_cast`` of every row on its own tables (``_kernels._rays_row``), into ``out``
+    (B, N, K) preset to 1."""
+    nr = out.shape[2]
+    ang = step * np.arange(nr).astype(np.float64)
+    cks = np.cos(ang)  # as _kernels._rays computes them
+    sks = np.sin(ang)
     for b in prange(origin.shape[0]):
         p0 = off[b]
         p1 = p0 + cnt[b]
         if p1 > p0:
-            _rays_serial(
-                pint[p0:p1], pflt[p0:p1], geo[p0:p1], origin[b : b + 1], angle0[b : b + 1], step,
-                max_range, no_disp, False, out[b : b + 1],
+            _kernels._rays_row(
+                pint[p0:p1], pflt[p0:p1], geo[p0:p1], origin, angle0, step, max_range, no_disp,
+                False, out, b, cks, sks,
             )  # fmt: skip
 
 
 rows_rays_kernel = kernel(_rows_rays)
 
 
-def _rows_quick(
-    pint, pflt, geo, pmov, off, cnt, old, new, rr, skin, zone, solid, no_disp, no_clear,
-    counts, c0, radius, alpha, part, quick,
-):  # fmt: skip
-    """``collision.resolve_row_quick``'s kernel launch for every row on its own tables:
-    ``quick[b]`` whether nobody in row b stopped or starts inside an obstacle (False for a
-    row without parts: the general path takes it), and the launch's outputs into row b of
-    ``counts`` (B,), ``c0``, ``radius``, ``alpha``, ``part`` (B, N)."""
-    for b in prange(old.shape[0]):
+def _rows_quick(pint, pflt, geo, pmov, off, cnt, stride, old, new, rr, skin, zone, no_disp, c0, radius, alpha, part, quick):
+    """Rule 1 of ``World.resolve`` for every row on its own tables (``_kernels._resolve_start_point``
+    per robot, as the row kernel computes it) into ``c0``, ``radius``, ``alpha``, ``part``
+    (B, N), and ``quick[b]``: whether nobody in row b stopped or starts inside an obstacle
+    (``collision.resolve_row_quick``'s test; False for a row without parts, which the general
+    path takes)."""
+    nb, n = old.shape[0], old.shape[1]
+    c0p = np.empty((nb, n, stride))
+    length = np.empty((nb, n, stride))
+    lim = zone * skin
+    for b in prange(nb):
         p0 = off[b]
         p1 = p0 + cnt[b]
         if p1 == p0:
             quick[b] = False
             continue
-        quick[b] = _quick_serial(
-            pint[p0:p1], pflt[p0:p1], geo[p0:p1], pmov[p0:p1], old[b : b + 1], new[b : b + 1],
-            no_disp, no_disp, False, rr, skin, zone, solid, counts[b : b + 1], no_clear,
-            c0[b : b + 1], radius[b : b + 1], alpha[b : b + 1], part[b : b + 1],
-        )  # fmt: skip
+        tp = pint[p0:p1]
+        tf = pflt[p0:p1]
+        tg = geo[p0:p1]
+        tm = pmov[p0:p1]
+        free_run = True
+        for i in range(n):
+            c0[b, i] = np.inf
+            alpha[b, i] = 1.0
+            part[b, i] = -1
+            _kernels._resolve_start_point(
+                tp, tf, tg, tm, old, new, no_disp, no_disp, False, rr, skin, lim, b, i,
+                c0p, length, c0, radius, alpha, part,
+            )  # fmt: skip
+            if alpha[b, i] < 1.0 or c0[b, i] < 0.0:
+                free_run = False
+        quick[b] = free_run
 
 
 rows_quick_kernel = kernel(_rows_quick)
