@@ -192,7 +192,7 @@ def _rows_quick(pint, pflt, geo, pmov, off, cnt, stride, old, new, rr, skin, zon
     """Rule 1 of ``World.resolve`` for every row on its own tables (``_kernels._resolve_start_point``
     per robot, as the row kernel computes it) into ``c0``, ``radius``, ``alpha``, ``part``
     (B, N), and ``quick[b]``: whether nobody in row b stopped or starts inside an obstacle
-    (``collision.resolve_row_quick``'s test; False for a row without parts, which the general
+    (the quick path's test of ``collision.resolve``; False for a row without parts, which the general
     path takes)."""
     nb, n = old.shape[0], old.shape[1]
     c0p = np.empty((nb, n, stride))

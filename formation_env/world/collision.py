@@ -29,7 +29,7 @@ from formation_env.world.spaces import STATIC_SWEEP
 if TYPE_CHECKING:
     from formation_env.world.world import World
 
-__all__ = ["Resolution", "resolve", "resolve_row_quick", "resolve_start", "sweep"]
+__all__ = ["Resolution", "resolve", "resolve_start", "sweep"]
 
 _ZONE = 1.001  # start clearance below _ZONE·skin counts as "in contact" (see resolve)
 
@@ -418,45 +418,6 @@ def resolve(
         collided |= touched
         obstacle[touched] = world._part_obstacle[hits[touched]]
     return Resolution(pos, collided, fraction, obstacle, pushed, crushed, contacts_n)
-
-
-def resolve_row_quick(
-    world: World, old: np.ndarray, new: np.ndarray, gl: np.ndarray, free: np.ndarray, project_fn, mode: str
-) -> Resolution | np.ndarray | None:
-    """:func:`resolve` of a one-row static world on the fast backend as far as its quick path
-    goes: rule 1 by the quick kernel and, where nobody stopped but two robots may meet, rule 3
-    alone — the launches and results of :func:`resolve` for that row. Returns the fractions
-    (1, N) alone where nobody stopped or met (the paths end at ``new``, nobody collided: the
-    rest of the :class:`Resolution` is known), the Resolution after rule 3, or ``None`` where
-    the row needs the general path (someone stopped or started inside an obstacle, or the world
-    has no obstacle). ``old``, ``new`` (1, N, 2) C-contiguous float64; ``gl`` the group labels and
-    ``free`` the sliding mask (:func:`_group_labels`, :func:`_free_mask`); ``mode`` the contact
-    mode. For callers that hold many one-row worlds (``envs.row_worlds.RowWorlds``) and cannot
-    afford :func:`resolve`'s argument checks per row."""
-    if world.num_parts == 0 or not _QUICK:
-        return None
-    n_ = old.shape[1]
-    solid = mode != "off" and n_ > 1
-    counts = np.zeros(1, dtype=np.int64)
-    c0, radius, alpha = np.empty((3, 1, n_))
-    part = np.empty((1, n_), dtype=np.int64)
-    free_run = _contact_kernels.resolve_quick_kernel[0](
-        *_kernels.pack(world.table), world._part_moves, old, new, _kernels.NO_DISP, _kernels.NO_DISP, False,
-        world.robot_radius, world.skin, _ZONE, solid, counts, _NO_CLEARANCE, c0, radius, alpha, part,
-    )  # fmt: skip
-    if not free_run:
-        return None
-    if not (solid and counts[0] > 0):  # nobody stopped or met: the paths end at new
-        return alpha
-    collided = np.zeros((1, n_), dtype=bool)
-    obstacle = np.full((1, n_), -1, dtype=np.intp)
-    pushed = np.zeros((1, n_), dtype=bool)
-    crushed = np.zeros((1, n_), dtype=bool)
-    contacts_n = np.zeros((1, n_), dtype=np.int64)
-    return _robots_only(
-        world, old, new, counts > 0, gl, free, radius, project_fn, "fast", mode == "slide",
-        alpha, collided, obstacle, pushed, crushed, contacts_n,
-    )  # fmt: skip
 
 
 def _robots_only(

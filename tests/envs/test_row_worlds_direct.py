@@ -25,6 +25,23 @@ def _generic(monkeypatch):
     monkeypatch.setattr(RowWorlds, "_direct", lambda self, backend: False)
 
 
+_FIELDS = ("distance", "normal", "rho", "mask", "pos", "collided", "fraction", "obstacle", "pushed", "crushed",
+           "contacts")  # fmt: skip
+
+
+def _assert_as_the_rows_worlds(monkeypatch, name, got, call):
+    """``got`` (``call()`` on the direct path) equals ``call()`` through the rows' World methods."""
+    with monkeypatch.context() as m:
+        _generic(m)
+        want = call()
+    if isinstance(got, np.ndarray):
+        np.testing.assert_array_equal(got, want, err_msg=name)
+        return
+    for f in _FIELDS:
+        if hasattr(want, f):
+            np.testing.assert_array_equal(getattr(got, f), getattr(want, f), err_msg=f"{name}.{f}")
+
+
 def _rollout(steps: int, b: int, seed: int, overrides=None):
     venv = formation_env.make_vec_env("procedural_traps", b, seed=seed, overrides=overrides)
     out = [venv.reset()]
@@ -116,18 +133,9 @@ def test_each_query_equals_the_rows_worlds(monkeypatch):
         for name, call in calls.items():
             before = len(handed)
             got = call()
-            if name == "resolve":
+            if name == "resolve":  # rows the direct path handed to their World.resolve
                 stops.append(len(handed) - before)
-            with monkeypatch.context() as m:
-                _generic(m)
-                want = call()
-            if isinstance(got, np.ndarray):
-                np.testing.assert_array_equal(got, want, err_msg=name)
-                continue
-            for f in ("distance", "normal", "rho", "mask", "pos", "collided", "fraction", "obstacle",
-                      "pushed", "crushed", "contacts"):  # fmt: skip
-                if hasattr(want, f):
-                    np.testing.assert_array_equal(getattr(got, f), getattr(want, f), err_msg=f"{name}.{f}")
+            _assert_as_the_rows_worlds(monkeypatch, name, got, call)
     assert sum(stops) > 0, "no row stopped: the direct resolve's World.resolve fallback went untested"
 
 
@@ -174,15 +182,6 @@ def test_a_row_that_outgrows_the_stack_is_restacked(monkeypatch):
             "resolve": partial(world.resolve, pos, new, t, t, venv.core.model.groups, None, check=False),
         }
         for name, call in calls.items():
-            got = call()
-            with monkeypatch.context() as m:
-                _generic(m)
-                want = call()
-            if isinstance(got, np.ndarray):
-                np.testing.assert_array_equal(got, want, err_msg=name)
-                continue
-            for f in ("distance", "normal", "rho", "mask", "pos", "collided", "fraction", "obstacle", "contacts"):
-                if hasattr(want, f):
-                    np.testing.assert_array_equal(getattr(got, f), getattr(want, f), err_msg=f"{name}.{f}")
+            _assert_as_the_rows_worlds(monkeypatch, name, call(), call)
     assert world._stack is stack and stack.stride > stride and stack.vertices > vertices
     assert stack.count[2] == world.row(2).num_parts < stack.count[0] and stack.count[3] == 0
