@@ -1,7 +1,7 @@
 """Throughput of one law step (DESIGN §4 steps 1–8) beside the irreducible linear algebra, and
 the eigensolver crossover.
 
-    python benchmarks/bench_law.py [--quick] [--only steps eig]
+    python benchmarks/bench_law.py [--quick] [--only steps eig multipliers]
 
 ``steps``: for N robots and B envs it times ``law_step`` on a team with slot goals, a ring
 displacement formation and robot–robot repulsion, with and without rigid bars between
@@ -17,6 +17,12 @@ tred2/tql2 as it was (eigenvectors as columns), the same operations with eigenve
 structured solve that skips the eigenvectors (the eigenvalues alone by the same QL iteration
 after the Householder reduction; and numba's LAPACK ``eigvalsh`` + Cholesky), and a Cholesky
 factorisation alone (the cost of h when neither the spectrum nor the floor is needed).
+
+``multipliers``: ``make_vec_env`` at B = 1024 on the constrained scenarios, stepping with the
+holonomic rows' share of step 5's multipliers deferred (``StepInfo.multipliers`` computes it when
+read, and the env step never reads it) against the same env with the stage computing it, as it
+did before (``step_kernel`` called with ``want_hmult``), in interleaved windows of a few steps,
+the median of each (the machine's stalls fall in a few windows, not in the medians).
 """
 
 from __future__ import annotations
@@ -330,10 +336,57 @@ def _section_eig(quick: bool) -> None:
     )
 
 
+def section_multipliers(quick: bool) -> None:
+    import inspect
+
+    import formation_env
+    from formation_env.law import _constrained
+
+    print("\n### The multipliers deferred: `make_vec_env` B = 1024, env-steps/s\n")
+    real = _constrained.step_kernel
+    at = list(inspect.signature(_constrained._step).parameters).index("want_hmult")
+
+    def asking(fn):
+        def call(*args):
+            args = list(args)
+            args[at] = True
+            return fn(*args)
+
+        return call
+
+    eager = (asking(real[0]), asking(real[1]))
+    windows, steps, batch = (9, 4, 256) if quick else (41, 8, 1024)
+    rows = []
+    for scen in ("paper_circle", "unicycle_line", "towing_chain", "rigid_transport"):
+        venv = formation_env.make_vec_env(scen, batch, seed=0)
+        venv.reset()
+        rng = np.random.default_rng(0)
+        acts = [rng.uniform(-1, 1, (venv.num_envs, venv.action_space.shape[0])).astype(np.float32) for _ in range(8)]
+        for k in range(20):
+            venv.step(acts[k % 8])
+        times = {"computed in the stage": [], "deferred": []}
+        try:
+            for _ in range(windows):
+                for name in times:
+                    _constrained.step_kernel = eager if name == "computed in the stage" else real
+                    t0 = time.perf_counter()
+                    for k in range(steps):
+                        venv.step(acts[k % 8])
+                    times[name].append((time.perf_counter() - t0) / steps)
+        finally:
+            _constrained.step_kernel = real
+        venv.close()
+        e, d = (float(np.median(v)) for v in times.values())
+        rows.append([scen, batch, f"{batch / e / 1e3:.1f}k", f"{batch / d / 1e3:.1f}k", f"{e / d:.2f}"])
+    print_table(["scenario", "B", "computed in the stage", "deferred", "speed-up"], rows, left=1)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--quick", action="store_true", help="fewer repeats and sizes (for a smoke run)")
-    ap.add_argument("--only", nargs="+", choices=("steps", "eig"), default=["steps", "eig"])
+    ap.add_argument(
+        "--only", nargs="+", choices=("steps", "eig", "multipliers"), default=["steps", "eig", "multipliers"]
+    )
     ap.add_argument("--eig-child", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.eig_child:
@@ -344,6 +397,8 @@ def main() -> None:
         section_steps(args.quick)
     if "eig" in args.only:
         section_eig(args.quick)
+    if "multipliers" in args.only:
+        section_multipliers(args.quick)
 
 
 if __name__ == "__main__":

@@ -135,8 +135,9 @@ def _warm(configs: Sequence[Any], batch: int) -> None:
         state = core.initial_state([np.random.default_rng(k) for k in range(batch)])
         acts = np.zeros((batch, core.num_robots, core.action_dim))
         for _ in range(2):
-            state, _ = core.step(state, acts)
+            state, out = core.step(state, acts)
             core.observe(state)
+        _ = out.multipliers  # computed on first read (law.step._hol_multipliers): compile it too
 
 
 def runtime_info() -> dict[str, Any]:

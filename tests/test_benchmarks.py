@@ -114,6 +114,13 @@ def test_bench_row_worlds_quick(no_peers):
     assert "| B " in out and "row World calls" in out
 
 
+def test_bench_law_multipliers_quick(no_peers):
+    out = _run([str(BENCH / "bench_law.py"), "--quick", "--only", "multipliers"], no_peers)
+    assert "| computed in the stage " in out
+    for scen in ("paper_circle", "unicycle_line", "towing_chain", "rigid_transport"):
+        assert f"| {scen} " in out, scen
+
+
 def test_profile_step_quick_has_every_phase(no_peers):
     out = _run([str(BENCH / "profile_step.py"), "--quick", "--scenario", "towing_chain", "--kernels"], no_peers)
     # a hook that no longer finds its function would silently drop a phase: update profile_step.py

@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from formation_env import _jit
+from formation_env._records import Deferred, build_deferred
 from formation_env._records import build as _build
 from formation_env.config import ScenarioConfig
 from formation_env.envs import _kernels as _env_kernels
@@ -75,8 +76,9 @@ class CoreState:
 
 
 @dataclass(frozen=True)
-class StepOutput:
-    """What one batched step returns besides the new state."""
+class StepOutput(Deferred):
+    """What one batched step returns besides the new state (``multipliers`` computed when first
+    read, as the law's :class:`~formation_env.law.StepInfo` does)."""
 
     reward: np.ndarray  # (B, N)
     terminated: np.ndarray  # (B,) bool
@@ -849,9 +851,9 @@ class FormationCore:
             ferr_vec,
             obs_cache,
         )
-        out = _build(
-            StepOutput, reward, terminated, truncated, terms, hol_res, info.velocity_residual, clearance,
-            collisions, info.saturation, ferr, info.multipliers, res.crushed, robot_contacts,
+        out = build_deferred(
+            StepOutput, {"multipliers": lambda: info.multipliers}, reward, terminated, truncated, terms, hol_res,
+            info.velocity_residual, clearance, collisions, info.saturation, ferr, None, res.crushed, robot_contacts,
         )  # fmt: skip
         return new_state, out
 

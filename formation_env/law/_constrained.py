@@ -10,6 +10,8 @@ The numpy code is the definition and stays the reference:
   (v, ω) fixed point, group saturation that keeps descent) and, for an Euler step, the move and
   :func:`formation_env.law.projection.project_positions` (step 8, M-weighted Newton);
 * :func:`reproject_kernel` — RK4's averaged velocity re-projected (``step._reproject``);
+* :func:`hol_multipliers_kernel` — the holonomic rows' share of step 5's multipliers, which
+  ``step_kernel`` leaves to it so that they are computed only when a caller reads them;
 * :func:`project_kernel`, :func:`residual_kernel` — the position projection and max |c(X)| alone.
 
 Rank decisions use singular values, as the reference does (relative tolerances ``rank_tol`` and
@@ -553,12 +555,13 @@ _QR_COND_MAX = 1e6
 
 
 @inline
-def _min_norm_qr(a, k, m, rhs, winv, want_dx, dx, nu, ws):
+def _min_norm_qr(a, k, m, rhs, winv, want_dx, dx, nu, ws, want_nu=True):
     """``_min_norm`` by a Householder QR of Cᵀ = Q R (C = a diag(winv), k ≤ m): y = Q R⁻ᵀ rhs is
     the least-norm solution of C y = rhs and ν = −R⁻¹R⁻ᵀ rhs = −(C Cᵀ)⁻¹ rhs, the SVD's results
     when C has full rank (both backward stable). Returns False, touching neither ``dx`` nor
     ``nu``, when C may be rank deficient or ill conditioned (‖R‖_F‖R⁻¹‖_F ≥ ``_QR_COND_MAX``):
-    the caller then takes the SVD, which drops small singular values."""
+    the caller then takes the SVD, which drops small singular values. ``want_nu`` False leaves
+    ``nu`` unwritten (the position projection discards it)."""
     w, off = _mat(ws, 0, m, k)
     tau, off = _vec(ws, off, k)
     rd, off = _vec(ws, off, k)
@@ -576,11 +579,12 @@ def _min_norm_qr(a, k, m, rhs, winv, want_dx, dx, nu, ws):
         for l in range(i):
             acc -= w[l, i] * sv[l]
         sv[i] = acc / rd[i]
-    for i in range(k):
-        acc = 0.0
-        for l in range(i, k):
-            acc += ri[i, l] * sv[l]
-        nu[i] = -acc
+    if want_nu:
+        for i in range(k):
+            acc = 0.0
+            for l in range(i, k):
+                acc += ri[i, l] * sv[l]
+            nu[i] = -acc
     if want_dx:  # y = Q [s; 0]
         for i in range(m):
             y[i] = sv[i] if i < k else 0.0
@@ -687,7 +691,7 @@ def _cod_multipliers(s2, tau2, ld, perm, k, r, q, x, out, sign):
 
 
 @inline
-def _min_norm_cod(a, k, m, rhs, winv, rcond, want_dx, dx, nu, ws):
+def _min_norm_cod(a, k, m, rhs, winv, rcond, want_dx, dx, nu, ws, want_nu=True):
     """``_min_norm`` by :func:`_cod` where C = a diag(winv) has a clear-cut lower rank r
     (redundant rows, such as the six distances of a rigid square of four robots, rank 5):
     y = C⁺ rhs = Q₁ L⁻¹ Wᵀ rhs and ν = −(C Cᵀ)⁺ rhs = −W L⁻ᵀ L⁻¹ Wᵀ rhs, the SVD's truncated least
@@ -724,7 +728,8 @@ def _min_norm_cod(a, k, m, rhs, winv, rcond, want_dx, dx, nu, ws):
         _reflect(w, tau, m, r, y, False)
         for i in range(m):
             dx[i] = y[i] * winv[i]
-    _cod_multipliers(s2, tau2, ld, perm, k, r, s, x, nu, -1.0)
+    if want_nu:
+        _cod_multipliers(s2, tau2, ld, perm, k, r, s, x, nu, -1.0)
     return True
 
 
@@ -763,16 +768,17 @@ def _cod_tangent(w, n, kk, g, inv, rank_tol, nu, zb, ws):
 
 
 @inline
-def _min_norm(a, k, m, rhs, winv, rcond, want_dx, dx, nu, ws, qr_first=True):
+def _min_norm(a, k, m, rhs, winv, rcond, want_dx, dx, nu, ws, qr_first=True, want_nu=True):
     """Least W⁻²-norm dx (m,) with a·dx = rhs (least squares where inconsistent) and
     ν = −(C Cᵀ)⁺ rhs (k,), C = a diag(winv): ``projection._min_norm_correction`` for one row
     (singular values under ``rcond`` times the largest dropped). Well-conditioned C of full row
     rank by a QR (``_min_norm_qr``), a clear-cut lower rank (redundant rows) by a complete
     orthogonal decomposition (``_min_norm_cod``), the rest by a Jacobi SVD. ``qr_first`` False
-    skips the QR attempt for rows known to be redundant (it would fail: ``Tables.qr_first``)."""
-    if qr_first and k <= m and _min_norm_qr(a, k, m, rhs, winv, want_dx, dx, nu, ws):
+    skips the QR attempt for rows known to be redundant (it would fail: ``Tables.qr_first``);
+    ``want_nu`` False leaves ``nu`` unwritten (the same ``dx``, bit for bit)."""
+    if qr_first and k <= m and _min_norm_qr(a, k, m, rhs, winv, want_dx, dx, nu, ws, want_nu):
         return
-    if _min_norm_cod(a, k, m, rhs, winv, rcond, want_dx, dx, nu, ws):
+    if _min_norm_cod(a, k, m, rhs, winv, rcond, want_dx, dx, nu, ws, want_nu):
         return
     w, off = _mat(ws, 0, m, k)
     v, off = _mat(ws, off, k, k)
@@ -786,8 +792,9 @@ def _min_norm(a, k, m, rhs, winv, rcond, want_dx, dx, nu, ws, qr_first=True):
     if want_dx:
         for i in range(m):
             dx[i] = 0.0
-    for j in range(k):
-        nu[j] = 0.0
+    if want_nu:
+        for j in range(k):
+            nu[j] = 0.0
     for j in range(k):
         if not sig[j] > thr:
             continue
@@ -799,9 +806,10 @@ def _min_norm(a, k, m, rhs, winv, rcond, want_dx, dx, nu, ws, qr_first=True):
             cf = si * ur
             for i in range(m):
                 dx[i] += (w[i, j] * si) * cf
-        cn = si * si * ur
-        for i in range(k):
-            nu[i] -= v[i, j] * cn
+        if want_nu:
+            cn = si * si * ur
+            for i in range(k):
+                nu[i] -= v[i, j] * cn
     if want_dx:
         for i in range(m):
             dx[i] *= winv[i]
@@ -1140,11 +1148,31 @@ def _saturate(vel, omega, q, vkind, vpar, groups, ng, singletons, sat, ws):
 
 
 @inline
+def _hol_share(jh, vd, mc, out, ws, qr_first):
+    """The holonomic rows' share of step 5's correction of Λh for one row (M-orthogonal, off the
+    tangent): ``out`` (K,) ← ν = −(C Cᵀ)⁺ (−Δ Λh), C = Δ M^(−1/2), ``vd`` (2N,) = Λh."""
+    kh = jh.shape[0]
+    n = jh.shape[1]
+    rhs, off = _vec(ws, 0, kh)
+    winv, off = _vec(ws, off, n)
+    for a in range(n):
+        winv[a] = 1.0 / np.sqrt(mc[a])
+    for i in range(kh):
+        acc = 0.0
+        for a in range(n):
+            acc += jh[i, a] * vd[a]
+        rhs[i] = -acc
+    _min_norm(jh, kh, n, rhs, winv, 1e-10, False, winv, out, ws[off:], qr_first)
+
+
+@inline
 def _stage_row(p, th, hrow, lam, has_lam, vo, has_vel, u, murow, d, jh, q, mc, mu_floor,
                vk, vi, sr, vkind, vpar, groups, ng, singletons, has_car, dt, car_iters,
-               vel_des, vel, omega, mult, force, sat, mh, ws, qr_first=True):
+               vel_des, vel, omega, mult, force, sat, mh, ws, qr_first=True, want_hmult=True):
     """Steps 4–7 of ``step._stage`` for one row (linear velocity rows); returns the residual of
-    the applied velocity on every row (holonomic Δ, formation rows, no-slip rows at ``mh``)."""
+    the applied velocity on every row (holonomic Δ, formation rows, no-slip rows at ``mh``).
+    ``want_hmult`` False leaves the holonomic rows' multipliers ``mult[:K]`` unwritten (nothing
+    else reads them: :func:`hol_multipliers_kernel` gives them later, bit for bit)."""
     nr = th.shape[0]
     n = 2 * nr
     kh = jh.shape[0]
@@ -1218,17 +1246,8 @@ def _stage_row(p, th, hrow, lam, has_lam, vo, has_vel, u, murow, d, jh, q, mc, m
             _modal_project(vd, mc, u, d, dcurv, rows, kt, v, nu, rest)
         _saturate(v, omega, q, vkind, vpar, groups, ng, singletons, sat, rest)
     kt = nf + (ns if ns > 0 else 0)
-    if kh > 0:  # the holonomic rows' share of the correction (M-orthogonal, off the tangent)
-        rhs, off2 = _vec(rest, 0, kh)
-        winv, off2 = _vec(rest, off2, n)
-        for a in range(n):
-            winv[a] = 1.0 / np.sqrt(mc[a])
-        for i in range(kh):
-            acc = 0.0
-            for a in range(n):
-                acc += jh[i, a] * vd[a]
-            rhs[i] = -acc
-        _min_norm(jh, kh, n, rhs, winv, 1e-10, False, winv, mult[:kh], rest[off2:], qr_first)
+    if kh > 0 and want_hmult:
+        _hol_share(jh, vd, mc, mult[:kh], rest, qr_first)
     for i in range(kt):
         mult[kh + i] = nu[i]
     res = 0.0
@@ -1295,7 +1314,7 @@ def _project_row(x, mrow, hk, hi, hp, tol, max_iter, rcond, ws, qr_first=True):
         _hol_eval(x, hk, hi, hp, c, jac, False, True)
         for i in range(kk):
             rhs[i] = -c[i]
-        _min_norm(jac, kk, n, rhs, winv, rcond, True, dx, nu, rest, qr_first)
+        _min_norm(jac, kk, n, rhs, winv, rcond, True, dx, nu, rest, qr_first, False)
         for i in range(nr):
             x[i, 0] += dx[2 * i]
             x[i, 1] += dx[2 * i + 1]
@@ -1307,11 +1326,12 @@ def _project_row(x, mrow, hk, hi, hp, tol, max_iter, rcond, ws, qr_first=True):
 
 def _step(pos, heading, h, lam, has_lam, vo, has_vel, modes, mu, dim, jac, nu_f, grad, grad_t, has_gt,
           tau, mc, mu_floor, hk, hi, hp, vk, vi, sr, vkind, vpar, groups, ng, singletons, has_car,
-          car_iters, tol, max_iter, qr_first, dt, integrate, wrap, nchunk, wsize,
+          car_iters, tol, max_iter, qr_first, dt, integrate, wrap, want_hmult, nchunk, wsize,
           vel_des, vel, omega, mult, force, sat, mh, vres, fforce, pos_out, heading_out, hres, iters):
     """Steps 4–7 for every row and, with ``integrate``, the Euler move over ``dt`` and the position
     projection (step 8); ``wrap`` wraps the new heading to [−π, π). q = g/τ + ∂g/∂t (the descent
-    test of step 6); ``fforce`` (B, N, 2) = Δᵀν_f, the constraints' reaction to the field."""
+    test of step 6); ``fforce`` (B, N, 2) = Δᵀν_f, the constraints' reaction to the field.
+    ``want_hmult`` False leaves ``mult[:, :K]`` to :func:`hol_multipliers_kernel`."""
     nb = pos.shape[0]
     kk = hk.shape[0]
     n = grad.shape[1]
@@ -1335,7 +1355,7 @@ def _step(pos, heading, h, lam, has_lam, vo, has_vel, modes, mu, dim, jac, nu_f,
                 pos[b], heading[b], h[b], lam[lb], has_lam, vo[vb], has_vel, modes[b], mu[b], dim[b],
                 jac[b], q, mrow, mu_floor, vk, vi, sr, vkind, vpar, groups, ng, singletons, has_car,
                 dt, car_iters, vel_des[b], vel[b], omega[b], mult[b], force[b], sat[b], mh[b], ws[:wsize],
-                qr_first,
+                qr_first, want_hmult,
             )  # fmt: skip
             if integrate:
                 nr = pos.shape[1]
@@ -1354,6 +1374,26 @@ def _step(pos, heading, h, lam, has_lam, vo, has_vel, modes, mu, dim, jac, nu_f,
 
 
 step_kernel = kernel(_step)
+
+
+def _hol_multipliers(jac, vel_des, mc, qr_first, nchunk, wsize, mult):
+    """``mult[:, :K]`` ← the holonomic rows' share of step 5's multipliers, what ``_step`` writes
+    with ``want_hmult`` (the same per-row code on the same Δ (B, K, 2N) and Λh ``vel_des``
+    (B, N, 2)): computed only when they are read, since only a caller who asks needs them."""
+    nb, kh, n = jac.shape
+    for c in prange(nchunk):
+        ws = np.empty(wsize)
+        vd = np.empty(n)
+        lo, hi_ = _chunk(c, nchunk, nb)
+        for b in range(lo, hi_):
+            mrow = mc[b] if mc.shape[0] > 1 else mc[0]
+            for i in range(n // 2):
+                vd[2 * i] = vel_des[b, i, 0]
+                vd[2 * i + 1] = vel_des[b, i, 1]
+            _hol_share(jac[b], vd, mrow, mult[b, :kh], ws, qr_first)
+
+
+hol_multipliers_kernel = kernel(_hol_multipliers)
 
 
 def _reproject(pos, heading, vel_avg, modes, mu, dim, jac, q, omega, mc, mu_floor,

@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from formation_env import _jit
+from formation_env._records import Deferred, build_deferred
 from formation_env._records import build as _build
 from formation_env.errors import InfeasibleConstraintsError, NonFiniteError, ShapeError
 from formation_env.law import _constrained, _kernels
@@ -278,7 +279,7 @@ class LawState:
 
 
 @dataclass(frozen=True)
-class StepInfo:
+class StepInfo(Deferred):
     """Everything one law step computed (values at the start of the step unless stated).
 
     Two kinds of multipliers: ``field_multipliers`` ν = (Δ M⁻¹ Δᵀ)⁺ Δ M⁻¹ g, the holonomic
@@ -286,7 +287,9 @@ class StepInfo:
     ``field_constraint_force`` = Δᵀν), and ``multipliers``, those of step 5's correction of the
     desired velocity Λh: first the holonomic rows (the M-orthogonal removal of Λh's part off the
     tangent space, M(Ẋ_T − Λh) = −Δᵀν), then the formation velocity rows, the vehicles' no-slip
-    rows and the nonlinear rows (in the step's metric).
+    rows and the nonlinear rows (in the step's metric). With the compiled constrained law the
+    holonomic rows' share of ``multipliers`` is computed when the field is first read (the env step
+    never reads it), from the step's own Δ and Λh: the same values as computed at once.
     """
 
     h: np.ndarray  # (B, N, 2) span direction
@@ -822,7 +825,8 @@ def _compiled_stage(model, d: Diagnosis, pos, heading, lam, vel_override, dt, in
     """Steps 4–7 (and with ``integrate`` the Euler move and step 8) by the compiled kernel, for
     the diagnosis ``d`` at (``pos``, ``heading``). Returns (vel_des, vel, omega, multipliers,
     constraint force, saturation, vres, field constraint force, new pos, new heading, holonomic
-    residual, projection iterations); the last four only with ``integrate``."""
+    residual, projection iterations); the last four only with ``integrate``. The multipliers'
+    holonomic columns are left unwritten: :func:`_hol_multipliers` fills them on demand."""
     tab = model._tables
     b, n_rob = pos.shape[:2]
     sp = d.span
@@ -845,11 +849,29 @@ def _compiled_stage(model, d: Diagnosis, pos, heading, lam, vel_override, dt, in
         _c(pos), _c(heading), sp.h, _NO_LAM if lam is None else _c(lam), lam is not None,
         _NO_VEL if vel_override is None else _c(vel_override), vel_override is not None,
         modes, mu, sp.dim, d.jac, sp.field_multipliers, fe.grad,
-        fe.grad if gt is None else gt, gt is not None, *tab.stage_args, float(dt), integrate, wrap,
+        fe.grad if gt is None else gt, gt is not None, *tab.stage_args, float(dt), integrate, wrap, False,
         _constrained.nchunk(b), tab.wsize, vel_des, vel, omega, mult, force, sat, used, vres, fforce,
         new_pos, new_heading, hres, iters,
     )  # fmt: skip
     return vel_des, vel, omega, mult, force, sat, vres, fforce, new_pos, new_heading, hres, iters
+
+
+def _hol_multipliers(model, jac: np.ndarray, vel_des: np.ndarray, mult: np.ndarray):
+    """A function that fills the holonomic columns of ``mult`` (B, K + k_v), which
+    :func:`_compiled_stage` left unwritten, from the stage's Δ (B, K, 2N) and Λh ``vel_des``
+    (B, N, 2), and returns it: the step's multipliers, computed when first read."""
+
+    def fill() -> np.ndarray:
+        k = jac.shape[1]
+        if k:
+            tab = model._tables
+            b = jac.shape[0]
+            _jit.pick(_constrained.hol_multipliers_kernel, b)(
+                jac, vel_des, model.mass_coord[None], tab.qr_first, _constrained.nchunk(b), tab.wsize, mult
+            )
+        return mult
+
+    return fill
 
 
 def _law_step_compiled(model, state, lam, vel_override, terms, geometry_fn, diagnosis):
@@ -907,9 +929,12 @@ def _law_step_compiled(model, state, lam, vel_override, terms, geometry_fn, diag
         heading = (heading + np.pi) % (2 * np.pi) - np.pi
     new = _build(LawState, pos, heading, t, vel_applied)
     sp = d0.span
-    info = _build(
-        StepInfo, d0.h, sp.mu, sp.dim, first[0], vel_applied, first[2], sp.field_multipliers, first[7],
-        first[3], first[4], d0.fields.value, first[5], vres, hres, iters,
+    # the stage's own arrays, which nothing writes after the step: the deferred multipliers read
+    # the same Δ and Λh as if they had been computed in the stage
+    info = build_deferred(
+        StepInfo, {"multipliers": _hol_multipliers(model, d0.jac, first[0], first[3])}, d0.h, sp.mu, sp.dim,
+        first[0], vel_applied, first[2], sp.field_multipliers, first[7], None, first[4], d0.fields.value,
+        first[5], vres, hres, iters,
     )  # fmt: skip
     return new, info
 

@@ -392,6 +392,7 @@ def test_serial_and_parallel_builds_agree_bit_for_bit(compiled):
         try:
             d = diagnose(core.model, cs.law, fields=fields, geometry_fn=core._geometry_fn())
             st, info = law_step(core.model, cs.law, lam=lam, fields=fields, geometry_fn=core._geometry_fn(), diagnosis=d)
+            _ = info.multipliers  # computed on first read: here, by the build under test
             proj = core.model.project(cs.law.pos + 0.01)
         finally:
             _jit.PARALLEL_MIN_ROWS = previous
@@ -409,6 +410,85 @@ def test_batch_rows_equal_single_rows_bit_for_bit(compiled):
         ident.test_scenario_batch_rows_match_single_runs_bitwise(name)
     for case in range(3):
         ident.test_synthetic_batch_rows_match_single_runs_bitwise(case)
+
+
+def _kernel_arg(fn, name):
+    import inspect
+
+    return list(inspect.signature(fn).parameters).index(name)
+
+
+@pytest.mark.parametrize("b", [3, 70])  # the serial and the parallel builds
+@pytest.mark.parametrize("name", SCENARIOS)
+def test_deferred_multipliers_equal_the_stage_s_own_bit_for_bit(monkeypatch, compiled, name, b):
+    """The step kernel leaves the holonomic rows' multipliers to ``hol_multipliers_kernel``, run when
+    ``StepInfo.multipliers`` is first read: they equal, bit for bit, what the stage computes when
+    asked to (``want_hmult``), under λ ≠ I and velocity actions, and the velocity rows' columns are
+    the stage's own."""
+    core = FormationCore(formation_env.load_config(name), b)
+    cs = core.initial_state([np.random.default_rng(50 + i) for i in range(b)])
+    fields = tuple(core._fields(cs.goal, cs.shift, cs.stiffness))
+    geo = core._geometry_fn()
+    rng = np.random.default_rng(2)
+    n = core.num_robots
+    k_h = sum(c.num_rows for c in core.model.holonomic)
+    assert k_h > 0
+    want_at, mult_at = _kernel_arg(_constrained._step, "want_hmult"), _kernel_arg(_constrained._step, "mult")
+    real = _constrained.step_kernel
+    state = cs.law
+    for k in range(6):
+        kw = {"lam": lambda_blocks(rng.uniform(0.2, 2.0, (b, n)), rng.uniform(-1.4, 1.4, (b, n)))}
+        if k % 3 == 2:
+            kw = {"vel_override": rng.uniform(-1.0, 1.0, (b, n, 2))}
+        new, info = law_step(core.model, state, fields=fields, geometry_fn=geo, **kw)
+        eager = []
+
+        def asking(fn, eager=eager):
+            def call(*args):
+                args = list(args)
+                args[want_at] = True
+                fn(*args)
+                eager.append(args[mult_at].copy())
+
+            return call
+
+        monkeypatch.setattr(_constrained, "step_kernel", (asking(real[0]), asking(real[1])))
+        law_step(core.model, state, fields=fields, geometry_fn=geo, **kw)
+        monkeypatch.setattr(_constrained, "step_kernel", real)
+        assert len(eager) == 1
+        got = info.multipliers
+        assert got.shape == eager[0].shape and got.shape[1] >= k_h
+        np.testing.assert_array_equal(got, eager[0], err_msg=f"{name} step {k}")
+        assert np.isfinite(got[:, :k_h]).all()
+        state = new
+
+
+def test_an_env_step_does_not_compute_the_multipliers_until_they_are_read(monkeypatch, compiled):
+    """The saving itself: the env step never launches the multipliers' solve; reading them does,
+    once, and a pickled output carries them."""
+    import pickle
+
+    launched = []
+    pick = _jit.pick
+
+    def counting(pair, rows):
+        launched.append(pair is _constrained.hol_multipliers_kernel)
+        return pick(pair, rows)
+
+    monkeypatch.setattr(_jit, "pick", counting)
+    core = FormationCore(formation_env.load_config("rigid_transport"), 4)
+    cs = core.initial_state([np.random.default_rng(i) for i in range(4)])
+    acts = np.zeros((4, core.num_robots, core.action_dim))
+    for _ in range(3):
+        cs, out = core.step(cs, acts)
+    assert launched and not any(launched)
+    first = out.multipliers
+    assert sum(launched) == 1 and out.multipliers is first and np.isfinite(first).all()
+    _, out2 = core.step(cs, acts)
+    again = pickle.loads(pickle.dumps(out2))  # pickling computes them
+    assert sum(launched) == 2
+    np.testing.assert_array_equal(again.multipliers, out2.multipliers)
+    assert dataclasses.replace(out2, reward=out2.reward).multipliers is out2.multipliers
 
 
 # ----------------------------------------------------------------------------- the min-norm solve
