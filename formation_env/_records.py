@@ -34,13 +34,16 @@ class Deferred:
     __slots__ = ()
 
     def __getattr__(self, name: str) -> Any:
-        # only called when normal lookup fails: a deferred field not read yet
-        pending = self.__dict__.get("_deferred")
-        if not pending or name not in pending:
+        # only called when normal lookup fails: a deferred field not read yet (or being read by
+        # another thread, which may store it first: both compute the same value, one is kept)
+        d = self.__dict__
+        fn = d.get("_deferred", {}).get(name)
+        if fn is None:
+            if name in d:
+                return d[name]
             raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
-        value = pending[name]()
-        self.__dict__[name] = value
-        del pending[name]
+        value = d.setdefault(name, fn())
+        d["_deferred"].pop(name, None)
         return value
 
     def __getstate__(self) -> dict[str, Any]:
