@@ -11,8 +11,9 @@ env with that switched off (every query through the row's ``World`` method, as b
 on one VecEnv, taking turns every few steps with random actions, so the machine's load hits both
 alike; the table prints medians of the repeats and their ratio.
 
-The last column is the median time of ``reset()`` divided by B: what each row's new episode
-costs (a new layout drawn, its ``World`` built, its start sampled). Episodes end after
+The last columns are the median time of ``reset()`` divided by B: what each row's new episode
+costs (a new layout drawn, its ``World`` built, its start sampled), and of that the layout's
+drawing (``LayoutGenerator.generate``) and the row's world (``RowWorlds.set_row``). Episodes end after
 ``episode.max_cycles`` steps, so at steady state a step pays for B / max_cycles row resets.
 """
 
@@ -54,16 +55,36 @@ def measure(batch: int, repeats: int, steps: int) -> tuple[float, float]:
     return float(np.median(rates["direct"])), float(np.median(rates["rows"]))
 
 
-def reset_ms(batch: int, repeats: int) -> float:
-    """Median ms of one VecEnv ``reset()`` per row."""
+def reset_ms(batch: int, repeats: int) -> tuple[float, float, float]:
+    """Median ms per row of one VecEnv ``reset()``, and of its two largest parts: drawing the
+    layouts (``LayoutGenerator.generate``, timed by a wrapper around it) and building the rows'
+    worlds (``RowWorlds.set_row``)."""
     venv = formation_env.make_vec_env("procedural_traps", batch, seed=0)
     venv.reset()
-    times = []
+    spent = {"layout": 0.0, "world": 0.0}
+    gen, core_rows = venv.core.procedural, venv.core.world
+
+    def timed(fn, key):
+        def wrapper(*args, **kwargs):
+            t0 = time.perf_counter()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                spent[key] += time.perf_counter() - t0
+
+        return wrapper
+
+    gen.generate = timed(gen.generate, "layout")
+    core_rows.set_row = timed(core_rows.set_row, "world")
+    times, layout, world = [], [], []
     for _ in range(repeats):
+        spent["layout"] = spent["world"] = 0.0
         t0 = time.perf_counter()
         venv.reset()
         times.append(time.perf_counter() - t0)
-    return 1e3 * float(np.median(times)) / batch
+        layout.append(spent["layout"])
+        world.append(spent["world"])
+    return tuple(1e3 * float(np.median(x)) / batch for x in (times, layout, world))
 
 
 def main() -> None:
@@ -80,8 +101,13 @@ def main() -> None:
     for b in batches:
         steps = 2 if args.quick else max(20, 2000 // b)
         fast, slow = measure(b, repeats, steps)
-        rows.append([b, f"{fast:,.0f}", f"{slow:,.0f}", f"{fast / slow:.2f}", f"{reset_ms(b, repeats):.2f}"])
-    print_table(["B", "stacked env-steps/s", "row World calls env-steps/s", "ratio", "reset ms / row"], rows)
+        whole, layout, world = reset_ms(b, repeats)
+        rows.append([b, f"{fast:,.0f}", f"{slow:,.0f}", f"{fast / slow:.2f}", f"{whole:.3f}", f"{layout:.3f}", f"{world:.3f}"])
+    print_table(
+        ["B", "stacked env-steps/s", "row World calls env-steps/s", "ratio", "reset ms / row",
+         "of which layout", "of which row world"],
+        rows,
+    )  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -44,6 +44,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from formation_env import _jit
 from formation_env.config import LayoutConfig, ScenarioConfig
 from formation_env.errors import ConfigError
 from formation_env.world import ArenaWalls, CircleObstacle, ObstacleSpec, SegmentObstacle
@@ -338,13 +339,19 @@ class LayoutGenerator:
         Each drawn part (a capsule; a circle is one of zero length) blocks the cells within
         the threshold of it, evaluated only on the cells of its bounding box.
         """
+        from formation_env.envs.geodesic import block_capsules
+
         h, w = self._shape
         out = np.empty((len(specs_list), h, w), dtype=bool)
         base = (self._base_distance > self._threshold).reshape(h, w)
         res, ox, oy = self._res, self._origin[0], self._origin[1]
         xs, ys = self._points[:w, 0], self._points[::w, 1]
+        compiled = _jit.enabled()
+        if compiled:
+            xs, ys = np.ascontiguousarray(xs), np.ascontiguousarray(ys)
         for k, specs in enumerate(specs_list):
             free = base.copy()
+            rows, boxes = [], []
             for s in specs:
                 for p in s.parts():
                     a = np.asarray(p.vertices[0], dtype=np.float64)
@@ -356,6 +363,11 @@ class LayoutGenerator:
                     i1 = min(h, int(math.ceil((max(a[1], b[1]) + reach - oy) / res)) + 1)
                     if j0 >= j1 or i0 >= i1:
                         continue
+                    lim = (p.radius + self._threshold) ** 2
+                    if compiled:  # the same arithmetic, cell by cell, in one launch per layout
+                        rows.append((a[0], a[1], b[0], b[1], reach, lim))
+                        boxes.append((i0, i1, j0, j1))
+                        continue
                     # the capsule's distance on the sub-grid, by broadcasting rows against columns
                     ex, ey = b[0] - a[0], b[1] - a[1]
                     len2 = ex * ex + ey * ey
@@ -363,7 +375,9 @@ class LayoutGenerator:
                     wy = (ys[i0:i1] - a[1])[:, None]
                     t = np.clip((wx * ex + wy * ey) / (len2 if len2 > 0 else 1.0), 0.0, 1.0)
                     qx, qy = wx - t * ex, wy - t * ey
-                    free[i0:i1, j0:j1] &= qx * qx + qy * qy > (p.radius + self._threshold) ** 2
+                    free[i0:i1, j0:j1] &= qx * qx + qy * qy > lim
+            if rows:
+                block_capsules(free, xs, ys, np.array(rows, dtype=np.float64), np.array(boxes, dtype=np.int64))
             out[k] = free
         return out
 

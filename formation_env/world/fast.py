@@ -145,14 +145,15 @@ class PartTable:
             sides = ((0, x0, -1.0), (0, x1, 1.0), (1, y0, -1.0), (1, y1, 1.0))
             exact = len(ids) == 4
             for p, (ax, face, side) in zip(ids, sides) if exact else ():
-                v, r = vertices[int(p)], float(radii[int(p)])
-                span = v[:, 1 - ax]
+                # on Python floats: a world is built per procedural row at every reset
+                v, r = vertices[int(p)].tolist(), float(radii[int(p)])
+                span = [q[1 - ax] for q in v]
                 lo, hi = (y0, y1) if ax == 0 else (x0, x1)
                 exact &= bool(
                     kinds[int(p)] == CAPSULE
-                    and bool(np.all(np.abs(v[:, ax] - side * r - face) <= 1e-12))
-                    and span.min() <= lo
-                    and span.max() >= hi
+                    and all(abs(q[ax] - side * r - face) <= 1e-12 for q in v)
+                    and min(span) <= lo
+                    and max(span) >= hi
                 )
             if exact:
                 checked.append((np.array([x0, y0, x1, y1]), np.asarray(ids, dtype=np.intp)))

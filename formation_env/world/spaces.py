@@ -225,11 +225,36 @@ def part_layout(elements: Sequence[Element]) -> tuple[np.ndarray, np.ndarray]:
 
 
 def part_table(
-    elements: Sequence[Element], part_obstacle: np.ndarray, arenas: Sequence[tuple[int, ArenaWalls]]
+    elements: Sequence[Element],
+    part_obstacle: np.ndarray,
+    arenas: Sequence[tuple[int, ArenaWalls]],
+    part_element: np.ndarray | None = None,
 ) -> PartTable:
-    """The table :meth:`RowSpaces.table` reads back, without building a ``Space``: each convex
-    part as a body-less pymunk shape (pymunk's checks and its convex hull of a polygon, in its
-    vertex order), read back the same way. For worlds whose pymunk spaces may never be queried
-    (the fast backend), which then build them only on first use."""
-    shapes = [_make_shape(el, k, None) for el in elements for k in range(len(el.parts))]
-    return _table_of(shapes, part_layout(elements)[0], part_obstacle, arenas)
+    """The table :meth:`RowSpaces.table` reads back, without building a ``Space``, for worlds
+    whose pymunk spaces may never be queried (the fast backend), which then build them only on
+    first use. A polygon goes through a body-less pymunk shape (pymunk's checks and its convex
+    hull, in its vertex order) and is read back as :meth:`RowSpaces.table` reads it; a circle or
+    a segment is taken as pymunk keeps it, its centre or ends and its radius unchanged (the
+    same doubles a shape would give back: ``tests/world/test_world_distance.py`` compares this
+    table with the shapes'). ``part_element`` is :func:`part_layout`'s, when the caller has it.
+    """
+    kinds, verts, radii = [], [], []
+    for el in elements:
+        for k, part in enumerate(el.parts):
+            if part.kind == "circle":
+                kinds.append(CIRCLE)
+                verts.append(np.array(part.vertices[:1], dtype=np.float64))
+            elif part.kind == "segment":
+                kinds.append(CAPSULE)
+                verts.append(np.array(part.vertices[:2], dtype=np.float64))
+            else:
+                shape = _make_shape(el, k, None)
+                kinds.append(POLY)
+                verts.append(np.array([tuple(v) for v in shape.get_vertices()], dtype=np.float64))
+                radii.append(float(shape.radius))
+                continue
+            radii.append(float(part.radius))
+    if part_element is None:
+        part_element = part_layout(elements)[0]
+    boxes = tuple((arena.bounds, np.flatnonzero(part_obstacle == i)) for i, arena in arenas)
+    return PartTable.build(kinds, verts, radii, list(part_element), boxes)

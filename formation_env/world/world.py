@@ -143,16 +143,19 @@ class World:
         self._part_obstacle = np.array(
             [self.elements[e].index for e in self._part_element], dtype=np.intp
         )
-        self.table: PartTable = part_table(self.elements, self._part_obstacle, self._arenas)
-        # element → its parts, padded with -1 (an element may have several convex parts)
+        self.table: PartTable = part_table(
+            self.elements, self._part_obstacle, self._arenas, self._part_element
+        )
+        # element → its parts, padded with -1 (an element may have several convex parts); the
+        # parts come element by element, so element e's are a run starting at first[e]
         counts = np.bincount(self._part_element, minlength=self.num_elements)
         self._single_part = bool(np.all(counts == 1))
         self._element_parts = np.full(
             (self.num_elements, max(1, int(counts.max(initial=1)))), -1, dtype=np.intp
         )
-        for e in range(self.num_elements):
-            ids = np.flatnonzero(self._part_element == e)
-            self._element_parts[e, : len(ids)] = ids
+        first = np.cumsum(counts) - counts
+        ids = np.arange(self._part_element.shape[0], dtype=np.intp)
+        self._element_parts[self._part_element, ids - first[self._part_element]] = ids
         self._motion = ObstacleMotion(self.elements, self._element_parts, self.num_parts)
         self._movers = self._motion.movers
 

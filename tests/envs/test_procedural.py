@@ -21,6 +21,7 @@ from formation_env.envs.procedural import (
 )
 from formation_env.errors import ConfigError
 from formation_env.scenario import Scenario, obstacle_specs
+from formation_env.world import CircleObstacle, SegmentObstacle
 
 MIXED = {  # every family at once, denser than the shipped scenario
     "layout.traps.count": [1, 2],
@@ -275,6 +276,37 @@ def test_grid_kernels_equal_the_numpy_reference():
     assert np.array_equal(got, want) and 0.2 < got.mean() < 0.8
     for k in range(10):
         assert np.array_equal(grid_dijkstra(free[k], *start[k], 0.1), ref[k])
+
+
+def test_the_compiled_free_grid_equals_the_numpy_reference():
+    """``free_grid`` clears each capsule's cells in one compiled launch per layout; cell for cell
+    it gives what its numpy code gives, on the shipped families, a dense mix of every family and
+    capsules hanging over the grid's edge."""
+    if not _jit.enabled():
+        pytest.skip("kernels off (FORMATION_ENV_JIT=0): nothing to compare")
+    lists = []
+    for overrides in (None, MIXED):
+        _, _, gen = _generator(overrides)
+        lists += [[gen.generate(s).specs, gen] for s in range(60)]
+    x0, y0, x1, y1 = gen.config.arena
+    edge = [  # past the arena on every side, and a circle half off the grid
+        SegmentObstacle([x0 - 1.0, y0 + 0.5], [x1 + 1.0, y0 + 0.2], 0.1),
+        SegmentObstacle([x1 - 0.3, y0 - 2.0], [x1 - 0.1, y1 + 2.0], 0.3),
+        CircleObstacle([x0, 0.5 * (y0 + y1)], 0.7),
+    ]
+    lists.append([tuple(edge), gen])
+    blocked = []
+    for specs, g in lists:
+        got = g.free_grid([specs])
+        prev = _jit.set_enabled(False)
+        try:
+            want = g.free_grid([specs])
+        finally:
+            _jit.set_enabled(prev)
+        assert np.array_equal(got, want)
+        base = (g._base_distance > g._threshold).reshape(got.shape[1:])
+        blocked.append(int((base & ~got[0]).sum()))
+    assert min(blocked) > 0  # every layout blocks cells the fixed obstacles leave free
 
 
 def test_reachability_on_hand_made_grids():

@@ -273,9 +273,10 @@ def _tables_equal(a, b) -> None:
 
 
 def test_the_table_without_a_space_is_the_one_pymunk_reads_back():
-    """World builds its part table from body-less pymunk shapes and its pymunk spaces only on
-    first use; the table equals the one read back from the spaces' shapes, for every shape kind,
-    every shipped scenario's obstacles and procedural layouts, and the spaces are built lazily."""
+    """World builds its part table without a space (polygons through body-less pymunk shapes,
+    circles and segments as pymunk keeps them) and its pymunk spaces only on first use; the table
+    equals the one read back from the spaces' shapes, bit for bit, for every shape kind, every
+    shipped scenario's obstacles and procedural layouts, and the spaces are built lazily."""
     import formation_env
     from formation_env.scenario import obstacle_specs
 
