@@ -75,15 +75,13 @@ def pack(table):
     pflt[:, 0] = table.radius
     pflt[:, 1:3] = table.center
     pflt[:, 3] = table.bound
-    for q, part in enumerate(table.circ):
-        geo[part, 0, :2] = table.circ_c[q]
-        pint[part, 1] = 1
-    for q, part in enumerate(table.cap):
-        geo[part, 0, :2] = table.cap_a[q]
-        geo[part, 0, 2:4] = table.cap_b[q] - table.cap_a[q]
-        geo[part, 0, 4:6] = table.cap_n[q]
-        geo[part, 1, :2] = table.cap_b[q]
-        pint[part, 1] = 2
+    geo[table.circ, 0, :2] = table.circ_c
+    pint[table.circ, 1] = 1
+    geo[table.cap, 0, :2] = table.cap_a
+    geo[table.cap, 0, 2:4] = table.cap_b - table.cap_a
+    geo[table.cap, 0, 4:6] = table.cap_n
+    geo[table.cap, 1, :2] = table.cap_b
+    pint[table.cap, 1] = 2
     for q, part in enumerate(table.poly):
         real = np.flatnonzero(table.poly_inv[q] > 0)
         count = int(real[-1]) + 1 if len(real) else 1

@@ -25,6 +25,7 @@ With the compiled kernels on (:func:`formation_env._jit.enabled`), :func:`part_d
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -162,7 +163,25 @@ class PartTable:
         center = np.zeros((len(kinds), 2))
         bound = np.zeros(len(kinds))
         counts = np.array([v.shape[0] for v in vertices], dtype=np.intp)
-        for c in np.unique(counts):  # parts with c vertices at once (a layout has a few counts)
+        # circles and segments on Python floats (a procedural layout builds a table per row at
+        # every reset): numpy's mean and norm of one or two vertices, operation for operation —
+        # the mean adds the vertices and divides by their count, the norm is √(x² + y²)
+        cen, bnd = center.tolist(), bound.tolist()
+        for p in np.flatnonzero((counts == 1) | (counts == 2)).tolist():
+            q = vertices[p].tolist()
+            r = float(radius[p])
+            if len(q) == 1:
+                cen[p] = q[0]
+                bnd[p] = 0.0 + r
+                continue
+            (x0, y0), (x1, y1) = q
+            mx, my = (x0 + x1) / 2.0, (y0 + y1) / 2.0
+            cen[p] = [mx, my]
+            ax, ay, bx, by = x0 - mx, y0 - my, x1 - mx, y1 - my
+            bnd[p] = max(math.sqrt(ax * ax + ay * ay), math.sqrt(bx * bx + by * by)) + r
+        center = np.array(cen, dtype=np.float64).reshape(-1, 2)
+        bound = np.array(bnd, dtype=np.float64).reshape(-1)
+        for c in np.unique(counts[(counts != 1) & (counts != 2)]):  # polygons with c vertices at once
             ids = np.flatnonzero(counts == c)
             v = np.stack([vertices[p] for p in ids])  # (m, c, 2)
             mid = v.mean(axis=1)
@@ -179,6 +198,13 @@ class PartTable:
             _rperp(d / np.linalg.norm(d, axis=1, keepdims=True)) if len(cap) else np.zeros((0, 2))
         )
         vmax = max([vertices[p].shape[0] for p in poly], default=3)
+        if not len(poly):  # the arrays the code below gives for no polygon
+            empty = np.zeros((0, vmax, 2))
+            poly_inv = np.zeros((0, vmax))
+            return PartTable._of(
+                kind, radius, element, center, bound, circ, circ_c, cap, cap_a, cap_b, cap_n, poly, empty,
+                empty.copy(), poly_inv, empty.copy(), checked,
+            )  # fmt: skip
         poly_v = np.zeros((len(poly), vmax, 2))
         for k, p in enumerate(poly):
             v = vertices[p]
@@ -194,29 +220,22 @@ class PartTable:
         len2 = np.sum(poly_e * poly_e, axis=-1)
         poly_inv = np.where(len2 > 0, 1.0 / np.where(len2 > 0, len2, 1.0), 0.0)
         poly_n = _rperp(poly_e) * np.sqrt(poly_inv)[..., None]
-        slot = np.zeros(len(kinds), dtype=np.intp)
+        return PartTable._of(
+            kind, radius, element, center, bound, circ, circ_c, cap, cap_a, cap_b, cap_n, poly, poly_v, poly_e,
+            poly_inv, poly_n, checked,
+        )  # fmt: skip
+
+    @staticmethod
+    def _of(kind, radius, element, center, bound, circ, circ_c, cap, cap_a, cap_b, cap_n, poly, poly_v, poly_e,
+            poly_inv, poly_n, checked) -> PartTable:  # fmt: skip
+        """The table of :meth:`build`'s arrays, with each part's row in its type's arrays."""
+        slot = np.zeros(kind.shape[0], dtype=np.intp)
         for ids in (circ, cap, poly):
             slot[ids] = np.arange(len(ids))
         return PartTable(
-            kind,
-            radius,
-            np.asarray(element, dtype=np.intp),
-            center,
-            bound,
-            circ,
-            circ_c,
-            cap,
-            cap_a,
-            cap_b,
-            cap_n,
-            poly,
-            poly_v,
-            poly_e,
-            poly_inv,
-            poly_n,
-            slot,
-            tuple(checked),
-        )
+            kind, radius, np.asarray(element, dtype=np.intp), center, bound, circ, circ_c, cap, cap_a, cap_b,
+            cap_n, poly, poly_v, poly_e, poly_inv, poly_n, slot, tuple(checked),
+        )  # fmt: skip
 
 
 def _poly_query(x: np.ndarray, part_slot: np.ndarray, table: PartTable, normals: bool):
