@@ -13,7 +13,7 @@ alike; the table prints medians of the repeats and their ratio.
 
 The last columns are the median time of ``reset()`` divided by B: what each row's new episode
 costs (a new layout drawn, its ``World`` built, its start sampled), and of that the layout's
-drawing (``LayoutGenerator.generate``) and the row's world (``RowWorlds.set_row``). Episodes end after
+drawing (``LayoutGenerator.generate_many``) and the row's world (``RowWorlds.set_row``). Episodes end after
 ``episode.max_cycles`` steps, so at steady state a step pays for B / max_cycles row resets.
 """
 
@@ -57,7 +57,7 @@ def measure(batch: int, repeats: int, steps: int) -> tuple[float, float]:
 
 def reset_ms(batch: int, repeats: int) -> tuple[float, float, float]:
     """Median ms per row of one VecEnv ``reset()``, and of its two largest parts: drawing the
-    layouts (``LayoutGenerator.generate``, timed by a wrapper around it) and building the rows'
+    layouts (``LayoutGenerator.generate_many``, timed by a wrapper around it) and building the rows'
     worlds (``RowWorlds.set_row``)."""
     venv = formation_env.make_vec_env("procedural_traps", batch, seed=0)
     venv.reset()
@@ -74,7 +74,7 @@ def reset_ms(batch: int, repeats: int) -> tuple[float, float, float]:
 
         return wrapper
 
-    gen.generate = timed(gen.generate, "layout")
+    gen.generate_many = timed(gen.generate_many, "layout")  # (generate calls it too)
     core_rows.set_row = timed(core_rows.set_row, "world")
     times, layout, world = [], [], []
     for _ in range(repeats):

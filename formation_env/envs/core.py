@@ -516,7 +516,20 @@ class FormationCore:
         from formation_env.envs.procedural import draw_layout_seed
 
         seed = draw_layout_seed(rng, self.config.layout.split)
-        layout = self.procedural.generate(seed)
+        self._set_layout(b, seed, self.procedural.generate(seed))
+
+    def _draw_layouts(self, idx: np.ndarray, rngs: list[np.random.Generator]) -> None:
+        """:meth:`_draw_layout` of rows ``idx``, each from its own generator ``rngs[b]`` (which
+        then gives the row's start, as one row alone would draw it): the seeds first, the
+        layouts in one :meth:`LayoutGenerator.generate_many` (the same layouts, with the
+        free-path checks of all rows in one launch)."""
+        from formation_env.envs.procedural import draw_layout_seed
+
+        seeds = [draw_layout_seed(rngs[b], self.config.layout.split) for b in idx]
+        for b, seed, layout in zip(idx, seeds, self.procedural.generate_many(seeds)):
+            self._set_layout(b, seed, layout)
+
+    def _set_layout(self, b: int, seed: int, layout) -> None:
         world = self.world.set_row(b, self.procedural.base + layout.specs)
         self.layout_seeds[b] = seed
         self.row_layouts[b] = layout
@@ -693,9 +706,16 @@ class FormationCore:
         t = state.law.t.copy()
         vel = state.law.vel.copy()
         goal = state.goal.copy()
-        if self.procedural is None and len({id(rngs[b]) for b in idx}) == idx.size:
+        own = len({id(rngs[b]) for b in idx}) == idx.size  # every row its own generator
+        if self.procedural is None and own:
             pos[idx], heading[idx], goal[idx] = self._sample_rows(idx, rngs, goals)
-        else:  # a layout per row, or rows sharing a generator: one row after the other
+        elif own:  # the rows' layouts drawn in one batch, then each row's start
+            self._draw_layouts(idx, rngs)
+            for b in idx:
+                pos[b], heading[b], goal[b] = self._sample_row(
+                    rngs[b], None if goals is None else goals.get(int(b)), b
+                )
+        else:  # rows sharing a generator: one row after the other
             for b in idx:
                 if self.procedural is not None:
                     self._draw_layout(b, rngs[b])  # drawn for the configured goal

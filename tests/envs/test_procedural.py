@@ -222,6 +222,35 @@ def test_rows_of_a_batch_equal_single_envs_and_get_their_own_layouts():
             pobs[k] = e.reset()[0] if done else pobs_k
 
 
+def test_a_batched_reset_draws_what_each_row_draws_alone():
+    """A reset draws the rows' layouts in one batch (the free-path checks of 70 rows in one
+    parallel launch) and then each row's start: the same seeds, layouts, starts and goals, bit
+    for bit, as drawing each row's layout alone (``_draw_layout``: its seed, then
+    ``generate``) from the same generators."""
+    b = 70
+    cfg = load_config("procedural_traps", {**MIXED, "layout.density": 3.0})
+    together, alone = FormationCore(cfg, b), FormationCore(cfg, b)
+    alone._draw_layouts = lambda idx, rngs: [alone._draw_layout(r, rngs[r]) for r in idx]
+    s1 = together.initial_state([np.random.default_rng(s) for s in range(b)])
+    s2 = alone.initial_state([np.random.default_rng(s) for s in range(b)])
+    rngs1 = [np.random.default_rng(100 + s) for s in range(b)]
+    rngs2 = [np.random.default_rng(100 + s) for s in range(b)]
+    s1 = together.reset(s1, np.ones(b, dtype=bool), rngs1)
+    s2 = alone.reset(s2, np.ones(b, dtype=bool), rngs2)
+    np.testing.assert_array_equal(together.layout_seeds, alone.layout_seeds)
+    for r in range(b):
+        l1, l2 = together.row_layouts[r], alone.row_layouts[r]
+        assert (l1.labels, l1.attempts, l1.dropped) == (l2.labels, l2.attempts, l2.dropped)
+        for a, c in zip(l1.specs, l2.specs, strict=True):
+            for p, q in zip(a.parts(), c.parts(), strict=True):
+                np.testing.assert_array_equal(p.vertices, q.vertices)
+                assert p.radius == q.radius
+    for name in ("pos", "heading"):
+        np.testing.assert_array_equal(getattr(s1.law, name), getattr(s2.law, name))
+    np.testing.assert_array_equal(s1.goal, s2.goal)
+    assert max(together.row_layouts[r].attempts for r in range(b)) > 1  # some rows redrew
+
+
 def test_row_worlds_answer_like_each_rows_own_world():
     core = FormationCore(load_config("procedural_traps"), 4)
     state = core.initial_state([np.random.default_rng(s) for s in range(4)])
