@@ -14,7 +14,9 @@ alike; the table prints medians of the repeats and their ratio.
 The last columns are the median time of ``reset()`` divided by B: what each row's new episode
 costs (a new layout drawn, its ``World`` built, its start sampled), and of that the layout's
 drawing (``LayoutGenerator.generate_many``) and the row's world (``RowWorlds.set_row``). Episodes end after
-``episode.max_cycles`` steps, so at steady state a step pays for B / max_cycles row resets.
+``episode.max_cycles`` steps, so at steady state a step pays for B / max_cycles row resets; the
+second table steps the largest batch over whole stretches of ``max_cycles`` steps, each holding
+one burst of resets (the rows started together), and prints the rate with that burst in it.
 """
 
 from __future__ import annotations
@@ -87,6 +89,47 @@ def reset_ms(batch: int, repeats: int) -> tuple[float, float, float]:
     return tuple(1e3 * float(np.median(x)) / batch for x in (times, layout, world))
 
 
+def episodes(batch: int, repeats: int, quick: bool) -> list[list[str]]:
+    """Rows of the episode table: env-steps/s over stretches of ``episode.max_cycles`` steps
+    (random actions, auto-reset), each holding one burst of resets, and the time the core's
+    ``reset`` took in each stretch."""
+    cycles = 5 if quick else None
+    overrides = {"episode.max_cycles": cycles} if cycles else None
+    venv = formation_env.make_vec_env("procedural_traps", batch, seed=0, overrides=overrides)
+    venv.reset()
+    core = venv.core
+    length = int(core.max_cycles)
+    spent = {"reset": 0.0, "rows": 0}
+    reset = core.reset
+
+    def timed_reset(state, rows, rngs, goals=None):
+        t0 = time.perf_counter()
+        try:
+            return reset(state, rows, rngs, goals)
+        finally:
+            spent["reset"] += time.perf_counter() - t0
+            spent["rows"] += int(np.sum(rows))
+
+    core.reset = timed_reset
+    rng = np.random.default_rng(0)
+    acts = [rng.uniform(-1, 1, (venv.num_envs, venv.action_space.shape[0])).astype(np.float32) for _ in range(8)]
+    for k in range(min(30, length - 1)):  # off the episode boundary
+        venv.step(acts[k % len(acts)])
+    out = []
+    for _ in range(repeats):
+        spent["reset"], spent["rows"] = 0.0, 0
+        t0 = time.perf_counter()
+        for k in range(length):
+            venv.step(acts[k % len(acts)])
+        total = time.perf_counter() - t0
+        out.append((batch * length / total, total, spent["reset"], spent["rows"]))
+    rate, total, spent_reset, rows = (float(np.median([o[i] for o in out])) for i in range(4))
+    return [[
+        str(batch), str(length), f"{rate:,.0f}", f"{total:.2f}", f"{spent_reset:.2f}", f"{rows:,.0f}",
+        f"{spent_reset / total:.0%}",
+    ]]  # fmt: skip
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--batch", type=int, nargs="+", default=[1, 16, 256, 1024])
@@ -107,6 +150,11 @@ def main() -> None:
         ["B", "stacked env-steps/s", "row World calls env-steps/s", "ratio", "reset ms / row",
          "of which layout", "of which row world"],
         rows,
+    )  # fmt: skip
+    print(f"\n### Whole episodes at B = {batches[-1]}: each stretch of max_cycles steps holds one reset burst\n")
+    print_table(
+        ["B", "steps a stretch", "env-steps/s", "s a stretch", "of which reset, s", "rows reset", "reset share"],
+        episodes(batches[-1], repeats, args.quick),
     )  # fmt: skip
 
 

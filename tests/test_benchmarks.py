@@ -112,6 +112,7 @@ def test_bench_env_quick_without_mpe2(no_peers):
 def test_bench_row_worlds_quick(no_peers):
     out = _run([str(BENCH / "bench_row_worlds.py"), "--quick"], no_peers)
     assert "| B " in out and "row World calls" in out and "of which layout" in out
+    assert "| reset share " in out
 
 
 def test_bench_law_multipliers_quick(no_peers):
