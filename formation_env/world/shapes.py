@@ -47,10 +47,12 @@ def _vec(owner: str, name: str, value: object, shape: tuple[int | None, ...]) ->
         arr = np.array(value, dtype=np.float64)
     except (TypeError, ValueError):
         raise GeometryError(f"{owner}: {name} must be numeric, got {value!r}") from None
-    if arr.ndim != len(shape) or any(w is not None and g != w for g, w in zip(arr.shape, shape)):
+    if arr.shape != shape and (  # (the exact shape first: specs are built per layout at each reset)
+        arr.ndim != len(shape) or any(w is not None and g != w for g, w in zip(arr.shape, shape))
+    ):
         want = "(" + ", ".join("*" if w is None else str(w) for w in shape) + ")"
         raise GeometryError(f"{owner}: {name} must have shape {want}, got {arr.shape}")
-    if not np.all(np.isfinite(arr)):
+    if not np.isfinite(arr).all():
         raise GeometryError(f"{owner}: {name} holds NaN or infinite values: {arr.tolist()}")
     arr.setflags(write=False)
     return arr
