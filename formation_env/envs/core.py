@@ -526,7 +526,7 @@ class FormationCore:
         from formation_env.envs.procedural import draw_layout_seed
 
         seeds = [draw_layout_seed(rngs[b], self.config.layout.split) for b in idx]
-        for b, seed, layout in zip(idx, seeds, self.procedural.generate_many(seeds)):
+        for b, seed, layout in zip(idx, seeds, self.procedural.generate_many(seeds), strict=True):
             self._set_layout(b, seed, layout)
 
     def _set_layout(self, b: int, seed: int, layout) -> None:

@@ -280,13 +280,13 @@ _reach_kernel = _jit.kernel(_reach)
 
 
 def _block_capsules(free, xs, ys, parts, boxes):  # pragma: no cover - compiled
-    """Clear the cells of ``free`` (H, W) within reach of each capsule: ``parts`` (K, 6) holds
-    a (2,), b (2,), the length of that reach and its square, ``boxes`` (K, 4) int the cell range
+    """Clear the cells of ``free`` (H, W) within reach of each capsule: ``parts`` (K, 5) holds
+    its ends a (2,), b (2,) and the square of its reach, ``boxes`` (K, 4) int the cell range
     i0, i1, j0, j1 it is tested on. Cell (i, j) stays free where the capsule's distance² from
-    (xs[j], ys[i]) exceeds the square, each value computed as ``free_grid``'s numpy code does."""
+    (xs[j], ys[i]) exceeds that square, each value computed as ``free_grid``'s numpy code does."""
     for k in range(parts.shape[0]):
         ax, ay, bx, by = parts[k, 0], parts[k, 1], parts[k, 2], parts[k, 3]
-        lim = parts[k, 5]
+        lim = parts[k, 4]
         ex, ey = bx - ax, by - ay
         len2 = ex * ex + ey * ey
         den = len2 if len2 > 0 else 1.0
@@ -308,6 +308,8 @@ def block_capsules(free: np.ndarray, xs: np.ndarray, ys: np.ndarray, parts: np.n
     """The compiled half of ``LayoutGenerator.free_grid`` (see ``_block_capsules``): ``free``
     (H, W) bool is cleared in place."""
     _block_capsules_kernel(free, xs, ys, parts, boxes)
+
+
 _dijkstra_kernel = _jit.inline(_dijkstra)
 
 

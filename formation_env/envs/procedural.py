@@ -365,7 +365,7 @@ class LayoutGenerator:
                         continue
                     lim = (p.radius + self._threshold) ** 2
                     if compiled:  # the same arithmetic, cell by cell, in one launch per layout
-                        rows.append((a[0], a[1], b[0], b[1], reach, lim))
+                        rows.append((a[0], a[1], b[0], b[1], lim))
                         boxes.append((i0, i1, j0, j1))
                         continue
                     # the capsule's distance on the sub-grid, by broadcasting rows against columns
