@@ -57,6 +57,19 @@ def measure(batch: int, repeats: int, steps: int) -> tuple[float, float]:
     return float(np.median(rates["direct"])), float(np.median(rates["rows"]))
 
 
+def _timed(fn, spent: dict[str, float], key: str):
+    """``fn`` with the seconds of each call added to ``spent[key]``."""
+
+    def wrapper(*args, **kwargs):
+        t0 = time.perf_counter()
+        try:
+            return fn(*args, **kwargs)
+        finally:
+            spent[key] += time.perf_counter() - t0
+
+    return wrapper
+
+
 def reset_ms(batch: int, repeats: int) -> tuple[float, float, float]:
     """Median ms per row of one VecEnv ``reset()``, and of its two largest parts: drawing the
     layouts (``LayoutGenerator.generate_many``, timed by a wrapper around it) and building the rows'
@@ -65,19 +78,8 @@ def reset_ms(batch: int, repeats: int) -> tuple[float, float, float]:
     venv.reset()
     spent = {"layout": 0.0, "world": 0.0}
     gen, core_rows = venv.core.procedural, venv.core.world
-
-    def timed(fn, key):
-        def wrapper(*args, **kwargs):
-            t0 = time.perf_counter()
-            try:
-                return fn(*args, **kwargs)
-            finally:
-                spent[key] += time.perf_counter() - t0
-
-        return wrapper
-
-    gen.generate_many = timed(gen.generate_many, "layout")  # (generate calls it too)
-    core_rows.set_row = timed(core_rows.set_row, "world")
+    gen.generate_many = _timed(gen.generate_many, spent, "layout")  # (generate calls it too)
+    core_rows.set_row = _timed(core_rows.set_row, spent, "world")
     times, layout, world = [], [], []
     for _ in range(repeats):
         spent["layout"] = spent["world"] = 0.0
@@ -99,30 +101,20 @@ def episodes(batch: int, repeats: int, quick: bool) -> list[list[str]]:
     venv.reset()
     core = venv.core
     length = int(core.max_cycles)
-    spent = {"reset": 0.0, "rows": 0}
-    reset = core.reset
-
-    def timed_reset(state, rows, rngs, goals=None):
-        t0 = time.perf_counter()
-        try:
-            return reset(state, rows, rngs, goals)
-        finally:
-            spent["reset"] += time.perf_counter() - t0
-            spent["rows"] += int(np.sum(rows))
-
-    core.reset = timed_reset
+    spent = {"reset": 0.0}
+    core.reset = _timed(core.reset, spent, "reset")
     rng = np.random.default_rng(0)
     acts = [rng.uniform(-1, 1, (venv.num_envs, venv.action_space.shape[0])).astype(np.float32) for _ in range(8)]
     for k in range(min(30, length - 1)):  # off the episode boundary
         venv.step(acts[k % len(acts)])
     out = []
     for _ in range(repeats):
-        spent["reset"], spent["rows"] = 0.0, 0
+        spent["reset"], ended = 0.0, 0
         t0 = time.perf_counter()
         for k in range(length):
-            venv.step(acts[k % len(acts)])
+            ended += int(np.count_nonzero(venv.step(acts[k % len(acts)])[2]))
         total = time.perf_counter() - t0
-        out.append((batch * length / total, total, spent["reset"], spent["rows"]))
+        out.append((batch * length / total, total, spent["reset"], ended // venv.num_robots))
     rate, total, spent_reset, rows = (float(np.median([o[i] for o in out])) for i in range(4))
     return [[
         str(batch), str(length), f"{rate:,.0f}", f"{total:.2f}", f"{spent_reset:.2f}", f"{rows:,.0f}",

@@ -709,15 +709,12 @@ class FormationCore:
         own = len({id(rngs[b]) for b in idx}) == idx.size  # every row its own generator
         if self.procedural is None and own:
             pos[idx], heading[idx], goal[idx] = self._sample_rows(idx, rngs, goals)
-        elif own:  # the rows' layouts drawn in one batch, then each row's start
-            self._draw_layouts(idx, rngs)
+        else:  # a layout per row, or rows sharing a generator: one row after the other
+            batched = self.procedural is not None and own
+            if batched:  # the layouts first, in one batch (each row's generator then draws its start)
+                self._draw_layouts(idx, rngs)
             for b in idx:
-                pos[b], heading[b], goal[b] = self._sample_row(
-                    rngs[b], None if goals is None else goals.get(int(b)), b
-                )
-        else:  # rows sharing a generator: one row after the other
-            for b in idx:
-                if self.procedural is not None:
+                if self.procedural is not None and not batched:
                     self._draw_layout(b, rngs[b])  # drawn for the configured goal
                 pos[b], heading[b], goal[b] = self._sample_row(
                     rngs[b], None if goals is None else goals.get(int(b)), b

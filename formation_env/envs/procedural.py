@@ -46,6 +46,7 @@ import numpy as np
 
 from formation_env import _jit
 from formation_env.config import LayoutConfig, ScenarioConfig
+from formation_env.envs.geodesic import block_capsules, grid_reachable
 from formation_env.errors import ConfigError
 from formation_env.world import ArenaWalls, CircleObstacle, ObstacleSpec, SegmentObstacle
 
@@ -187,8 +188,6 @@ class LayoutGenerator:
         )
         self._start_cell = self._cell(self.start)
         self._goal_cell = self._cell(self.goal)
-        from formation_env.envs.geodesic import grid_reachable
-
         base_free = (self._base_distance > self._threshold).reshape(1, h, w)
         if not grid_reachable(base_free, self._start_cell[None], self._goal_cell[None])[0]:
             raise ConfigError(
@@ -339,8 +338,6 @@ class LayoutGenerator:
         Each drawn part (a capsule; a circle is one of zero length) blocks the cells within
         the threshold of it, evaluated only on the cells of its bounding box.
         """
-        from formation_env.envs.geodesic import block_capsules
-
         h, w = self._shape
         out = np.empty((len(specs_list), h, w), dtype=bool)
         base = (self._base_distance > self._threshold).reshape(h, w)
@@ -383,8 +380,6 @@ class LayoutGenerator:
 
     def has_free_path(self, specs_list: Sequence[Sequence[ObstacleSpec]]) -> np.ndarray:
         """(L,) whether each list of drawn obstacles leaves a free path from S to G."""
-        from formation_env.envs.geodesic import grid_reachable
-
         n = len(specs_list)
         if n == 0:
             return np.zeros(0, dtype=bool)

@@ -293,3 +293,9 @@ def test_the_table_without_a_space_is_the_one_pymunk_reads_back():
         np.testing.assert_array_equal(w._part_element, w._pymunk.part_element)
         np.testing.assert_array_equal(w._part_mover, w._pymunk.part_mover)
         assert w._spaces is not None and w.table is table
+        # element → its parts (one indexed assignment): each element's parts in order, −1 after
+        for e in range(w.num_elements):
+            ids = np.flatnonzero(w._part_element == e)
+            np.testing.assert_array_equal(w._element_parts[e, : len(ids)], ids)
+            assert np.all(w._element_parts[e, len(ids) :] == -1)
+    assert max(w._element_parts.shape[1] for w in worlds) > 1  # some element has several parts
